@@ -1,0 +1,270 @@
+//! `lafield-validate`: the command line of the lafield harness. Argument parsing and printing only.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use serde_json::json;
+
+use lafield::assembly::Assembly;
+use lafield::network::{self, Network};
+use lafield::predict::{self, AssemblySummary, PredictOptions};
+use lafield::report;
+use lafield::synth::{self, JammedParams, Lattice};
+
+#[derive(Parser)]
+#[command(
+    version,
+    about = "Elastic moduli of sphere packings by the local adjustment field, validated"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Counts, coordination, solid fractions, radius moments and fabric of an assembly.
+    Stats {
+        #[arg(long)]
+        assembly: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Moduli by every estimator: uniform strain, exact, local adjustment field.
+    Predict(PredictArgs),
+    /// Makes a synthetic assembly (lattices, jammed soft-sphere packings) for fixtures and tests.
+    Synth(SynthArgs),
+    /// Runs the predictor on every bundled fixture and writes a Markdown and JSON report.
+    Report {
+        /// Directory holding one assembly directory per fixture.
+        #[arg(long, default_value = "fixtures")]
+        fixtures: PathBuf,
+        #[arg(long, default_value = "reports/default")]
+        out: PathBuf,
+        #[arg(long, default_value = "0.8", value_delimiter = ',')]
+        kt_kn: Vec<f64>,
+        #[arg(long, default_value = "1..3")]
+        shells: String,
+    },
+}
+
+#[derive(Args)]
+struct PredictArgs {
+    #[arg(long)]
+    assembly: PathBuf,
+    /// One or more stiffness ratios kt/kn (comma-separated or repeated); the assembly is read once.
+    #[arg(long, default_value = "0.8", value_delimiter = ',')]
+    kt_kn: Vec<f64>,
+    /// Shell orders of the local adjustment field: `1..4` (inclusive), `2,3`, `3`, or `none`.
+    #[arg(long, default_value = "1..4")]
+    shells: String,
+    /// Skip the exact global solution.
+    #[arg(long)]
+    no_exact: bool,
+    /// Relative residual of the exact solve.
+    #[arg(long, default_value_t = 1e-10)]
+    tolerance: f64,
+    /// Print one JSON object instead of tables.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Kind {
+    Sc,
+    Fcc,
+    Jammed,
+}
+
+#[derive(Args)]
+struct SynthArgs {
+    #[arg(long, value_enum)]
+    kind: Kind,
+    #[arg(long)]
+    out: PathBuf,
+    /// Lattices: cubic cells per side.
+    #[arg(long, default_value_t = 3)]
+    cells: usize,
+    /// Lattices: uniform random offset of every coordinate, in units of R (0: perfect lattice).
+    #[arg(long, default_value_t = 0.0)]
+    perturb: f64,
+    /// Lattices: factor on every radius (> 1 makes the perturbed contacts overlap).
+    #[arg(long, default_value_t = 1.0)]
+    inflate: f64,
+    /// Jammed: number of spheres.
+    #[arg(long, default_value_t = 500)]
+    particles: usize,
+    /// Jammed: solid fraction of the cell.
+    #[arg(long, default_value_t = 0.66)]
+    phi: f64,
+    /// Jammed: thin the contacts at random down to this coordination number.
+    #[arg(long)]
+    thin_z: Option<f64>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Stats { assembly, json } => stats(&assembly, json),
+        Command::Predict(args) => run_predict(&args),
+        Command::Synth(args) => run_synth(&args),
+        Command::Report {
+            fixtures,
+            out,
+            kt_kn,
+            shells,
+        } => {
+            let shells = parse_shells(&shells)?;
+            let written = report::write_default(&fixtures, &out, &kt_kn, &shells, true)?;
+            println!("report written to {}", written.display());
+            Ok(())
+        }
+    }
+}
+
+fn read(dir: &Path) -> Result<Assembly> {
+    Assembly::read(dir).with_context(|| format!("reading assembly {}", dir.display()))
+}
+
+fn stats(dir: &Path, as_json: bool) -> Result<()> {
+    let assembly = read(dir)?;
+    let s = network::statistics(&assembly);
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        print!("{}", report::statistics_table(&s));
+    }
+    Ok(())
+}
+
+fn parse_shells(text: &str) -> Result<Vec<usize>> {
+    let text = text.trim();
+    if text == "none" || text.is_empty() {
+        return Ok(Vec::new());
+    }
+    let bad = || format!("--shells `{text}`: expected `1..4`, `2,3`, `3` or `none`");
+    if let Some((a, b)) = text.split_once("..") {
+        let a: usize = a.trim().parse().with_context(bad)?;
+        let b: usize = b.trim().trim_start_matches('=').parse().with_context(bad)?;
+        if a == 0 || b < a {
+            bail!(
+                "{}: shell orders start at 1 and the range must not be empty",
+                bad()
+            );
+        }
+        return Ok((a..=b).collect());
+    }
+    let list: Vec<usize> = text
+        .split(',')
+        .map(|s| s.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .with_context(bad)?;
+    if list.contains(&0) {
+        bail!("{}: shell orders start at 1", bad());
+    }
+    Ok(list)
+}
+
+fn run_predict(args: &PredictArgs) -> Result<()> {
+    let assembly = read(&args.assembly)?;
+    let shells = parse_shells(&args.shells)?;
+    let stats = network::statistics(&assembly);
+    let network = Network::from_assembly(&assembly);
+    let mut predictions = Vec::new();
+    for &kt_kn in &args.kt_kn {
+        let mut options = PredictOptions::new(kt_kn, shells.clone());
+        options.exact = !args.no_exact;
+        options.exact_options.tolerance = args.tolerance;
+        options.progress = !args.json;
+        let p = predict::predict(&network, &options).with_context(|| {
+            format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display())
+        })?;
+        if !args.json {
+            print!("{}", predict::table(&p, true));
+            println!();
+        }
+        predictions.push(p);
+    }
+    if args.json {
+        let summary = AssemblySummary::from(&stats);
+        let value = if predictions.len() == 1 {
+            let p = &predictions[0];
+            json!({"assembly": summary, "kt_kn": p.kt_kn, "estimates": p.estimates,
+                   "shells": p.shells, "exact": p.exact})
+        } else {
+            json!({"assembly": summary, "predictions": predictions})
+        };
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        println!(
+            "{}: {} particles, {} rattlers, {} contacts in the network, Z = {:.4}",
+            args.assembly.display(),
+            stats.particles,
+            stats.rattlers,
+            stats.network_contacts,
+            stats.z
+        );
+    }
+    Ok(())
+}
+
+fn run_synth(args: &SynthArgs) -> Result<()> {
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let (mut assembly, details) = match args.kind {
+        Kind::Sc | Kind::Fcc => {
+            let kind = if matches!(args.kind, Kind::Sc) {
+                Lattice::SimpleCubic
+            } else {
+                Lattice::FaceCentredCubic
+            };
+            let mut a = synth::lattice(kind, args.cells, 1.0)?;
+            if args.perturb > 0.0 || args.inflate != 1.0 {
+                a = synth::perturb(&a, args.perturb, args.inflate, args.seed);
+            }
+            (
+                a,
+                json!({"lattice": format!("{kind:?}"), "cells": args.cells, "radius": 1.0,
+                       "perturb": args.perturb, "inflate": args.inflate, "seed": args.seed}),
+            )
+        }
+        Kind::Jammed => {
+            let params = JammedParams {
+                particles: args.particles,
+                solid_fraction: args.phi,
+                seed: args.seed,
+                force_tolerance: 1e-9,
+                max_steps: 2_000_000,
+            };
+            let (mut a, r) = synth::jammed(&params)?;
+            let z_full = Network::from_assembly(&a).coordination();
+            if let Some(z) = args.thin_z {
+                a = synth::thin(&a, z, args.seed);
+            }
+            (
+                a,
+                json!({"method": "FIRE minimisation of harmonic soft spheres, radii 1.025/0.975",
+                       "particles": args.particles, "solid_fraction": args.phi, "seed": args.seed,
+                       "steps": r.steps, "max_force_over_mean_overlap": r.max_force_ratio,
+                       "z_before_thinning": z_full, "thinned_to_z": args.thin_z}),
+            )
+        }
+    };
+    synth::set_provenance(&mut assembly, &command, details);
+    // Read back what is written: the reader's checks are the fixture's acceptance test.
+    assembly.write_atomic(&args.out)?;
+    let back = read(&args.out)?;
+    let s = network::statistics(&back);
+    println!(
+        "{}: {} particles, {} contacts, {} rattlers, Z = {:.4}, phi = {:.4}",
+        args.out.display(),
+        s.particles,
+        s.contacts,
+        s.rattlers,
+        s.z,
+        s.solid_fraction_all
+    );
+    Ok(())
+}

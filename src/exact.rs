@@ -1,0 +1,265 @@
+//! The exact estimator: global equilibrium of the periodic fluctuations (Eq. 22), solved by block-Jacobi
+//! preconditioned conjugate gradients for the six Mandel probes at once.
+//!
+//! `K` is positive semi-definite: three rigid translations always, every rotation when `kt = 0`, and floppy
+//! clusters in loose networks. The right-hand side is always in the range of `K`, and CG started from zero
+//! on a consistent semi-definite system with an SPD preconditioner converges to a solution (Kaasschieter
+//! 1988); every solution gives the same contact forces. The block pseudo-inverse drops the exact zero modes
+//! of the diagonal blocks (the rotations at `kt = 0`).
+
+use nalgebra::{Matrix6, SymmetricEigen, Vector6};
+use rayon::prelude::*;
+
+use crate::contact::ContactElement;
+use crate::error::PredictError;
+use crate::field::Field;
+use crate::network::Network;
+
+/// Options of the exact solve.
+#[derive(Clone, Copy, Debug)]
+pub struct ExactOptions {
+    /// Target relative residual `‖b − K U'‖ / ‖b‖`, per probe.
+    pub tolerance: f64,
+    pub max_iterations: usize,
+}
+
+impl Default for ExactOptions {
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-10,
+            max_iterations: 50_000,
+        }
+    }
+}
+
+/// The exact field and how it was reached.
+#[derive(Clone, Debug)]
+pub struct ExactSolution {
+    pub field: Field,
+    /// Largest relative residual over the six probes, recomputed from the final field.
+    pub residual: f64,
+    pub iterations: usize,
+    /// Eigen-directions of the diagonal blocks dropped as exact zero modes (3 per particle at `kt = 0`).
+    pub zero_block_modes: usize,
+}
+
+/// `K` in block form: per-particle diagonal blocks and one off-diagonal block per contact (Eq. 14).
+struct BlockOperator<'a> {
+    network: &'a Network,
+    elements: &'a [ContactElement],
+    diag: Vec<Matrix6<f64>>,
+    /// `B_pᵀ S B_q` of each contact; its transpose is the (q, p) block.
+    off: Vec<Matrix6<f64>>,
+}
+
+impl<'a> BlockOperator<'a> {
+    fn new(network: &'a Network, elements: &'a [ContactElement]) -> Self {
+        let mut diag = vec![Matrix6::zeros(); network.len()];
+        let mut off = Vec::with_capacity(elements.len());
+        for e in elements {
+            let (kpp, kpq, kqq) = e.blocks();
+            diag[e.p] += kpp;
+            diag[e.q] += kqq;
+            off.push(kpq);
+        }
+        Self {
+            network,
+            elements,
+            diag,
+            off,
+        }
+    }
+
+    /// `y = K x`, gathered per particle so that particles are independent (parallel, deterministic).
+    fn apply(&self, x: &[Matrix6<f64>], y: &mut [Matrix6<f64>]) {
+        y.par_iter_mut().enumerate().for_each(|(i, yi)| {
+            let mut acc = self.diag[i] * x[i];
+            for &c in self.network.incident(i) {
+                let e = &self.elements[c];
+                if e.p == i {
+                    acc += self.off[c] * x[e.q];
+                } else {
+                    acc += self.off[c].transpose() * x[e.p];
+                }
+            }
+            *yi = acc;
+        });
+    }
+}
+
+/// Moore–Penrose inverse of a symmetric PSD 6×6 block, dropping eigenvalues below `1e-12 · λ_max`.
+fn block_pseudo_inverse(d: &Matrix6<f64>) -> (Matrix6<f64>, usize) {
+    let eig = SymmetricEigen::new(*d);
+    let lmax = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
+    let mut inv = Vector6::zeros();
+    let mut dropped = 0;
+    for k in 0..6 {
+        let l = eig.eigenvalues[k];
+        if l > 1e-12 * lmax {
+            inv[k] = 1.0 / l;
+        } else {
+            dropped += 1;
+        }
+    }
+    let v = eig.eigenvectors;
+    (v * Matrix6::from_diagonal(&inv) * v.transpose(), dropped)
+}
+
+/// Column-wise dot products `Σ_i a_i ∘ b_i` summed over rows: one value per probe.
+fn column_dots(a: &[Matrix6<f64>], b: &[Matrix6<f64>]) -> Vector6<f64> {
+    a.par_iter()
+        .zip(b.par_iter())
+        .with_min_len(1024)
+        .map(|(x, y)| x.component_mul(y).row_sum().transpose())
+        .collect::<Vec<_>>()
+        .into_iter()
+        .fold(Vector6::zeros(), |s, v| s + v)
+}
+
+/// Right-hand side `b = −Σ_c Bᵀ S Δ̄` of Eq. 22 for the six probes, and the per-contact force scale
+/// `√Σ_c ‖Bᵀ S Δ̄‖²` used to recognise a right-hand side that is zero up to rounding.
+pub fn right_hand_side(network: &Network, elements: &[ContactElement]) -> (Field, Vector6<f64>) {
+    let mut b = vec![Matrix6::zeros(); network.len()];
+    let mut scale = Vector6::zeros();
+    for e in elements {
+        let (fp, fq) = e.mean_forces();
+        b[e.p] += fp;
+        b[e.q] += fq;
+        scale += fp.component_mul(&fp).row_sum().transpose()
+            + fq.component_mul(&fq).row_sum().transpose();
+    }
+    (b, scale.map(f64::sqrt))
+}
+
+/// Solves Eq. 22 for all non-rattlers and the six unit probes.
+pub fn solve(
+    network: &Network,
+    elements: &[ContactElement],
+    options: &ExactOptions,
+) -> Result<ExactSolution, PredictError> {
+    let n = network.len();
+    let op = BlockOperator::new(network, elements);
+    let mut zero_block_modes = 0;
+    let precond: Vec<Matrix6<f64>> = op
+        .diag
+        .iter()
+        .map(|d| {
+            let (inv, dropped) = block_pseudo_inverse(d);
+            zero_block_modes += dropped;
+            inv
+        })
+        .collect();
+    let (b, scale) = right_hand_side(network, elements);
+    let bnorm = column_dots(&b, &b).map(f64::sqrt);
+    // A probe whose load is rounding noise (perfect lattices: every particle is a centre of symmetry) has
+    // U' = 0 as its exact answer; CG on noise would only chase it.
+    let active: Vec<bool> = (0..6).map(|a| bnorm[a] > 1e-12 * scale[a]).collect();
+    let reference: Vector6<f64> = Vector6::from_fn(|a, _| {
+        if active[a] {
+            bnorm[a]
+        } else {
+            scale[a].max(f64::MIN_POSITIVE)
+        }
+    });
+
+    let mask = Matrix6::from_fn(|_, a| if active[a] { 1.0 } else { 0.0 });
+    let mut x = vec![Matrix6::zeros(); n];
+    let mut r: Field = b.iter().map(|bi| bi.component_mul(&mask)).collect();
+    let mut z: Field = r
+        .par_iter()
+        .zip(precond.par_iter())
+        .map(|(ri, mi)| mi * ri)
+        .collect();
+    let mut p = z.clone();
+    let mut kp = vec![Matrix6::zeros(); n];
+    let mut rz = column_dots(&r, &z);
+    let mut iterations = 0;
+    let converged = |r: &Field| {
+        let rn = column_dots(r, r).map(f64::sqrt);
+        (0..6).all(|a| !active[a] || rn[a] <= options.tolerance * reference[a])
+    };
+    while !converged(&r) {
+        if iterations >= options.max_iterations {
+            break;
+        }
+        iterations += 1;
+        op.apply(&p, &mut kp);
+        let pkp = column_dots(&p, &kp);
+        // Probes already converged (or inactive) keep alpha = 0: their search directions may vanish.
+        let alpha = Vector6::from_fn(|a, _| {
+            if pkp[a] > 0.0 && rz[a] > 0.0 {
+                rz[a] / pkp[a]
+            } else {
+                0.0
+            }
+        });
+        let da = Matrix6::from_diagonal(&alpha);
+        x.par_iter_mut()
+            .zip(p.par_iter())
+            .for_each(|(xi, pi)| *xi += pi * da);
+        r.par_iter_mut()
+            .zip(kp.par_iter())
+            .for_each(|(ri, kpi)| *ri -= kpi * da);
+        z.par_iter_mut()
+            .zip(r.par_iter().zip(precond.par_iter()))
+            .for_each(|(zi, (ri, mi))| *zi = mi * ri);
+        let rz_new = column_dots(&r, &z);
+        let beta = Vector6::from_fn(|a, _| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
+        let db = Matrix6::from_diagonal(&beta);
+        p.par_iter_mut()
+            .zip(z.par_iter())
+            .for_each(|(pi, zi)| *pi = zi + *pi * db);
+        rz = rz_new;
+    }
+    remove_mean_translation(&mut x);
+    // The recurrence residual drifts from the true one; report the true one.
+    op.apply(&x, &mut kp);
+    let true_r: Field = b.iter().zip(kp.iter()).map(|(bi, ki)| bi - ki).collect();
+    let rn = column_dots(&true_r, &true_r).map(f64::sqrt);
+    let residual = (0..6).map(|a| rn[a] / reference[a]).fold(0.0, f64::max);
+    if residual > options.tolerance * 10.0 {
+        return Err(PredictError::NotConverged {
+            residual,
+            iterations,
+            target: options.tolerance,
+        });
+    }
+    Ok(ExactSolution {
+        field: x,
+        residual,
+        iterations,
+        zero_block_modes,
+    })
+}
+
+/// Removes the mean translation: a rigid translation is a zero mode of the periodic problem.
+fn remove_mean_translation(x: &mut [Matrix6<f64>]) {
+    if x.is_empty() {
+        return;
+    }
+    let mut mean: Matrix6<f64> = x.iter().sum::<Matrix6<f64>>() / x.len() as f64;
+    // Only the translation rows: a uniform rotation is not a zero mode.
+    mean.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
+    for xi in x.iter_mut() {
+        *xi -= mean;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pseudo_inverse_drops_exact_zero_modes() {
+        let mut d = Matrix6::zeros();
+        d.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&nalgebra::Matrix3::new(
+                2.0, 1.0, 0.0, 1.0, 3.0, 0.0, 0.0, 0.0, 1.0,
+            ));
+        let (inv, dropped) = block_pseudo_inverse(&d);
+        assert_eq!(dropped, 3);
+        // Penrose conditions A A⁺ A = A and A⁺ A A⁺ = A⁺.
+        assert!((d * inv * d - d).norm() < 1e-14);
+        assert!((inv * d * inv - inv).norm() < 1e-14);
+    }
+}

@@ -1,0 +1,203 @@
+//! The local adjustment field (Section 4): equilibrium of each particle's shell with the outer particles
+//! following the mean field; the centre's fluctuation, over all centres, is the field `U'*`.
+
+use std::time::Instant;
+
+use faer::linalg::solvers::Solve;
+use faer::{Mat, Side};
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Matrix6;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::contact::{ContactElement, ContactLaw};
+use crate::field::Field;
+use crate::network::Network;
+use crate::shell::Shell;
+
+/// Relative eigenvalue threshold below which a shell mode counts as a zero (floppy) mode: far above the
+/// ~1e-15 λ_max at which rounding leaves exact zero modes, far below the ~1e-9 λ_max of the softest genuine
+/// modes of the stiffness ratios the harness supports (kt/kn ≥ 1e-9).
+pub const ZERO_MODE_TOLERANCE: f64 = 1e-11;
+
+/// Smallest Cholesky pivot, relative to the largest diagonal entry, trusted as a regular shell.
+const PIVOT_TOLERANCE: f64 = 1e-10;
+
+/// The local adjustment field of one shell order and what it cost.
+#[derive(Clone, Debug)]
+pub struct LafSolution {
+    pub m: usize,
+    pub field: Field,
+    pub stats: ShellStats,
+}
+
+/// Shell sizes and solver events of one shell order.
+#[derive(Clone, Debug, Serialize)]
+pub struct ShellStats {
+    pub m: usize,
+    /// Inner particles per shell (the free unknowns are 6 per inner particle, 3 at kt = 0).
+    pub inner_mean: f64,
+    pub inner_min: usize,
+    pub inner_max: usize,
+    /// Shells whose matrix was singular to rounding and were solved by pseudo-inverse.
+    pub singular_shells: usize,
+    /// Zero modes found, summed over those shells.
+    pub zero_modes: usize,
+    pub seconds: f64,
+}
+
+/// What one shell solve returns: the centre's fluctuation and the zero modes it found.
+struct CentreSolution {
+    centre: Matrix6<f64>,
+    inner: usize,
+    zero_modes: Option<usize>,
+}
+
+/// Solves the shell of order `m` around `centre` and returns the centre's 6 × probe fluctuation.
+fn solve_shell(
+    network: &Network,
+    elements: &[ContactElement],
+    law: &ContactLaw,
+    centre: usize,
+    m: usize,
+) -> CentreSolution {
+    let shell = Shell::build(network, centre, m);
+    let nd = law.dofs();
+    let n = shell.inner * nd;
+    let mut a = Mat::<f64>::zeros(n, n);
+    let mut rhs = Mat::<f64>::zeros(n, 6);
+    let add_block = |a: &mut Mat<f64>, i: usize, j: usize, block: &Matrix6<f64>| {
+        for r in 0..nd {
+            for c in 0..nd {
+                a[(i * nd + r, j * nd + c)] += block[(r, c)];
+            }
+        }
+    };
+    let add_rhs = |rhs: &mut Mat<f64>, i: usize, block: &Matrix6<f64>| {
+        for r in 0..nd {
+            for c in 0..6 {
+                rhs[(i * nd + r, c)] += block[(r, c)];
+            }
+        }
+    };
+    for &(c, i, j) in &shell.edges {
+        let e = &elements[c];
+        let (kpp, kpq, kqq) = e.blocks();
+        let (fp, fq) = e.mean_forces();
+        let (i_in, j_in) = (i < shell.inner, j < shell.inner);
+        if i_in {
+            add_block(&mut a, i, i, &kpp);
+            add_rhs(&mut rhs, i, &fp);
+        }
+        if j_in {
+            add_block(&mut a, j, j, &kqq);
+            add_rhs(&mut rhs, j, &fq);
+        }
+        if i_in && j_in {
+            add_block(&mut a, i, j, &kpq);
+            add_block(&mut a, j, i, &kpq.transpose());
+        }
+    }
+    // Cholesky succeeds on a singular PSD matrix whenever rounding keeps its pivots positive; a pivot that
+    // small would turn rounding noise into a large spurious displacement, so such shells take the
+    // eigen-decomposition path, which drops the zero modes explicitly.
+    let max_diag = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
+    let (x, zero_modes) = match a.llt(Side::Lower) {
+        Ok(llt) if (0..n).all(|i| llt.L()[(i, i)].powi(2) > PIVOT_TOLERANCE * max_diag) => {
+            llt.solve_in_place(rhs.as_mut());
+            (rhs, None)
+        }
+        _ => {
+            let (x, zeros) = pseudo_inverse_solve(&a, &rhs);
+            (x, Some(zeros))
+        }
+    };
+    let mut centre_field = Matrix6::zeros();
+    for r in 0..nd {
+        for c in 0..6 {
+            centre_field[(r, c)] = x[(r, c)];
+        }
+    }
+    CentreSolution {
+        centre: centre_field,
+        inner: shell.inner,
+        zero_modes,
+    }
+}
+
+/// Minimum-norm solution `A⁺ b` of a symmetric PSD system, and the number of eigenvalues dropped.
+///
+/// The right-hand side of a shell is always orthogonal to its zero modes (`zᵀ Bᵀ S Δ̄ = (S B z)ᵀ Δ̄ = 0`),
+/// so this is an exact solution; of all of them it is the one with no floppy-mode component.
+fn pseudo_inverse_solve(a: &Mat<f64>, b: &Mat<f64>) -> (Mat<f64>, usize) {
+    let n = a.nrows();
+    let eig = match a.self_adjoint_eigen(Side::Lower) {
+        Ok(e) => e,
+        Err(_) => return (Mat::zeros(n, b.ncols()), n),
+    };
+    let s = eig.S().column_vector();
+    let u = eig.U();
+    let lmax = (0..n).map(|k| s[k]).fold(0.0, f64::max);
+    let mut utb = u.transpose() * b;
+    let mut zeros = 0;
+    for k in 0..n {
+        let scale = if s[k] > ZERO_MODE_TOLERANCE * lmax {
+            1.0 / s[k]
+        } else {
+            zeros += 1;
+            0.0
+        };
+        for c in 0..b.ncols() {
+            utb[(k, c)] *= scale;
+        }
+    }
+    (u * utb, zeros)
+}
+
+/// The local adjustment field of order `m` for every network particle, shells solved in parallel.
+pub fn solve(
+    network: &Network,
+    elements: &[ContactElement],
+    law: &ContactLaw,
+    m: usize,
+    progress: bool,
+) -> LafSolution {
+    let start = Instant::now();
+    let bar = if progress {
+        let bar = ProgressBar::new(network.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template("  laf m={msg} [{bar:40}] {pos}/{len} shells, eta {eta}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_message(m.to_string());
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let solutions: Vec<CentreSolution> = (0..network.len())
+        .into_par_iter()
+        .map(|p| {
+            let s = solve_shell(network, elements, law, p, m);
+            bar.inc(1);
+            s
+        })
+        .collect();
+    bar.finish_and_clear();
+    let inner: Vec<usize> = solutions.iter().map(|s| s.inner).collect();
+    let singular: Vec<usize> = solutions.iter().filter_map(|s| s.zero_modes).collect();
+    let stats = ShellStats {
+        m,
+        inner_mean: inner.iter().sum::<usize>() as f64 / inner.len().max(1) as f64,
+        inner_min: inner.iter().copied().min().unwrap_or(0),
+        inner_max: inner.iter().copied().max().unwrap_or(0),
+        singular_shells: singular.len(),
+        zero_modes: singular.iter().sum(),
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    LafSolution {
+        m,
+        field: solutions.into_iter().map(|s| s.centre).collect(),
+        stats,
+    }
+}

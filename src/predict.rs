@@ -1,0 +1,321 @@
+//! Every estimator of the paper on one network and one stiffness ratio, as rows of moduli.
+
+use std::fmt::Write as _;
+use std::time::Instant;
+
+use nalgebra::Matrix6;
+use serde::Serialize;
+
+use crate::contact::{self, ContactLaw};
+use crate::error::PredictError;
+use crate::exact::{self, ExactOptions};
+use crate::field::{self, StiffnessPair};
+use crate::laf::{self, ShellStats};
+use crate::mandel::Moduli;
+use crate::network::{Network, Statistics};
+use crate::uniform;
+
+/// What to compute.
+#[derive(Clone, Debug)]
+pub struct PredictOptions {
+    pub kt_kn: f64,
+    /// Normal stiffness; the reported moduli are `· R̄ / kn`, so it only matters for scaling checks.
+    pub kn: f64,
+    /// Shell orders of the local adjustment field.
+    pub shells: Vec<usize>,
+    pub exact: bool,
+    pub exact_options: ExactOptions,
+    pub progress: bool,
+}
+
+impl PredictOptions {
+    /// Uniform, exact and the given shell orders at `kt/kn`, `kn = 1`, no progress bar.
+    pub fn new(kt_kn: f64, shells: Vec<usize>) -> Self {
+        Self {
+            kt_kn,
+            kn: 1.0,
+            shells,
+            exact: true,
+            exact_options: ExactOptions::default(),
+            progress: false,
+        }
+    }
+}
+
+/// One row: an estimator, its shell order, its basis, and the dimensionless moduli `· R̄ / kn`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Estimate {
+    /// `uniform-analytical`, `uniform`, `exact` or `laf`.
+    pub method: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub m: Option<usize>,
+    /// `stress` (Eq. 4) or `energy` (Eq. 15).
+    pub basis: &'static str,
+    pub k: f64,
+    pub g: f64,
+    pub k_iso: f64,
+    pub g_iso: f64,
+    /// Relative deviation of `k` and `g` from the exact values (absent without the exact solve).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dev_k: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dev_g: Option<f64>,
+    pub seconds: f64,
+    /// Dimensionless Mandel stiffness `M · R̄ / kn` (absent for the analytical form).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stiffness: Option<[[f64; 6]; 6]>,
+}
+
+/// How the exact solve went.
+#[derive(Clone, Debug, Serialize)]
+pub struct ExactReport {
+    pub residual: f64,
+    pub iterations: usize,
+    pub zero_block_modes: usize,
+    pub seconds: f64,
+}
+
+/// All estimates at one stiffness ratio.
+#[derive(Clone, Debug, Serialize)]
+pub struct Prediction {
+    pub kt_kn: f64,
+    pub estimates: Vec<Estimate>,
+    pub shells: Vec<ShellStats>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exact: Option<ExactReport>,
+}
+
+impl Prediction {
+    /// The row of a method, shell order and basis.
+    pub fn get(&self, method: &str, m: Option<usize>, basis: &str) -> Option<&Estimate> {
+        self.estimates
+            .iter()
+            .find(|e| e.method == method && e.m == m && e.basis == basis)
+    }
+}
+
+fn rows(
+    method: &'static str,
+    m: Option<usize>,
+    pair: &StiffnessPair,
+    factor: f64,
+    seconds: f64,
+) -> [Estimate; 2] {
+    let row = |basis: &'static str, mat: &Matrix6<f64>| {
+        let scaled = mat * factor;
+        let moduli = Moduli::from_stiffness(&scaled);
+        Estimate {
+            method,
+            m,
+            basis,
+            k: moduli.k,
+            g: moduli.g,
+            k_iso: moduli.k_iso,
+            g_iso: moduli.g_iso,
+            dev_k: None,
+            dev_g: None,
+            seconds,
+            stiffness: Some(std::array::from_fn(|i| {
+                std::array::from_fn(|j| scaled[(i, j)])
+            })),
+        }
+    };
+    [row("stress", &pair.stress), row("energy", &pair.energy)]
+}
+
+/// Runs the estimators that `options` asks for on a network.
+pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction, PredictError> {
+    if network.is_empty() {
+        return Err(PredictError::EmptyNetwork);
+    }
+    if !(options.kt_kn.is_finite() && options.kt_kn >= 0.0) {
+        return Err(PredictError::BadStiffnessRatio(options.kt_kn));
+    }
+    if !(options.kn.is_finite() && options.kn > 0.0) {
+        return Err(PredictError::BadNormalStiffness(options.kn));
+    }
+    if let Some(&m) = options.shells.iter().find(|&&m| m == 0) {
+        return Err(PredictError::BadShellOrder(m));
+    }
+    let law = ContactLaw {
+        kn: options.kn,
+        kt: options.kt_kn * options.kn,
+    };
+    let factor = network.mean_radius() / options.kn;
+    let elements = contact::elements(network, &law);
+    let mut estimates = Vec::new();
+
+    let start = Instant::now();
+    let analytical = uniform::analytical(network, options.kt_kn);
+    let seconds = start.elapsed().as_secs_f64();
+    for basis in ["stress", "energy"] {
+        estimates.push(Estimate {
+            method: "uniform-analytical",
+            m: None,
+            basis,
+            k: analytical.k,
+            g: analytical.g,
+            k_iso: analytical.k_iso,
+            g_iso: analytical.g_iso,
+            dev_k: None,
+            dev_g: None,
+            seconds,
+            stiffness: None,
+        });
+    }
+
+    let start = Instant::now();
+    let pair = field::evaluate(&elements, None, network.volume);
+    estimates.extend(rows(
+        "uniform",
+        None,
+        &pair,
+        factor,
+        start.elapsed().as_secs_f64(),
+    ));
+
+    let mut exact_report = None;
+    if options.exact {
+        let start = Instant::now();
+        let solution = exact::solve(network, &elements, &options.exact_options)?;
+        let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
+        let seconds = start.elapsed().as_secs_f64();
+        estimates.extend(rows("exact", None, &pair, factor, seconds));
+        exact_report = Some(ExactReport {
+            residual: solution.residual,
+            iterations: solution.iterations,
+            zero_block_modes: solution.zero_block_modes,
+            seconds,
+        });
+    }
+
+    let mut shells = Vec::new();
+    for &m in &options.shells {
+        let start = Instant::now();
+        let solution = laf::solve(network, &elements, &law, m, options.progress);
+        let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
+        estimates.extend(rows(
+            "laf",
+            Some(m),
+            &pair,
+            factor,
+            start.elapsed().as_secs_f64(),
+        ));
+        shells.push(solution.stats);
+    }
+
+    let find = |method: &str| {
+        estimates
+            .iter()
+            .find(|e| e.method == method && e.basis == "stress")
+            .map(|e| (e.k, e.g))
+    };
+    if let (Some(exact), Some(uniform)) = (find("exact"), find("uniform")) {
+        // A floppy network (below isostaticity at small kt) has exact moduli that are zero up to the
+        // solve's error: a deviation relative to them means nothing, so none is given.
+        let relative = |value: f64, reference: f64, scale: f64| {
+            (reference.abs() > 1e-9 * scale.abs()).then(|| value / reference - 1.0)
+        };
+        for e in &mut estimates {
+            e.dev_k = relative(e.k, exact.0, uniform.0);
+            e.dev_g = relative(e.g, exact.1, uniform.1);
+        }
+    }
+    Ok(Prediction {
+        kt_kn: options.kt_kn,
+        estimates,
+        shells,
+        exact: exact_report,
+    })
+}
+
+/// The human table of a prediction; `with_time` off gives a reproducible table (for snapshots).
+pub fn table(prediction: &Prediction, with_time: bool) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "kt/kn = {}", prediction.kt_kn);
+    let _ = write!(
+        out,
+        "{:<20} {:>2} {:<6} {:>10} {:>10} {:>10} {:>10} {:>9} {:>9}",
+        "estimator", "m", "basis", "K R/kn", "G R/kn", "K_iso", "G_iso", "dK %", "dG %"
+    );
+    if with_time {
+        let _ = write!(out, " {:>9}", "seconds");
+    }
+    out.push('\n');
+    let pct = |d: Option<f64>| d.map_or("-".to_string(), |d| format!("{:+.3}", 100.0 * d));
+    for e in &prediction.estimates {
+        let _ = write!(
+            out,
+            "{:<20} {:>2} {:<6} {:>10.6} {:>10.6} {:>10.6} {:>10.6} {:>9} {:>9}",
+            e.method,
+            e.m.map_or("-".to_string(), |m| m.to_string()),
+            e.basis,
+            e.k,
+            e.g,
+            e.k_iso,
+            e.g_iso,
+            pct(e.dev_k),
+            pct(e.dev_g)
+        );
+        if with_time {
+            let _ = write!(out, " {:>9.3}", e.seconds);
+        }
+        out.push('\n');
+    }
+    if let Some(x) = &prediction.exact {
+        let _ = writeln!(
+            out,
+            "exact: relative residual {:.2e} after {} CG iterations, {} zero block modes",
+            x.residual, x.iterations, x.zero_block_modes
+        );
+    }
+    if !prediction.shells.is_empty() {
+        let _ = write!(
+            out,
+            "{:>2} {:>10} {:>6} {:>6} {:>9} {:>10}",
+            "m", "inner mean", "min", "max", "singular", "zero modes"
+        );
+        if with_time {
+            let _ = write!(out, " {:>9}", "seconds");
+        }
+        out.push('\n');
+        for s in &prediction.shells {
+            let _ = write!(
+                out,
+                "{:>2} {:>10.2} {:>6} {:>6} {:>9} {:>10}",
+                s.m, s.inner_mean, s.inner_min, s.inner_max, s.singular_shells, s.zero_modes
+            );
+            if with_time {
+                let _ = write!(out, " {:>9.3}", s.seconds);
+            }
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// The `assembly` part of the JSON output.
+#[derive(Clone, Debug, Serialize)]
+pub struct AssemblySummary {
+    pub particles: usize,
+    pub rattlers: usize,
+    pub contacts: usize,
+    pub network_contacts: usize,
+    pub z: f64,
+    pub solid_fraction_all: f64,
+    pub solid_fraction_network: f64,
+}
+
+impl From<&Statistics> for AssemblySummary {
+    fn from(s: &Statistics) -> Self {
+        Self {
+            particles: s.particles,
+            rattlers: s.rattlers,
+            contacts: s.contacts,
+            network_contacts: s.network_contacts,
+            z: s.z,
+            solid_fraction_all: s.solid_fraction_all,
+            solid_fraction_network: s.solid_fraction_network,
+        }
+    }
+}

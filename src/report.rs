@@ -1,0 +1,160 @@
+//! The report: statistics and predictions of a set of assemblies, as Markdown and JSON.
+
+use std::fmt::Write as _;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use crate::assembly::Assembly;
+use crate::network::{self, Network, Statistics};
+use crate::predict::{self, PredictOptions, Prediction};
+
+/// Why a report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error(transparent)]
+    Assembly(#[from] crate::error::AssemblyError),
+    #[error("{assembly}: {source}")]
+    Predict {
+        assembly: PathBuf,
+        source: crate::error::PredictError,
+    },
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{0}: no assembly directories (with a meta.json) found")]
+    NoAssemblies(PathBuf),
+}
+
+/// A human table of an assembly's statistics.
+pub fn statistics_table(s: &Statistics) -> String {
+    let mut out = String::new();
+    let rows: Vec<(&str, String)> = vec![
+        ("particles", s.particles.to_string()),
+        ("contacts", s.contacts.to_string()),
+        ("rattlers (< 3 contacts, iterative)", s.rattlers.to_string()),
+        ("network contacts", s.network_contacts.to_string()),
+        ("Z (network)", format!("{:.4}", s.z)),
+        ("Z (all particles)", format!("{:.4}", s.z_all)),
+        ("redundancy index Z/4", format!("{:.4}", s.redundancy_index)),
+        (
+            "solid fraction (all)",
+            format!("{:.4}", s.solid_fraction_all),
+        ),
+        (
+            "solid fraction (no rattlers)",
+            format!("{:.4}", s.solid_fraction_network),
+        ),
+        (
+            "<R>, <R^2>, <R^3>",
+            format!(
+                "{:.5}, {:.5}, {:.5}",
+                s.mean_radius, s.mean_radius2, s.mean_radius3
+            ),
+        ),
+        ("radius ratio max/min", format!("{:.4}", s.radius_ratio)),
+        ("mean overlap / R", format!("{:.3e}", s.mean_overlap)),
+        (
+            "fabric eigenvalues",
+            format!(
+                "{:.4}, {:.4}, {:.4}",
+                s.fabric_eigenvalues[0], s.fabric_eigenvalues[1], s.fabric_eigenvalues[2]
+            ),
+        ),
+        ("fabric anisotropy a", format!("{:.4}", s.fabric_anisotropy)),
+    ];
+    for (k, v) in rows {
+        let _ = writeln!(out, "{k:<36} {v}");
+    }
+    out
+}
+
+/// Assembly directories (those with a `meta.json`) directly under `dir`, sorted by name.
+pub fn assemblies_in(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    let io = |source| ReportError::Io {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut dirs: Vec<PathBuf> = fs::read_dir(dir)
+        .map_err(io)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("meta.json").is_file())
+        .collect();
+    dirs.sort();
+    if dirs.is_empty() {
+        return Err(ReportError::NoAssemblies(dir.to_path_buf()));
+    }
+    Ok(dirs)
+}
+
+/// Runs the predictor on every assembly under `fixtures` and writes `report.md` and `predictions.json`
+/// into `out` (each written to a temporary file and renamed). Returns the Markdown path.
+pub fn write_default(
+    fixtures: &Path,
+    out: &Path,
+    kt_kn: &[f64],
+    shells: &[usize],
+    progress: bool,
+) -> Result<PathBuf, ReportError> {
+    let mut md = String::new();
+    let mut all = Vec::new();
+    let _ = writeln!(md, "# lafield report\n");
+    let _ = writeln!(
+        md,
+        "Predictions of every estimator on the assemblies under `{}`; moduli are K R/kn, G R/kn; \
+         deviations are from the exact global solution.\n",
+        fixtures.display()
+    );
+    for dir in assemblies_in(fixtures)? {
+        let assembly = Assembly::read(&dir)?;
+        let stats = network::statistics(&assembly);
+        let net = Network::from_assembly(&assembly);
+        let name = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if progress {
+            eprintln!("{name}: {} particles, Z = {:.3}", stats.particles, stats.z);
+        }
+        let _ = writeln!(md, "## {name}\n\n```\n{}```\n", statistics_table(&stats));
+        let mut predictions: Vec<Prediction> = Vec::new();
+        for &k in kt_kn {
+            let mut options = PredictOptions::new(k, shells.to_vec());
+            options.progress = progress;
+            let p = predict::predict(&net, &options).map_err(|source| ReportError::Predict {
+                assembly: dir.clone(),
+                source,
+            })?;
+            let _ = writeln!(md, "```\n{}```\n", predict::table(&p, true));
+            predictions.push(p);
+        }
+        all.push(json!({"assembly": name, "statistics": stats, "predictions": predictions}));
+    }
+    let md_path = out.join("report.md");
+    write_atomic(&md_path, &md)?;
+    let text = serde_json::to_string_pretty(&all).expect("JSON values serialise") + "\n";
+    write_atomic(&out.join("predictions.json"), &text)?;
+    Ok(md_path)
+}
+
+/// Writes `text` to `path` through a temporary file in the same directory and a rename.
+pub fn write_atomic(path: &Path, text: &str) -> Result<(), ReportError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ReportError::Io { path, source }
+    };
+    let dir = path.parent().unwrap_or(Path::new("."));
+    fs::create_dir_all(dir).map_err(io(dir))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        path.file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default(),
+        std::process::id()
+    ));
+    fs::write(&tmp, text).map_err(io(&tmp))?;
+    fs::rename(&tmp, path).map_err(io(path))
+}

@@ -1,0 +1,394 @@
+//! Synthetic assemblies for fixtures and tests: perfect and perturbed lattices, and random jammed packings
+//! of soft frictionless spheres (FIRE energy minimisation), optionally thinned to a lower coordination.
+//!
+//! These stand in for DEM packings where a test needs a network of known structure; the DEM drivers make
+//! the paper's frictional packings.
+
+use nalgebra::{Matrix3, Vector3};
+use rand::rngs::StdRng;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use serde_json::{Map, Value, json};
+
+use crate::assembly::{Assembly, Contact, ExtraColumns, Particle};
+use crate::error::SynthError;
+use crate::network::Network;
+
+/// Which lattice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lattice {
+    /// Simple cubic: spacing 2R, 6 contacts per particle.
+    SimpleCubic,
+    /// Face-centred cubic: cubic cell side 2√2 R, 12 contacts per particle.
+    FaceCentredCubic,
+}
+
+/// A lattice of `cells³` cubic cells with touching spheres of radius `radius`, contacts found by distance.
+pub fn lattice(kind: Lattice, cells: usize, radius: f64) -> Result<Assembly, SynthError> {
+    let (side, basis): (f64, Vec<[f64; 3]>) = match kind {
+        Lattice::SimpleCubic => (2.0 * radius, vec![[0.0, 0.0, 0.0]]),
+        Lattice::FaceCentredCubic => (
+            2.0 * std::f64::consts::SQRT_2 * radius,
+            vec![
+                [0.0, 0.0, 0.0],
+                [0.5, 0.5, 0.0],
+                [0.5, 0.0, 0.5],
+                [0.0, 0.5, 0.5],
+            ],
+        ),
+    };
+    let mut positions = Vec::new();
+    for i in 0..cells {
+        for j in 0..cells {
+            for k in 0..cells {
+                for b in &basis {
+                    positions.push(
+                        Vector3::new(i as f64 + b[0], j as f64 + b[1], k as f64 + b[2]) * side,
+                    );
+                }
+            }
+        }
+    }
+    let length = side * cells as f64;
+    let radii = vec![radius; positions.len()];
+    assembly_from_positions(positions, radii, length, 1e-10)
+}
+
+/// Perturbs every position by a uniform offset in `[−amplitude, amplitude]³` and scales every radius by
+/// `inflate`; the contact list is kept (the caller checks that it still touches).
+pub fn perturb(assembly: &Assembly, amplitude: f64, inflate: f64, seed: u64) -> Assembly {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut out = assembly.clone();
+    for p in &mut out.particles {
+        for x in p.position.iter_mut() {
+            *x += rng.random_range(-amplitude..=amplitude);
+        }
+        p.radius *= inflate;
+    }
+    out
+}
+
+/// Spheres in a periodic cube of side `length` with contacts wherever `|l| ≤ (R_p + R_q)(1 + tolerance)`.
+///
+/// Only the minimum image of each pair is tested, so the cube must be wider than twice the reach.
+pub fn assembly_from_positions(
+    positions: Vec<Vector3<f64>>,
+    radii: Vec<f64>,
+    length: f64,
+    tolerance: f64,
+) -> Result<Assembly, SynthError> {
+    let rmax = radii.iter().copied().fold(0.0, f64::max);
+    let reach = 2.0 * rmax * (1.0 + tolerance);
+    if length <= 2.0 * reach {
+        return Err(SynthError::CellTooSmall { length, reach });
+    }
+    let grid = CellGrid::new(&positions, length, reach);
+    let mut contacts = Vec::new();
+    for p in 0..positions.len() {
+        grid.for_each_neighbour(&positions, p, |q, d| {
+            // d = minimum image of X_q − X_p; keep each pair once, from its lower index.
+            if q > p && d.norm() <= (radii[p] + radii[q]) * (1.0 + tolerance) {
+                let raw = positions[q] - positions[p];
+                let shift = (d - raw) / length;
+                contacts.push(Contact {
+                    p,
+                    q,
+                    shift: [0, 1, 2].map(|k| shift[k].round() as i32),
+                });
+            }
+        });
+    }
+    Ok(Assembly {
+        particles: positions
+            .into_iter()
+            .zip(radii)
+            .enumerate()
+            .map(|(i, (position, radius))| Particle {
+                id: i as i64,
+                position,
+                radius,
+            })
+            .collect(),
+        contacts,
+        cell: Matrix3::identity() * length,
+        meta: Map::new(),
+        particle_extra: ExtraColumns::default(),
+        contact_extra: ExtraColumns::default(),
+    })
+}
+
+/// A uniform grid of bins over a periodic cube, for neighbour search within `reach`.
+struct CellGrid {
+    length: f64,
+    bins: usize,
+    members: Vec<Vec<usize>>,
+}
+
+impl CellGrid {
+    fn new(positions: &[Vector3<f64>], length: f64, reach: f64) -> Self {
+        // At least 3 bins per side, or the 27-bin stencil would visit a bin twice.
+        let bins = ((length / reach).floor() as usize).max(1);
+        let bins = if bins < 3 { 1 } else { bins };
+        let mut members = vec![Vec::new(); bins * bins * bins];
+        for (i, x) in positions.iter().enumerate() {
+            members[Self::bin_of(x, length, bins)].push(i);
+        }
+        Self {
+            length,
+            bins,
+            members,
+        }
+    }
+
+    fn coord(x: f64, length: f64, bins: usize) -> usize {
+        let u = x.rem_euclid(length) / length;
+        ((u * bins as f64) as usize).min(bins - 1)
+    }
+
+    fn bin_of(x: &Vector3<f64>, length: f64, bins: usize) -> usize {
+        let (i, j, k) = (
+            Self::coord(x.x, length, bins),
+            Self::coord(x.y, length, bins),
+            Self::coord(x.z, length, bins),
+        );
+        (i * bins + j) * bins + k
+    }
+
+    /// Calls `f(q, d)` for every other particle q in the neighbouring bins, with d the minimum image of
+    /// `X_q − X_p`.
+    fn for_each_neighbour(
+        &self,
+        positions: &[Vector3<f64>],
+        p: usize,
+        mut f: impl FnMut(usize, Vector3<f64>),
+    ) {
+        let b = self.bins as i64;
+        let x = positions[p];
+        let home = [x.x, x.y, x.z].map(|c| Self::coord(c, self.length, self.bins) as i64);
+        let range: &[i64] = if self.bins == 1 { &[0] } else { &[-1, 0, 1] };
+        for &di in range {
+            for &dj in range {
+                for &dk in range {
+                    let (i, j, k) = (
+                        (home[0] + di).rem_euclid(b),
+                        (home[1] + dj).rem_euclid(b),
+                        (home[2] + dk).rem_euclid(b),
+                    );
+                    for &q in &self.members[((i * b + j) * b + k) as usize] {
+                        if q == p {
+                            continue;
+                        }
+                        let d =
+                            (positions[q] - x).map(|c| c - self.length * (c / self.length).round());
+                        f(q, d);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Parameters of a random jammed packing.
+#[derive(Clone, Copy, Debug)]
+pub struct JammedParams {
+    pub particles: usize,
+    /// Target solid fraction (above jamming, ≈ 0.64, for a load-bearing network).
+    pub solid_fraction: f64,
+    pub seed: u64,
+    /// Stop when the largest net force is below this fraction of the mean contact force.
+    pub force_tolerance: f64,
+    pub max_steps: usize,
+}
+
+/// What the minimisation reached.
+#[derive(Clone, Copy, Debug)]
+pub struct JammedReport {
+    pub steps: usize,
+    pub max_force_ratio: f64,
+}
+
+/// A random packing of bidisperse soft spheres (radii 1.025 and 0.975, equal numbers) in a periodic cube,
+/// relaxed to a minimum of the harmonic overlap energy by FIRE (Bitzek et al. 2006).
+pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthError> {
+    let n = params.particles;
+    if n < 2 || !(params.solid_fraction > 0.0 && params.solid_fraction < 1.0) {
+        return Err(SynthError::BadParameter(format!(
+            "a jammed packing needs at least 2 particles and a solid fraction in (0, 1), got {n} and {}",
+            params.solid_fraction
+        )));
+    }
+    let radii: Vec<f64> = (0..n)
+        .map(|i| if i % 2 == 0 { 1.025 } else { 0.975 })
+        .collect();
+    let solid: f64 = radii
+        .iter()
+        .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
+        .sum();
+    let length = (solid / params.solid_fraction).cbrt();
+    let mut rng = StdRng::seed_from_u64(params.seed);
+    let mut x: Vec<Vector3<f64>> = (0..n)
+        .map(|_| Vector3::new(rng.random(), rng.random(), rng.random()) * length)
+        .collect();
+    let mut v = vec![Vector3::zeros(); n];
+    let forces = |x: &[Vector3<f64>]| -> (Vec<Vector3<f64>>, f64, usize) {
+        let grid = CellGrid::new(x, length, 2.05);
+        let mut f = vec![Vector3::zeros(); n];
+        let mut total = 0.0;
+        let mut count = 0;
+        for p in 0..n {
+            grid.for_each_neighbour(x, p, |q, d| {
+                let dist = d.norm();
+                let overlap = radii[p] + radii[q] - dist;
+                if q > p && overlap > 0.0 && dist > 0.0 {
+                    let push = d / dist * overlap;
+                    f[p] -= push;
+                    f[q] += push;
+                    total += overlap;
+                    count += 1;
+                }
+            });
+        }
+        (f, total / count.max(1) as f64, count)
+    };
+    // FIRE with its published defaults; the time step is in units where stiffness and mass are 1.
+    let (dt_max, n_min, f_inc, f_dec, alpha0, f_alpha): (f64, usize, f64, f64, f64, f64) =
+        (0.2, 5, 1.1, 0.5, 0.1, 0.99);
+    let mut dt: f64 = 0.02;
+    let mut alpha = alpha0;
+    let mut since_negative = 0;
+    let (mut f, mut mean_force, _) = forces(&x);
+    let mut steps = 0;
+    let mut ratio = f64::INFINITY;
+    while steps < params.max_steps {
+        let fmax = f.iter().map(|fi| fi.norm()).fold(0.0, f64::max);
+        ratio = fmax / mean_force.max(f64::MIN_POSITIVE);
+        if ratio < params.force_tolerance {
+            break;
+        }
+        steps += 1;
+        let power: f64 = f.iter().zip(&v).map(|(fi, vi)| fi.dot(vi)).sum();
+        let vnorm = v.iter().map(|vi| vi.norm_squared()).sum::<f64>().sqrt();
+        let fnorm = f.iter().map(|fi| fi.norm_squared()).sum::<f64>().sqrt();
+        if power > 0.0 {
+            for (vi, fi) in v.iter_mut().zip(&f) {
+                *vi = *vi * (1.0 - alpha) + fi * (alpha * vnorm / fnorm.max(f64::MIN_POSITIVE));
+            }
+            since_negative += 1;
+            if since_negative > n_min {
+                dt = (dt * f_inc).min(dt_max);
+                alpha *= f_alpha;
+            }
+        } else {
+            since_negative = 0;
+            dt *= f_dec;
+            alpha = alpha0;
+            v.iter_mut().for_each(|vi| *vi = Vector3::zeros());
+        }
+        // Semi-implicit Euler, as in the FIRE paper's MD integrator.
+        for ((xi, vi), fi) in x.iter_mut().zip(v.iter_mut()).zip(&f) {
+            *vi += fi * dt;
+            *xi += *vi * dt;
+        }
+        (f, mean_force, _) = forces(&x);
+    }
+    // Wrap into the cell so the files hold coordinates in [0, L).
+    for xi in &mut x {
+        *xi = xi.map(|c| c.rem_euclid(length));
+    }
+    let assembly = assembly_from_positions(x, radii, length, 0.0)?;
+    Ok((
+        assembly,
+        JammedReport {
+            steps,
+            max_force_ratio: ratio,
+        },
+    ))
+}
+
+/// Removes contacts in a random order until the non-rattler network's Z falls to `target_z`; returns the
+/// thinned assembly (positions unchanged: removed pairs still overlap, so it is a network, not a packing).
+pub fn thin(assembly: &Assembly, target_z: f64, seed: u64) -> Assembly {
+    let mut order: Vec<usize> = (0..assembly.contacts.len()).collect();
+    order.shuffle(&mut StdRng::seed_from_u64(seed));
+    let z_after = |removed: usize| {
+        let mut keep = vec![true; assembly.contacts.len()];
+        for &c in &order[..removed] {
+            keep[c] = false;
+        }
+        let mut a = assembly.clone();
+        a.contacts = assembly
+            .contacts
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(c, _)| c.clone())
+            .collect();
+        let net = Network::from_assembly(&a);
+        (
+            if net.is_empty() {
+                0.0
+            } else {
+                net.coordination()
+            },
+            a,
+        )
+    };
+    // Z falls roughly linearly with the number removed: bisect on it.
+    let (mut lo, mut hi) = (0, assembly.contacts.len());
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        if z_after(mid).0 >= target_z {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    z_after(lo).1
+}
+
+/// Records how a fixture was made in its `meta.json`.
+pub fn set_provenance(assembly: &mut Assembly, command: &str, details: Value) {
+    assembly.meta.insert(
+        "provenance".into(),
+        json!({
+            "generator": format!("lafield {}", env!("CARGO_PKG_VERSION")),
+            "command": command,
+            "details": details,
+        }),
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lattices_have_their_coordination() {
+        let sc = lattice(Lattice::SimpleCubic, 3, 1.0).unwrap();
+        assert_eq!(sc.particles.len(), 27);
+        assert_eq!(sc.contacts.len(), 27 * 3);
+        let fcc = lattice(Lattice::FaceCentredCubic, 2, 1.0).unwrap();
+        assert_eq!(fcc.particles.len(), 32);
+        assert_eq!(fcc.contacts.len(), 32 * 6);
+        for c in &fcc.contacts {
+            assert!((fcc.branch(c).norm() - 2.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn jammed_packing_is_load_bearing() {
+        let (a, report) = jammed(&JammedParams {
+            particles: 128,
+            solid_fraction: 0.66,
+            seed: 3,
+            force_tolerance: 1e-6,
+            max_steps: 200_000,
+        })
+        .unwrap();
+        assert!(report.max_force_ratio < 1e-6, "{report:?}");
+        let net = Network::from_assembly(&a);
+        assert!(net.len() > 100);
+        // Frictionless jammed spheres are at least isostatic (Z ≥ 6) once rattlers are out.
+        assert!(net.coordination() >= 6.0, "Z = {}", net.coordination());
+    }
+}

@@ -1,0 +1,119 @@
+//! The command line as a user runs it: JSON keys, tables, and clear errors on bad input.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_lafield-validate"))
+}
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(name)
+}
+
+#[test]
+fn predict_json_has_the_documented_keys() {
+    let out = bin()
+        .args([
+            "predict",
+            "--kt-kn",
+            "0.8",
+            "--shells",
+            "1..2",
+            "--json",
+            "--assembly",
+        ])
+        .arg(fixture("fcc-perturbed-3"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in ["particles", "rattlers", "contacts", "z"] {
+        assert!(v["assembly"][key].is_number(), "assembly.{key}");
+    }
+    assert_eq!(v["kt_kn"], 0.8);
+    let estimates = v["estimates"].as_array().unwrap();
+    let methods: Vec<&str> = estimates
+        .iter()
+        .map(|e| e["method"].as_str().unwrap())
+        .collect();
+    for m in ["uniform-analytical", "uniform", "exact", "laf"] {
+        assert!(methods.contains(&m), "method {m}");
+    }
+    for e in estimates {
+        for key in ["k", "g", "k_iso", "g_iso", "seconds"] {
+            assert!(e[key].is_number(), "{key} in {e}");
+        }
+        assert!(["stress", "energy"].contains(&e["basis"].as_str().unwrap()));
+        assert_eq!(e["method"] == "laf", e["m"].is_number());
+    }
+}
+
+#[test]
+fn several_stiffness_ratios_in_one_call() {
+    let out = bin()
+        .args([
+            "predict",
+            "--kt-kn",
+            "0.2,1.0",
+            "--shells",
+            "none",
+            "--json",
+            "--assembly",
+        ])
+        .arg(fixture("sc-3"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let p = v["predictions"].as_array().unwrap();
+    assert_eq!(p.len(), 2);
+    assert_eq!(p[1]["kt_kn"], 1.0);
+}
+
+#[test]
+fn human_table_and_stats() {
+    let out = bin()
+        .args(["predict", "--shells", "1", "--assembly"])
+        .arg(fixture("fcc-2"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("estimator") && text.contains("laf") && text.contains("residual"));
+    let out = bin()
+        .args(["stats", "--assembly"])
+        .arg(fixture("jammed-z4.5-500"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("rattlers") && text.contains("fabric anisotropy"));
+}
+
+#[test]
+fn bad_input_is_a_clear_error_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = bin()
+        .args(["predict", "--assembly"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        err.contains("meta.json") && !err.contains("panicked"),
+        "{err}"
+    );
+    let out = bin()
+        .args(["predict", "--shells", "0..2", "--assembly"])
+        .arg(fixture("fcc-2"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8(out.stderr).unwrap().contains("--shells"));
+}
