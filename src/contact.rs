@@ -35,8 +35,32 @@ pub fn cross_matrix(n: &Vector3<f64>) -> Matrix3<f64> {
     n.cross_matrix()
 }
 
-/// One contact ready for assembly: the blocks of `B = [B_p B_q]`, `S`, and the mean-field relative
-/// displacements of the six Mandel probes.
+/// The contact kinematics a linear problem uses: the paper's, or a DEM engine's (see
+/// `yade_scripts/CONVENTION.md`). Each changes only the per-contact 3×12 operators.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Convention {
+    /// METHOD.md: contact points `R n` in both kinematics and torques (Eqs. 2, 13).
+    #[default]
+    Paper,
+    /// Contact point at mid-overlap, arms `(R − δ/2) n` in kinematics and torques: YADE with
+    /// `avoidGranularRatcheting = False`, and LIGGGHTS `hooke/stiffness`. Symmetric.
+    MidOverlap,
+    /// YADE's default (`avoidGranularRatcheting = True`): the tangential part of the translational relative
+    /// displacement, mean field included, scaled by `α = (R_p + R_q)/|l|`; rotation arms `R n`; torque arms
+    /// `(R − δ/2) n`. Not symmetric, so its energy has no meaning: compare stresses.
+    Yade,
+}
+
+impl Convention {
+    /// Whether `K = Σ B_Fᵀ S B_Δ` is symmetric (`B_F = B_Δ`).
+    pub fn is_symmetric(self) -> bool {
+        !matches!(self, Convention::Yade)
+    }
+}
+
+/// One contact ready for assembly: the blocks of the kinematic operator `B_Δ = [B_p B_q]` and of the static
+/// one `B_F = [W_p W_q]` (equal under the paper's convention), `S`, and the six probes' mean field.
 #[derive(Clone, Debug)]
 pub struct ContactElement {
     pub p: usize,
@@ -48,23 +72,72 @@ pub struct ContactElement {
     pub bp: Matrix3x6<f64>,
     /// `B_q = [I N]` (Eq. 13).
     pub bq: Matrix3x6<f64>,
-    /// Column a: `Δ̄ = E_a l` for the a-th Mandel unit strain (Eq. 18).
+    /// Generalised force on p is `−W_pᵀ f` (Eq. 8: `W_p = B_p` under the paper's convention).
+    pub wp: Matrix3x6<f64>,
+    /// Generalised force on q is `−W_qᵀ f`.
+    pub wq: Matrix3x6<f64>,
+    /// Column a: the mean-field relative displacement `Δ̄` of the a-th Mandel unit strain (Eq. 18: `E_a l`).
     pub mean: Matrix3x6<f64>,
+    /// Column a: `E_a l`, which projects `f ⊗ l` onto the a-th probe in the stress (Eq. 4).
+    pub probe: Matrix3x6<f64>,
+}
+
+fn kinematic_block(translation: Matrix3<f64>, rotation: Matrix3<f64>) -> Matrix3x6<f64> {
+    let mut b = Matrix3x6::zeros();
+    b.fixed_view_mut::<3, 3>(0, 0).copy_from(&translation);
+    b.fixed_view_mut::<3, 3>(0, 3).copy_from(&rotation);
+    b
 }
 
 impl ContactElement {
     /// The element for one network contact under the paper's convention (arms `R n`, Eqs. 2 and 13).
     pub fn new(p: usize, q: usize, branch: Vector3<f64>, law: &ContactLaw) -> Self {
-        let n = branch.normalize();
+        Self::with_convention(p, q, branch, (1.0, 1.0), law, Convention::Paper)
+    }
+
+    /// The element under a convention; `radii = (R_p, R_q)` give the overlap `δ = R_p + R_q − |l|`.
+    pub fn with_convention(
+        p: usize,
+        q: usize,
+        branch: Vector3<f64>,
+        radii: (f64, f64),
+        law: &ContactLaw,
+        convention: Convention,
+    ) -> Self {
+        let length = branch.norm();
+        let n = branch / length;
         let nx = cross_matrix(&n);
-        let mut bp = Matrix3x6::zeros();
-        let mut bq = Matrix3x6::zeros();
-        bp.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&-Matrix3::identity());
-        bp.fixed_view_mut::<3, 3>(0, 3).copy_from(&nx);
-        bq.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&Matrix3::identity());
-        bq.fixed_view_mut::<3, 3>(0, 3).copy_from(&nx);
+        let eye = Matrix3::identity();
+        let probe = mandel::mean_relative_displacements(&branch);
+        let overlap = radii.0 + radii.1 - length;
+        // β = (R − δ/2)/R: the mid-overlap arm over the radius that scales the rotation unknowns.
+        let beta = (
+            1.0 - overlap / (2.0 * radii.0),
+            1.0 - overlap / (2.0 * radii.1),
+        );
+        let torque = (
+            kinematic_block(-eye, nx * beta.0),
+            kinematic_block(eye, nx * beta.1),
+        );
+        let (bp, bq, wp, wq, mean) = match convention {
+            Convention::Paper => {
+                let (bp, bq) = (kinematic_block(-eye, nx), kinematic_block(eye, nx));
+                (bp, bq, bp, bq, probe)
+            }
+            Convention::MidOverlap => (torque.0, torque.1, torque.0, torque.1, probe),
+            Convention::Yade => {
+                let alpha = (radii.0 + radii.1) / length;
+                let nn = n * n.transpose();
+                let a = nn + (eye - nn) * alpha;
+                (
+                    kinematic_block(-a, nx),
+                    kinematic_block(a, nx),
+                    torque.0,
+                    torque.1,
+                    a * probe,
+                )
+            }
+        };
         Self {
             p,
             q,
@@ -72,25 +145,29 @@ impl ContactElement {
             s: stiffness(&n, law),
             bp,
             bq,
-            mean: mandel::mean_relative_displacements(&branch),
+            wp,
+            wq,
+            mean,
+            probe,
         }
     }
 
-    /// Element blocks `(B_pᵀ S B_p, B_pᵀ S B_q, B_qᵀ S B_q)` of `Bᵀ S B` (Eq. 14).
-    pub fn blocks(&self) -> (Matrix6<f64>, Matrix6<f64>, Matrix6<f64>) {
+    /// Element blocks `(W_pᵀ S B_p, W_pᵀ S B_q, W_qᵀ S B_p, W_qᵀ S B_q)` of `B_Fᵀ S B_Δ` (Eq. 14).
+    pub fn blocks(&self) -> [Matrix6<f64>; 4] {
         let sbp = self.s * self.bp;
         let sbq = self.s * self.bq;
-        (
-            self.bp.transpose() * sbp,
-            self.bp.transpose() * sbq,
-            self.bq.transpose() * sbq,
-        )
+        [
+            self.wp.transpose() * sbp,
+            self.wp.transpose() * sbq,
+            self.wq.transpose() * sbp,
+            self.wq.transpose() * sbq,
+        ]
     }
 
-    /// Right-hand sides `(−B_pᵀ S Δ̄, −B_qᵀ S Δ̄)` of Eq. 22 for the six probes (columns).
+    /// Right-hand sides `(−W_pᵀ S Δ̄, −W_qᵀ S Δ̄)` of Eq. 22 for the six probes (columns).
     pub fn mean_forces(&self) -> (Matrix6<f64>, Matrix6<f64>) {
         let sm = self.s * self.mean;
-        (-(self.bp.transpose() * sm), -(self.bq.transpose() * sm))
+        (-(self.wp.transpose() * sm), -(self.wq.transpose() * sm))
     }
 
     /// Relative displacement `Δ = Δ̄ + B U'` for the six probes, given the ends' fluctuations (6 × probe).
@@ -99,12 +176,24 @@ impl ContactElement {
     }
 }
 
-/// The elements of every network contact for a contact law.
+/// The elements of every network contact for a contact law, under the paper's convention.
 pub fn elements(network: &Network, law: &ContactLaw) -> Vec<ContactElement> {
+    elements_with(network, law, Convention::Paper)
+}
+
+/// The elements of every network contact under a convention.
+pub fn elements_with(
+    network: &Network,
+    law: &ContactLaw,
+    convention: Convention,
+) -> Vec<ContactElement> {
     network
         .contacts
         .iter()
-        .map(|c| ContactElement::new(c.p, c.q, c.branch, law))
+        .map(|c| {
+            let radii = (network.radius[c.p], network.radius[c.q]);
+            ContactElement::with_convention(c.p, c.q, c.branch, radii, law, convention)
+        })
         .collect()
 }
 

@@ -134,6 +134,10 @@ pub enum PredictError {
     #[error("shell order {0} is not allowed: it must be at least 1")]
     BadShellOrder(usize),
     #[error(
+        "the {0:?} convention gives a non-symmetric stiffness: shells (and energy bounds) need a symmetric one; use --shells none"
+    )]
+    AsymmetricShells(crate::contact::Convention),
+    #[error(
         "the exact solve did not converge: relative residual {residual:.3e} after {iterations} iterations (target {target:.1e})"
     )]
     NotConverged {

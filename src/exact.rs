@@ -48,8 +48,8 @@ struct BlockOperator<'a> {
     network: &'a Network,
     elements: &'a [ContactElement],
     diag: Vec<Matrix6<f64>>,
-    /// `B_pᵀ S B_q` of each contact; its transpose is the (q, p) block.
-    off: Vec<Matrix6<f64>>,
+    /// `(W_pᵀ S B_q, W_qᵀ S B_p)` of each contact: the (p, q) and (q, p) blocks.
+    off: Vec<(Matrix6<f64>, Matrix6<f64>)>,
 }
 
 impl<'a> BlockOperator<'a> {
@@ -57,10 +57,10 @@ impl<'a> BlockOperator<'a> {
         let mut diag = vec![Matrix6::zeros(); network.len()];
         let mut off = Vec::with_capacity(elements.len());
         for e in elements {
-            let (kpp, kpq, kqq) = e.blocks();
+            let [kpp, kpq, kqp, kqq] = e.blocks();
             diag[e.p] += kpp;
             diag[e.q] += kqq;
-            off.push(kpq);
+            off.push((kpq, kqp));
         }
         Self {
             network,
@@ -77,9 +77,9 @@ impl<'a> BlockOperator<'a> {
             for &c in self.network.incident(i) {
                 let e = &self.elements[c];
                 if e.p == i {
-                    acc += self.off[c] * x[e.q];
+                    acc += self.off[c].0 * x[e.q];
                 } else {
-                    acc += self.off[c].transpose() * x[e.p];
+                    acc += self.off[c].1 * x[e.p];
                 }
             }
             *yi = acc;
@@ -131,8 +131,122 @@ pub fn right_hand_side(network: &Network, elements: &[ContactElement]) -> (Field
     (b, scale.map(f64::sqrt))
 }
 
-/// Solves Eq. 22 for all non-rattlers and the six unit probes.
+/// Solves Eq. 22 for all non-rattlers and the six unit probes: CG when `K` is symmetric, else a sparse LU.
 pub fn solve(
+    network: &Network,
+    elements: &[ContactElement],
+    options: &ExactOptions,
+) -> Result<ExactSolution, PredictError> {
+    if elements.iter().all(|e| e.wp == e.bp && e.wq == e.bq) {
+        solve_cg(network, elements, options)
+    } else {
+        solve_direct(network, elements, options)
+    }
+}
+
+/// Sparse LU of `K` with particle 0's translation pinned (the periodic problem's only null space, left and
+/// right, once the dofs without stiffness are pinned too): for the non-symmetric engine conventions.
+fn solve_direct(
+    network: &Network,
+    elements: &[ContactElement],
+    options: &ExactOptions,
+) -> Result<ExactSolution, PredictError> {
+    use faer::linalg::solvers::Solve;
+    use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
+    use faer::sparse::{SparseColMat, Triplet};
+
+    let n = network.len();
+    let op = BlockOperator::new(network, elements);
+    let (b, scale) = right_hand_side(network, elements);
+    let dofs = 6 * n;
+    // A dof is pinned when it carries no stiffness (rotations at kt = 0) or fixes the rigid translation.
+    let pinned: Vec<bool> = (0..dofs)
+        .map(|d| d < 3 || op.diag[d / 6][(d % 6, d % 6)] == 0.0)
+        .collect();
+    let zero_block_modes = pinned.iter().skip(3).filter(|p| **p).count();
+    let mut triplets = Vec::new();
+    let mut push_block = |i: usize, j: usize, k: &Matrix6<f64>| {
+        for r in 0..6 {
+            for c in 0..6 {
+                let (row, col) = (6 * i + r, 6 * j + c);
+                if !pinned[row] && !pinned[col] && k[(r, c)] != 0.0 {
+                    triplets.push(Triplet::new(row, col, k[(r, c)]));
+                }
+            }
+        }
+    };
+    for (i, d) in op.diag.iter().enumerate() {
+        push_block(i, i, d);
+    }
+    for (e, (kpq, kqp)) in elements.iter().zip(&op.off) {
+        push_block(e.p, e.q, kpq);
+        push_block(e.q, e.p, kqp);
+    }
+    for (d, _) in pinned.iter().enumerate().filter(|(_, p)| **p) {
+        triplets.push(Triplet::new(d, d, 1.0));
+    }
+    let not_converged = || PredictError::NotConverged {
+        residual: f64::INFINITY,
+        iterations: 0,
+        target: options.tolerance,
+    };
+    let a = SparseColMat::<usize, f64>::try_new_from_triplets(dofs, dofs, &triplets)
+        .map_err(|_| not_converged())?;
+    let symbolic = SymbolicLu::try_new(a.symbolic()).map_err(|_| not_converged())?;
+    let lu = Lu::try_new_with_symbolic(symbolic, a.as_ref()).map_err(|_| not_converged())?;
+    let mut rhs = faer::Mat::<f64>::zeros(dofs, 6);
+    for d in (0..dofs).filter(|&d| !pinned[d]) {
+        for c in 0..6 {
+            rhs[(d, c)] = b[d / 6][(d % 6, c)];
+        }
+    }
+    lu.solve_in_place(rhs.as_mut());
+    let mut x: Field = (0..n)
+        .map(|i| Matrix6::from_fn(|r, c| rhs[(6 * i + r, c)]))
+        .collect();
+    remove_mean_translation(&mut x);
+    let residual = true_residual(&op, &b, &x, &scale);
+    if residual.is_nan() || residual > options.tolerance * 10.0 {
+        return Err(PredictError::NotConverged {
+            residual,
+            iterations: 0,
+            target: options.tolerance,
+        });
+    }
+    Ok(ExactSolution {
+        field: x,
+        residual,
+        iterations: 0,
+        zero_block_modes,
+    })
+}
+
+/// `max_a ‖b − K x‖_a / ‖b‖_a` over the probes, against the force scale where `b` is rounding noise.
+fn true_residual(
+    op: &BlockOperator,
+    b: &[Matrix6<f64>],
+    x: &[Matrix6<f64>],
+    scale: &Vector6<f64>,
+) -> f64 {
+    let mut kx = vec![Matrix6::zeros(); x.len()];
+    op.apply(x, &mut kx);
+    let r: Field = b.iter().zip(&kx).map(|(bi, ki)| bi - ki).collect();
+    let rn = column_dots(&r, &r).map(f64::sqrt);
+    let bn = column_dots(b, b).map(f64::sqrt);
+    (0..6)
+        .map(|a| {
+            let reference = if bn[a] > 1e-12 * scale[a] {
+                bn[a]
+            } else {
+                scale[a].max(f64::MIN_POSITIVE)
+            };
+            rn[a] / reference
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Block-Jacobi preconditioned CG for symmetric `K`.
+fn solve_cg(
     network: &Network,
     elements: &[ContactElement],
     options: &ExactOptions,
@@ -213,11 +327,8 @@ pub fn solve(
     }
     remove_mean_translation(&mut x);
     // The recurrence residual drifts from the true one; report the true one.
-    op.apply(&x, &mut kp);
-    let true_r: Field = b.iter().zip(kp.iter()).map(|(bi, ki)| bi - ki).collect();
-    let rn = column_dots(&true_r, &true_r).map(f64::sqrt);
-    let residual = (0..6).map(|a| rn[a] / reference[a]).fold(0.0, f64::max);
-    if residual > options.tolerance * 10.0 {
+    let residual = true_residual(&op, &b, &x, &scale);
+    if residual.is_nan() || residual > options.tolerance * 10.0 {
         return Err(PredictError::NotConverged {
             residual,
             iterations,

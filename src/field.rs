@@ -14,7 +14,7 @@ pub type Field = Vec<Matrix6<f64>>;
 /// The stress-based and energy-based Mandel stiffness of one field.
 #[derive(Clone, Copy, Debug)]
 pub struct StiffnessPair {
-    /// `M_ab = E_a : σ(E_b)` with `σ = (1/V) Σ f ⊗ l` (Eq. 4), i.e. `(1/V) Σ Δ̄_aᵀ S Δ_b`.
+    /// `M_ab = E_a : σ(E_b)` with `σ = (1/V) Σ f ⊗ l` (Eq. 4), i.e. `(1/V) Σ (E_a l)ᵀ S Δ_b`.
     pub stress: Matrix6<f64>,
     /// `M_ab = (1/V) Σ Δ_aᵀ S Δ_b`, so that `Π = ½ ε̂ᵀ M ε̂` (Eq. 15).
     pub energy: Matrix6<f64>,
@@ -38,7 +38,7 @@ pub fn evaluate(
                     None => e.relative_displacement(&zero, &zero),
                 };
                 let f = e.s * delta;
-                stress += e.mean.transpose() * f;
+                stress += e.probe.transpose() * f;
                 energy += delta.transpose() * f;
             }
             (stress, energy)
@@ -70,8 +70,8 @@ pub fn residual_forces(
             None => e.relative_displacement(&zero, &zero),
         };
         let f = e.s * delta;
-        r[e.p] -= e.bp.transpose() * f;
-        r[e.q] -= e.bq.transpose() * f;
+        r[e.p] -= e.wp.transpose() * f;
+        r[e.q] -= e.wq.transpose() * f;
     }
     r
 }

@@ -4,7 +4,9 @@
 use std::time::Instant;
 
 use faer::linalg::solvers::Solve;
-use faer::{Mat, Side};
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{Mat, Par, Side};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Matrix6;
 use rayon::prelude::*;
@@ -22,6 +24,11 @@ pub const ZERO_MODE_TOLERANCE: f64 = 1e-11;
 
 /// Smallest Cholesky pivot, relative to the largest diagonal entry, trusted as a regular shell.
 const PIVOT_TOLERANCE: f64 = 1e-10;
+
+/// Shells with more unknowns than this are factorised sparse: their matrices are < 10 % full, and the
+/// crossover measured on jammed-z6-2000 lies between m = 4 (≈ 550 unknowns: dense 3 s, sparse 5.9 s)
+/// and m = 5 (≈ 1,200: sparse 11 s, dense ≈ 25 s).
+pub const DENSE_LIMIT: usize = 900;
 
 /// The local adjustment field of one shell order and what it cost.
 #[derive(Clone, Debug)]
@@ -64,52 +71,30 @@ fn solve_shell(
     let shell = Shell::build(network, centre, m);
     let nd = law.dofs();
     let n = shell.inner * nd;
-    let mut a = Mat::<f64>::zeros(n, n);
-    let mut rhs = Mat::<f64>::zeros(n, 6);
-    let add_block = |a: &mut Mat<f64>, i: usize, j: usize, block: &Matrix6<f64>| {
-        for r in 0..nd {
-            for c in 0..nd {
-                a[(i * nd + r, j * nd + c)] += block[(r, c)];
+    let (x, zero_modes) = if n > DENSE_LIMIT {
+        match solve_sparse(&shell, elements, nd) {
+            Some(x) => (x, None),
+            None => {
+                let (a, rhs) = assemble_dense(&shell, elements, nd);
+                let (x, zeros) = pseudo_inverse_solve(&a, &rhs);
+                (x, Some(zeros))
             }
         }
-    };
-    let add_rhs = |rhs: &mut Mat<f64>, i: usize, block: &Matrix6<f64>| {
-        for r in 0..nd {
-            for c in 0..6 {
-                rhs[(i * nd + r, c)] += block[(r, c)];
+    } else {
+        let (a, mut rhs) = assemble_dense(&shell, elements, nd);
+        // Cholesky succeeds on a singular PSD matrix whenever rounding keeps its pivots positive; a pivot
+        // that small would turn rounding noise into a large spurious displacement, so such shells take the
+        // eigen-decomposition path, which drops the zero modes explicitly.
+        let max_diag = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
+        match a.llt(Side::Lower) {
+            Ok(llt) if (0..n).all(|i| llt.L()[(i, i)].powi(2) > PIVOT_TOLERANCE * max_diag) => {
+                llt.solve_in_place(rhs.as_mut());
+                (rhs, None)
             }
-        }
-    };
-    for &(c, i, j) in &shell.edges {
-        let e = &elements[c];
-        let (kpp, kpq, kqq) = e.blocks();
-        let (fp, fq) = e.mean_forces();
-        let (i_in, j_in) = (i < shell.inner, j < shell.inner);
-        if i_in {
-            add_block(&mut a, i, i, &kpp);
-            add_rhs(&mut rhs, i, &fp);
-        }
-        if j_in {
-            add_block(&mut a, j, j, &kqq);
-            add_rhs(&mut rhs, j, &fq);
-        }
-        if i_in && j_in {
-            add_block(&mut a, i, j, &kpq);
-            add_block(&mut a, j, i, &kpq.transpose());
-        }
-    }
-    // Cholesky succeeds on a singular PSD matrix whenever rounding keeps its pivots positive; a pivot that
-    // small would turn rounding noise into a large spurious displacement, so such shells take the
-    // eigen-decomposition path, which drops the zero modes explicitly.
-    let max_diag = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
-    let (x, zero_modes) = match a.llt(Side::Lower) {
-        Ok(llt) if (0..n).all(|i| llt.L()[(i, i)].powi(2) > PIVOT_TOLERANCE * max_diag) => {
-            llt.solve_in_place(rhs.as_mut());
-            (rhs, None)
-        }
-        _ => {
-            let (x, zeros) = pseudo_inverse_solve(&a, &rhs);
-            (x, Some(zeros))
+            _ => {
+                let (x, zeros) = pseudo_inverse_solve(&a, &rhs);
+                (x, Some(zeros))
+            }
         }
     };
     let mut centre_field = Matrix6::zeros();
@@ -123,6 +108,94 @@ fn solve_shell(
         inner: shell.inner,
         zero_modes,
     }
+}
+
+/// Visits the element blocks of a shell's system (Eq. 22 restricted to the inner nodes): `block(i, j, K)`
+/// for every inner pair and `load(i, F)` for every inner node, outer nodes being prescribed zero.
+fn for_each_block(
+    shell: &Shell,
+    elements: &[ContactElement],
+    mut block: impl FnMut(usize, usize, &Matrix6<f64>),
+    mut load: impl FnMut(usize, &Matrix6<f64>),
+) {
+    for &(c, i, j) in &shell.edges {
+        let e = &elements[c];
+        let [kpp, kpq, kqp, kqq] = e.blocks();
+        let (fp, fq) = e.mean_forces();
+        let (i_in, j_in) = (i < shell.inner, j < shell.inner);
+        if i_in {
+            block(i, i, &kpp);
+            load(i, &fp);
+        }
+        if j_in {
+            block(j, j, &kqq);
+            load(j, &fq);
+        }
+        if i_in && j_in {
+            block(i, j, &kpq);
+            block(j, i, &kqp);
+        }
+    }
+}
+
+/// The shell's system as a dense matrix and its six right-hand sides (first `nd` dofs of each node).
+fn assemble_dense(shell: &Shell, elements: &[ContactElement], nd: usize) -> (Mat<f64>, Mat<f64>) {
+    let n = shell.inner * nd;
+    let mut a = Mat::<f64>::zeros(n, n);
+    let mut b = Mat::<f64>::zeros(n, 6);
+    for_each_block(
+        shell,
+        elements,
+        |i, j, k| {
+            for r in 0..nd {
+                for c in 0..nd {
+                    a[(i * nd + r, j * nd + c)] += k[(r, c)];
+                }
+            }
+        },
+        |i, f| {
+            for r in 0..nd {
+                for c in 0..6 {
+                    b[(i * nd + r, c)] += f[(r, c)];
+                }
+            }
+        },
+    );
+    (a, b)
+}
+
+/// Sparse Cholesky (faer, supernodal with AMD ordering) of a large shell; `None` if not positive definite.
+fn solve_sparse(shell: &Shell, elements: &[ContactElement], nd: usize) -> Option<Mat<f64>> {
+    let n = shell.inner * nd;
+    let mut triplets = Vec::new();
+    let mut rhs = Mat::<f64>::zeros(n, 6);
+    for_each_block(
+        shell,
+        elements,
+        |i, j, k| {
+            // Lower triangle only: Side::Lower reads nothing else. Duplicates are summed by faer.
+            for r in 0..nd {
+                for c in 0..nd {
+                    let (row, col) = (i * nd + r, j * nd + c);
+                    if row >= col {
+                        triplets.push(Triplet::new(row, col, k[(r, c)]));
+                    }
+                }
+            }
+        },
+        |i, f| {
+            for r in 0..nd {
+                for c in 0..6 {
+                    rhs[(i * nd + r, c)] += f[(r, c)];
+                }
+            }
+        },
+    );
+    let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets).ok()?;
+    let symbolic = SymbolicLlt::try_new(a.symbolic(), Side::Lower).ok()?;
+    let llt = Llt::try_new_with_symbolic(symbolic, a.as_ref(), Side::Lower).ok()?;
+    llt.solve_in_place(rhs.as_mut());
+    Some(rhs)
 }
 
 /// Minimum-norm solution `A⁺ b` of a symmetric PSD system, and the number of eigenvalues dropped.
@@ -163,6 +236,8 @@ pub fn solve(
     progress: bool,
 ) -> LafSolution {
     let start = Instant::now();
+    // Shells run in parallel: each factorisation stays on its own thread.
+    faer::set_global_parallelism(Par::Seq);
     let bar = if progress {
         let bar = ProgressBar::new(network.len() as u64);
         bar.set_style(

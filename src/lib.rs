@@ -6,6 +6,7 @@
 
 pub mod assembly;
 pub mod contact;
+pub mod dem;
 pub mod error;
 pub mod exact;
 pub mod field;

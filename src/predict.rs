@@ -6,7 +6,7 @@ use std::time::Instant;
 use nalgebra::Matrix6;
 use serde::Serialize;
 
-use crate::contact::{self, ContactLaw};
+use crate::contact::{self, ContactLaw, Convention};
 use crate::error::PredictError;
 use crate::exact::{self, ExactOptions};
 use crate::field::{self, StiffnessPair};
@@ -25,6 +25,8 @@ pub struct PredictOptions {
     pub shells: Vec<usize>,
     pub exact: bool,
     pub exact_options: ExactOptions,
+    /// Contact kinematics: the paper's, or a DEM engine's for like-with-like comparisons.
+    pub convention: Convention,
     pub progress: bool,
 }
 
@@ -37,6 +39,7 @@ impl PredictOptions {
             shells,
             exact: true,
             exact_options: ExactOptions::default(),
+            convention: Convention::Paper,
             progress: false,
         }
     }
@@ -137,12 +140,15 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
     if let Some(&m) = options.shells.iter().find(|&&m| m == 0) {
         return Err(PredictError::BadShellOrder(m));
     }
+    if !options.convention.is_symmetric() && !options.shells.is_empty() {
+        return Err(PredictError::AsymmetricShells(options.convention));
+    }
     let law = ContactLaw {
         kn: options.kn,
         kt: options.kt_kn * options.kn,
     };
     let factor = network.mean_radius() / options.kn;
-    let elements = contact::elements(network, &law);
+    let elements = contact::elements_with(network, &law, options.convention);
     let mut estimates = Vec::new();
 
     let start = Instant::now();

@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
 use lafield::assembly::Assembly;
+use lafield::dem::{self, Engine, Paths, ProbeRequest, yade::Yade};
 use lafield::network::{self, Network};
 use lafield::predict::{self, AssemblySummary, PredictOptions};
 use lafield::report;
@@ -35,6 +36,10 @@ enum Command {
     Predict(PredictArgs),
     /// Makes a synthetic assembly (lattices, jammed soft-sphere packings) for fixtures and tests.
     Synth(SynthArgs),
+    /// Generates a packing with a DEM engine (isotropic frictional compression to a pressure).
+    Generate(GenerateArgs),
+    /// Measures the true moduli with a DEM engine (frozen-contact probe of the non-rattler network).
+    Probe(ProbeArgs),
     /// Runs the predictor on every bundled fixture and writes a Markdown and JSON report.
     Report {
         /// Directory holding one assembly directory per fixture.
@@ -71,6 +76,70 @@ struct PredictArgs {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum EngineName {
+    Yade,
+}
+
+#[derive(Args)]
+struct GenerateArgs {
+    #[arg(long, value_enum, default_value = "yade")]
+    engine: EngineName,
+    #[arg(long, default_value_t = 2000)]
+    particles: usize,
+    /// Target p R̄/kn (the paper's: 0.9e-3, 3e-3, 7e-3, 14e-3).
+    #[arg(long, default_value_t = 7e-3)]
+    pressure: f64,
+    /// Interparticle friction during compression.
+    #[arg(long, default_value_t = 0.3)]
+    friction: f64,
+    #[arg(long, default_value_t = 0.8)]
+    kt_kn: f64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Normal contact stiffness (identical at every contact).
+    #[arg(long, default_value_t = 1e5)]
+    kn: f64,
+    /// Wall-time budget of the DEM run.
+    #[arg(long, default_value_t = 3600.0)]
+    max_seconds: f64,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum PathsArg {
+    /// Isotropic (K) and pure shear (G).
+    #[value(name = "k,g")]
+    Kg,
+    /// All six Mandel strains: the full tensor.
+    Full,
+}
+
+#[derive(Args)]
+struct ProbeArgs {
+    #[arg(long, value_enum, default_value = "yade")]
+    engine: EngineName,
+    #[arg(long)]
+    assembly: PathBuf,
+    #[arg(long, default_value_t = 0.8)]
+    kt_kn: f64,
+    #[arg(long, default_value_t = 1e-6)]
+    strain: f64,
+    #[arg(long, value_enum, default_value = "k,g")]
+    paths: PathsArg,
+    /// Residual force (relative to the mean contact force) at which the relaxation is static.
+    #[arg(long, default_value_t = 1e-8)]
+    tolerance: f64,
+    #[arg(long, default_value_t = 200_000)]
+    max_steps: u64,
+    /// YADE: turn off avoidGranularRatcheting (symmetric mid-overlap kinematics).
+    #[arg(long)]
+    no_agr: bool,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum Kind {
     Sc,
     Fcc,
@@ -98,6 +167,9 @@ struct SynthArgs {
     /// Jammed: solid fraction of the cell.
     #[arg(long, default_value_t = 0.66)]
     phi: f64,
+    /// Jammed: stop FIRE when the largest net force is below this fraction of the mean overlap force.
+    #[arg(long, default_value_t = 1e-9)]
+    force_tolerance: f64,
     /// Jammed: thin the contacts at random down to this coordination number.
     #[arg(long)]
     thin_z: Option<f64>,
@@ -111,6 +183,8 @@ fn main() -> Result<()> {
         Command::Stats { assembly, json } => stats(&assembly, json),
         Command::Predict(args) => run_predict(&args),
         Command::Synth(args) => run_synth(&args),
+        Command::Generate(args) => run_generate(&args),
+        Command::Probe(args) => run_probe(&args),
         Command::Report {
             fixtures,
             out,
@@ -235,7 +309,7 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
                 particles: args.particles,
                 solid_fraction: args.phi,
                 seed: args.seed,
-                force_tolerance: 1e-9,
+                force_tolerance: args.force_tolerance,
                 max_steps: 2_000_000,
             };
             let (mut a, r) = synth::jammed(&params)?;
@@ -266,5 +340,92 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
         s.z,
         s.solid_fraction_all
     );
+    Ok(())
+}
+
+fn run_generate(args: &GenerateArgs) -> Result<()> {
+    let EngineName::Yade = args.engine;
+    let params = lafield::dem::yade::GenerateParams {
+        particles: args.particles,
+        pressure: args.pressure,
+        friction: args.friction,
+        kt_kn: args.kt_kn,
+        seed: args.seed,
+        kn: args.kn,
+        max_seconds: args.max_seconds,
+    };
+    let start = std::time::Instant::now();
+    let assembly = Yade::default()
+        .generate(&params, &args.out, true)
+        .with_context(|| format!("generating {} with YADE", args.out.display()))?;
+    let s = network::statistics(&assembly);
+    println!(
+        "{}: {} particles, {} contacts, {} rattlers, Z = {:.4} (network), phi = {:.4} / {:.4} (all / network), {:.1} s",
+        args.out.display(),
+        s.particles,
+        s.contacts,
+        s.rattlers,
+        s.z,
+        s.solid_fraction_all,
+        s.solid_fraction_network,
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn run_probe(args: &ProbeArgs) -> Result<()> {
+    let EngineName::Yade = args.engine;
+    let engine = Yade::default();
+    let mut options = serde_json::Map::new();
+    options.insert("avoid_granular_ratcheting".into(), json!(!args.no_agr));
+    let request = ProbeRequest {
+        kt_kn: args.kt_kn,
+        strain: args.strain,
+        paths: match args.paths {
+            PathsArg::Kg => Paths::KG,
+            PathsArg::Full => Paths::Full,
+        },
+        tolerance: args.tolerance,
+        max_steps: args.max_steps,
+        options,
+    };
+    let (result, cached) = dem::probe(&engine, &args.assembly, &request)
+        .with_context(|| format!("probing {} with {}", args.assembly.display(), engine.name()))?;
+    let comparison = dem::compare_with_exact(&args.assembly, &result, engine.convention(&request))?;
+    if args.json {
+        let mut v = serde_json::to_value(&result)?;
+        v["cached"] = json!(cached);
+        v["exact"] = serde_json::to_value(&comparison)?;
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "{} {} probe of {} ({} particles, {} contacts), kt/kn = {}, e = {:e}{}",
+            result.engine,
+            result.engine_version,
+            args.assembly.display(),
+            result.particles,
+            result.contacts,
+            args.kt_kn,
+            result.strain,
+            if cached { " [cached]" } else { "" }
+        );
+        println!(
+            "  DEM:   K R/kn = {:.7}  G R/kn = {:.7}  (residual {:.1e}, {} steps, {:.1} s)",
+            result.k, result.g, result.residual, result.steps, result.seconds
+        );
+        if let (Some(k), Some(g)) = (result.k_iso, result.g_iso) {
+            println!("         K_iso = {k:.7}  G_iso = {g:.7}");
+        }
+        for c in &comparison {
+            println!(
+                "  exact ({:?} convention): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
+                c.convention,
+                c.k,
+                result.k / c.k - 1.0,
+                c.g,
+                result.g / c.g - 1.0
+            );
+        }
+    }
     Ok(())
 }

@@ -1,0 +1,449 @@
+//! The DEM engines that measure the true moduli (YADE, LIGGGHTS): one probe interface, a result cache next
+//! to the assembly, and the subprocess plumbing they share.
+
+pub mod yade;
+
+use std::fs;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::assembly::{Assembly, Contact, ExtraColumns, Particle};
+use crate::mandel::{self, Moduli};
+use crate::network::Network;
+
+/// Why a DEM run gave no result.
+#[derive(Debug, thiserror::Error)]
+pub enum DemError {
+    #[error(
+        "`{program}` is not installed or not on PATH: install the Debian package `{package}` (apt-get install -y {package})"
+    )]
+    NotInstalled {
+        program: &'static str,
+        package: &'static str,
+    },
+    #[error("{program} failed ({status}); last lines of its log {log}:\n{tail}")]
+    Failed {
+        program: &'static str,
+        status: String,
+        log: PathBuf,
+        tail: String,
+    },
+    #[error("{path}: unreadable {program} output: {message}")]
+    BadOutput {
+        program: &'static str,
+        path: PathBuf,
+        message: String,
+    },
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Assembly(#[from] crate::error::AssemblyError),
+    #[error("{0}")]
+    BadRequest(String),
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> DemError + '_ {
+    move |source| DemError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Which strain paths a probe imposes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Paths {
+    /// Isotropic (K) and pure shear e1e1 − e2e2 (G): METHOD.md's two probes.
+    KG,
+    /// The six Mandel unit strains: the full tensor and its isotropic projection.
+    Full,
+}
+
+impl Paths {
+    /// The strain tensors of the paths, amplitude `e`, as `[e11, e22, e33, e23, e13, e12]`.
+    pub fn strains(self, e: f64) -> Vec<[f64; 6]> {
+        let tensor = |m: nalgebra::Matrix3<f64>| {
+            [
+                m[(0, 0)],
+                m[(1, 1)],
+                m[(2, 2)],
+                m[(1, 2)],
+                m[(0, 2)],
+                m[(0, 1)],
+            ]
+            .map(|x| x * e)
+        };
+        match self {
+            Paths::KG => vec![
+                tensor(mandel::from_mandel(&mandel::isotropic_probe())),
+                tensor(mandel::from_mandel(&mandel::shear_probe())),
+            ],
+            Paths::Full => (0..6).map(|a| tensor(mandel::basis(a))).collect(),
+        }
+    }
+}
+
+/// What to measure.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProbeRequest {
+    pub kt_kn: f64,
+    /// Strain amplitude e of every path.
+    pub strain: f64,
+    pub paths: Paths,
+    /// Relative residual force at which the relaxation counts as static.
+    pub tolerance: f64,
+    pub max_steps: u64,
+    /// Engine-specific switches (YADE: `avoid_granular_ratcheting`), part of the cache key.
+    pub options: serde_json::Map<String, serde_json::Value>,
+}
+
+/// A measured stress for one imposed strain.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PathResult {
+    /// `[e11, e22, e33, e23, e13, e12]`.
+    pub strain: [f64; 6],
+    /// `σ = (1/V) Σ f ⊗ l`, tension positive, for `kn = 1`.
+    pub stress: [[f64; 3]; 3],
+    pub residual: f64,
+    pub steps: u64,
+    pub seconds: f64,
+}
+
+/// The moduli a DEM probe measured, dimensionless as in `predict`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ProbeResult {
+    pub engine: String,
+    pub engine_version: String,
+    pub k: f64,
+    pub g: f64,
+    pub k_iso: Option<f64>,
+    pub g_iso: Option<f64>,
+    /// Dimensionless Mandel stiffness `M R̄/kn` from the stresses (with `--paths full`).
+    pub stiffness: Option<[[f64; 6]; 6]>,
+    pub prestress: bool,
+    pub strain: f64,
+    /// Largest residual over the paths.
+    pub residual: f64,
+    pub steps: u64,
+    pub seconds: f64,
+    pub particles: usize,
+    pub contacts: usize,
+    pub request: ProbeRequest,
+    pub paths: Vec<PathResult>,
+}
+
+/// One DEM program that can probe a network.
+pub trait Engine {
+    /// Short name (`yade`, `liggghts`), used in cache file names.
+    fn name(&self) -> &'static str;
+    /// The program's version string.
+    fn version(&self) -> Result<String, DemError>;
+    /// The contact kinematics the engine's linearised problem has for this request (CONVENTION.md).
+    fn convention(&self, request: &ProbeRequest) -> crate::contact::Convention;
+    /// Probes the network of `assembly` (already reduced to non-rattlers) and returns raw path stresses.
+    fn probe_paths(
+        &self,
+        assembly: &Assembly,
+        request: &ProbeRequest,
+        work: &Path,
+    ) -> Result<(Vec<PathResult>, String), DemError>;
+}
+
+/// The network's particles and contacts as an assembly: what a frozen probe must see, since a particle
+/// with 2 contacts carries force in a frozen network but is a rattler to the paper.
+pub fn network_assembly(assembly: &Assembly) -> Assembly {
+    let net = Network::from_assembly(assembly);
+    let mut local = vec![usize::MAX; assembly.particles.len()];
+    for (k, &i) in net.members.iter().enumerate() {
+        local[i] = k;
+    }
+    let particles: Vec<Particle> = net
+        .members
+        .iter()
+        .map(|&i| assembly.particles[i].clone())
+        .collect();
+    let contacts = assembly
+        .contacts
+        .iter()
+        .filter(|c| local[c.p] != usize::MAX && local[c.q] != usize::MAX)
+        .map(|c| Contact {
+            p: local[c.p],
+            q: local[c.q],
+            shift: c.shift,
+        })
+        .collect();
+    Assembly {
+        particles,
+        contacts,
+        cell: assembly.cell,
+        meta: assembly.meta.clone(),
+        particle_extra: ExtraColumns::default(),
+        contact_extra: ExtraColumns::default(),
+    }
+}
+
+/// Moduli from path stresses: `M` column by column for the full tensor, else the two probes.
+pub fn moduli_from_paths(
+    paths: &[PathResult],
+    kind: Paths,
+    e: f64,
+    factor: f64,
+) -> (Moduli, Option<[[f64; 6]; 6]>) {
+    let sigma = |p: &PathResult| nalgebra::Matrix3::from_fn(|i, j| p.stress[i][j]);
+    match kind {
+        Paths::KG => {
+            let iso = sigma(&paths[0]);
+            let shear = sigma(&paths[1]);
+            let k = iso.trace() / (9.0 * e) * factor;
+            let g = (shear[(0, 0)] - shear[(1, 1)]) / (4.0 * e) * factor;
+            (
+                Moduli {
+                    k,
+                    g,
+                    k_iso: f64::NAN,
+                    g_iso: f64::NAN,
+                },
+                None,
+            )
+        }
+        Paths::Full => {
+            let mut m = nalgebra::Matrix6::zeros();
+            for (a, p) in paths.iter().enumerate() {
+                m.set_column(a, &(mandel::to_mandel(&sigma(p)) / e * factor));
+            }
+            let moduli = Moduli::from_stiffness(&m);
+            (
+                moduli,
+                Some(std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))),
+            )
+        }
+    }
+}
+
+/// SHA-256 of the assembly's three files, the identity of its network for the cache.
+pub fn assembly_hash(dir: &Path) -> Result<String, DemError> {
+    let mut h = Sha256::new();
+    for name in ["particles.csv", "contacts.csv", "meta.json"] {
+        let path = dir.join(name);
+        h.update(fs::read(&path).map_err(io_error(&path))?);
+    }
+    Ok(hex(&h.finalize()))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A cache entry: the result, what it was computed from, and a checksum over both.
+#[derive(Serialize, Deserialize)]
+struct CacheEntry {
+    assembly_sha256: String,
+    result: ProbeResult,
+    checksum: String,
+}
+
+fn checksum(assembly: &str, result: &ProbeResult) -> String {
+    let text = serde_json::to_string(&(assembly, result)).expect("JSON values serialise");
+    hex(&Sha256::digest(text.as_bytes()))
+}
+
+/// Where the cached result of a request lives: `DIR/probes/<engine>-<key>.json`.
+pub fn cache_path(dir: &Path, engine: &str, assembly_sha: &str, request: &ProbeRequest) -> PathBuf {
+    let key = serde_json::to_string(&(assembly_sha, request)).expect("JSON values serialise");
+    let digest = hex(&Sha256::digest(key.as_bytes()));
+    dir.join("probes")
+        .join(format!("{engine}-{}.json", &digest[..16]))
+}
+
+/// A cached result, if present and intact (a corrupt entry is reported and ignored).
+pub fn read_cache(path: &Path, assembly_sha: &str) -> Option<ProbeResult> {
+    let text = fs::read_to_string(path).ok()?;
+    match serde_json::from_str::<CacheEntry>(&text) {
+        Ok(e)
+            if e.assembly_sha256 == assembly_sha
+                && e.checksum == checksum(&e.assembly_sha256, &e.result) =>
+        {
+            Some(e.result)
+        }
+        _ => {
+            eprintln!(
+                "warning: {}: corrupt or stale cache entry, ignored",
+                path.display()
+            );
+            None
+        }
+    }
+}
+
+/// Writes a cache entry through a temporary file and a rename.
+pub fn write_cache(path: &Path, assembly_sha: &str, result: &ProbeResult) -> Result<(), DemError> {
+    let entry = CacheEntry {
+        assembly_sha256: assembly_sha.to_string(),
+        result: result.clone(),
+        checksum: checksum(assembly_sha, result),
+    };
+    let text = serde_json::to_string_pretty(&entry).expect("JSON values serialise") + "\n";
+    let dir = path.parent().expect("cache path has a parent");
+    fs::create_dir_all(dir).map_err(io_error(dir))?;
+    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(io_error(dir))?;
+    tmp.write_all(text.as_bytes()).map_err(io_error(path))?;
+    tmp.persist(path).map_err(|e| DemError::Io {
+        path: path.to_path_buf(),
+        source: e.error,
+    })?;
+    Ok(())
+}
+
+/// Probes an assembly directory's network with an engine, through the cache.
+pub fn probe(
+    engine: &dyn Engine,
+    dir: &Path,
+    request: &ProbeRequest,
+) -> Result<(ProbeResult, bool), DemError> {
+    if !(request.strain > 0.0 && request.strain < 1e-2) {
+        return Err(DemError::BadRequest(format!(
+            "strain {} is not a small positive amplitude (0 < e < 1e-2)",
+            request.strain
+        )));
+    }
+    if !(request.kt_kn.is_finite() && request.kt_kn >= 0.0) {
+        return Err(DemError::BadRequest(format!(
+            "kt/kn = {} must be finite and >= 0",
+            request.kt_kn
+        )));
+    }
+    let sha = assembly_hash(dir)?;
+    let path = cache_path(dir, engine.name(), &sha, request);
+    if let Some(hit) = read_cache(&path, &sha) {
+        return Ok((hit, true));
+    }
+    let assembly = Assembly::read(dir)?;
+    let reduced = network_assembly(&assembly);
+    let net = Network::from_assembly(&reduced);
+    let work = tempfile::tempdir().map_err(io_error(Path::new("/tmp")))?;
+    let start = std::time::Instant::now();
+    let (paths, version) = engine.probe_paths(&reduced, request, work.path())?;
+    let seconds = start.elapsed().as_secs_f64();
+    let (moduli, stiffness) =
+        moduli_from_paths(&paths, request.paths, request.strain, net.mean_radius());
+    let iso = |x: f64| if x.is_nan() { None } else { Some(x) };
+    let result = ProbeResult {
+        engine: engine.name().to_string(),
+        engine_version: version,
+        k: moduli.k,
+        g: moduli.g,
+        k_iso: iso(moduli.k_iso),
+        g_iso: iso(moduli.g_iso),
+        stiffness,
+        prestress: false,
+        strain: request.strain,
+        residual: paths.iter().map(|p| p.residual).fold(0.0, f64::max),
+        steps: paths.iter().map(|p| p.steps).sum(),
+        seconds,
+        particles: reduced.particles.len(),
+        contacts: reduced.contacts.len(),
+        request: request.clone(),
+        paths,
+    };
+    write_cache(&path, &sha, &result)?;
+    Ok((result, false))
+}
+
+/// Runs a program, logging stdout and stderr to `log`, calling `on_line` on each stdout line; on a
+/// non-zero exit returns the log's tail.
+pub fn run_logged(
+    program: &'static str,
+    package: &'static str,
+    mut command: Command,
+    log: &Path,
+    mut on_line: impl FnMut(&str),
+) -> Result<(), DemError> {
+    let log_file = fs::File::create(log).map_err(io_error(log))?;
+    let stderr_file = log_file.try_clone().map_err(io_error(log))?;
+    let mut child = command
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(stderr_file))
+        .stdin(Stdio::null())
+        .spawn()
+        .map_err(|e| {
+            if e.kind() == std::io::ErrorKind::NotFound {
+                DemError::NotInstalled { program, package }
+            } else {
+                DemError::Io {
+                    path: PathBuf::from(program),
+                    source: e,
+                }
+            }
+        })?;
+    let stdout = child.stdout.take().expect("piped stdout");
+    let mut writer = std::io::LineWriter::new(log_file);
+    for line in BufReader::new(stdout).lines() {
+        let line = line.map_err(io_error(log))?;
+        let _ = writeln!(writer, "{line}");
+        on_line(&line);
+    }
+    drop(writer);
+    let status = child.wait().map_err(io_error(log))?;
+    if status.success() {
+        return Ok(());
+    }
+    let text = fs::read_to_string(log).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    let tail = lines[lines.len().saturating_sub(25)..].join("\n");
+    Err(DemError::Failed {
+        program,
+        status: status.to_string(),
+        log: log.to_path_buf(),
+        tail,
+    })
+}
+
+/// The exact solution on the probe's network under a convention, for comparison with a DEM result.
+#[derive(Clone, Debug, Serialize)]
+pub struct ExactComparison {
+    pub convention: crate::contact::Convention,
+    pub k: f64,
+    pub g: f64,
+    pub k_iso: f64,
+    pub g_iso: f64,
+    pub residual: f64,
+}
+
+/// Exact stress-based moduli of the assembly's network under the paper's and the engine's conventions.
+pub fn compare_with_exact(
+    dir: &Path,
+    result: &ProbeResult,
+    engine_convention: crate::contact::Convention,
+) -> Result<Vec<ExactComparison>, DemError> {
+    use crate::contact::Convention;
+    use crate::predict::{PredictOptions, predict};
+    let assembly = Assembly::read(dir)?;
+    let net = Network::from_assembly(&assembly);
+    let mut out = Vec::new();
+    let mut conventions = vec![Convention::Paper];
+    if engine_convention != Convention::Paper {
+        conventions.push(engine_convention);
+    }
+    for convention in conventions {
+        let mut options = PredictOptions::new(result.request.kt_kn, Vec::new());
+        options.convention = convention;
+        let p = predict(&net, &options).map_err(|e| DemError::BadRequest(e.to_string()))?;
+        let e = p.get("exact", None, "stress").expect("exact ran");
+        out.push(ExactComparison {
+            convention,
+            k: e.k,
+            g: e.g,
+            k_iso: e.k_iso,
+            g_iso: e.g_iso,
+            residual: p.exact.as_ref().map_or(f64::NAN, |x| x.residual),
+        });
+    }
+    Ok(out)
+}
