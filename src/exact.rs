@@ -43,30 +43,66 @@ pub struct ExactSolution {
     pub zero_block_modes: usize,
 }
 
-/// `K` in block form: per-particle diagonal blocks and one off-diagonal block per contact (Eq. 14).
-struct BlockOperator<'a> {
-    network: &'a Network,
-    elements: &'a [ContactElement],
-    diag: Vec<Matrix6<f64>>,
-    /// `(W_pᵀ S B_q, W_qᵀ S B_p)` of each contact: the (p, q) and (q, p) blocks.
-    off: Vec<(Matrix6<f64>, Matrix6<f64>)>,
+/// One contact's share of Eq. 22 in general (possibly non-symmetric) form: the blocks
+/// `[K_pp, K_pq, K_qp, K_qq]` and the generalised forces on p and q of the six unit probes.
+#[derive(Clone, Debug)]
+pub struct GeneralElement {
+    pub p: usize,
+    pub q: usize,
+    pub blocks: [Matrix6<f64>; 4],
+    pub load: (Matrix6<f64>, Matrix6<f64>),
 }
 
-impl<'a> BlockOperator<'a> {
-    fn new(network: &'a Network, elements: &'a [ContactElement]) -> Self {
-        let mut diag = vec![Matrix6::zeros(); network.len()];
-        let mut off = Vec::with_capacity(elements.len());
-        for e in elements {
-            let [kpp, kpq, kqp, kqq] = e.blocks();
-            diag[e.p] += kpp;
-            diag[e.q] += kqq;
-            off.push((kpq, kqp));
+impl From<&ContactElement> for GeneralElement {
+    fn from(e: &ContactElement) -> Self {
+        Self {
+            p: e.p,
+            q: e.q,
+            blocks: e.blocks(),
+            load: e.mean_forces(),
+        }
+    }
+}
+
+/// `K` in block form: per-particle diagonal blocks and the two off-diagonal blocks of each contact.
+struct BlockOperator {
+    diag: Vec<Matrix6<f64>>,
+    /// `(p, q, K_pq, K_qp)` of each contact.
+    off: Vec<(usize, usize, Matrix6<f64>, Matrix6<f64>)>,
+    incidence_start: Vec<usize>,
+    incidence: Vec<usize>,
+}
+
+impl BlockOperator {
+    fn new(n: usize, elements: impl Iterator<Item = (usize, usize, [Matrix6<f64>; 4])>) -> Self {
+        let mut diag = vec![Matrix6::zeros(); n];
+        let mut off = Vec::new();
+        for (p, q, [kpp, kpq, kqp, kqq]) in elements {
+            diag[p] += kpp;
+            diag[q] += kqq;
+            off.push((p, q, kpq, kqp));
+        }
+        let mut start = vec![0usize; n + 1];
+        for &(p, q, _, _) in &off {
+            start[p + 1] += 1;
+            start[q + 1] += 1;
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut incidence = vec![0; start[n]];
+        for (k, &(p, q, _, _)) in off.iter().enumerate() {
+            for end in [p, q] {
+                incidence[fill[end]] = k;
+                fill[end] += 1;
+            }
         }
         Self {
-            network,
-            elements,
             diag,
             off,
+            incidence_start: start,
+            incidence,
         }
     }
 
@@ -74,12 +110,12 @@ impl<'a> BlockOperator<'a> {
     fn apply(&self, x: &[Matrix6<f64>], y: &mut [Matrix6<f64>]) {
         y.par_iter_mut().enumerate().for_each(|(i, yi)| {
             let mut acc = self.diag[i] * x[i];
-            for &c in self.network.incident(i) {
-                let e = &self.elements[c];
-                if e.p == i {
-                    acc += self.off[c].0 * x[e.q];
+            for &k in &self.incidence[self.incidence_start[i]..self.incidence_start[i + 1]] {
+                let (p, q, kpq, kqp) = &self.off[k];
+                if *p == i {
+                    acc += kpq * x[*q];
                 } else {
-                    acc += self.off[c].1 * x[e.p];
+                    acc += kqp * x[*p];
                 }
             }
             *yi = acc;
@@ -119,12 +155,21 @@ fn column_dots(a: &[Matrix6<f64>], b: &[Matrix6<f64>]) -> Vector6<f64> {
 /// Right-hand side `b = −Σ_c Bᵀ S Δ̄` of Eq. 22 for the six probes, and the per-contact force scale
 /// `√Σ_c ‖Bᵀ S Δ̄‖²` used to recognise a right-hand side that is zero up to rounding.
 pub fn right_hand_side(network: &Network, elements: &[ContactElement]) -> (Field, Vector6<f64>) {
-    let mut b = vec![Matrix6::zeros(); network.len()];
+    rhs_from_loads(
+        network.len(),
+        elements.iter().map(|e| (e.p, e.q, e.mean_forces())),
+    )
+}
+
+fn rhs_from_loads(
+    n: usize,
+    loads: impl Iterator<Item = (usize, usize, (Matrix6<f64>, Matrix6<f64>))>,
+) -> (Field, Vector6<f64>) {
+    let mut b = vec![Matrix6::zeros(); n];
     let mut scale = Vector6::zeros();
-    for e in elements {
-        let (fp, fq) = e.mean_forces();
-        b[e.p] += fp;
-        b[e.q] += fq;
+    for (p, q, (fp, fq)) in loads {
+        b[p] += fp;
+        b[q] += fq;
         scale += fp.component_mul(&fp).row_sum().transpose()
             + fq.component_mul(&fq).row_sum().transpose();
     }
@@ -140,30 +185,37 @@ pub fn solve(
     if elements.iter().all(|e| e.wp == e.bp && e.wq == e.bq) {
         solve_cg(network, elements, options)
     } else {
-        solve_direct(network, elements, options)
+        let general: Vec<GeneralElement> = elements.iter().map(GeneralElement::from).collect();
+        let (field, residual) = solve_general(network.len(), &general, options)?;
+        let zero_block_modes = 0;
+        Ok(ExactSolution {
+            field,
+            residual,
+            iterations: 0,
+            zero_block_modes,
+        })
     }
 }
 
-/// Sparse LU of `K` with particle 0's translation pinned (the periodic problem's only null space, left and
-/// right, once the dofs without stiffness are pinned too): for the non-symmetric engine conventions.
-fn solve_direct(
-    network: &Network,
-    elements: &[ContactElement],
+/// Sparse LU of a general (non-symmetric) `K` over `n` particles, with particle 0's translation pinned
+/// (the periodic problem's only null space, left and right, once dofs without stiffness are pinned too).
+/// Returns the field and its relative residual.
+pub fn solve_general(
+    n: usize,
+    elements: &[GeneralElement],
     options: &ExactOptions,
-) -> Result<ExactSolution, PredictError> {
+) -> Result<(Field, f64), PredictError> {
     use faer::linalg::solvers::Solve;
     use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
     use faer::sparse::{SparseColMat, Triplet};
 
-    let n = network.len();
-    let op = BlockOperator::new(network, elements);
-    let (b, scale) = right_hand_side(network, elements);
+    let op = BlockOperator::new(n, elements.iter().map(|e| (e.p, e.q, e.blocks)));
+    let (b, scale) = rhs_from_loads(n, elements.iter().map(|e| (e.p, e.q, e.load)));
     let dofs = 6 * n;
     // A dof is pinned when it carries no stiffness (rotations at kt = 0) or fixes the rigid translation.
     let pinned: Vec<bool> = (0..dofs)
         .map(|d| d < 3 || op.diag[d / 6][(d % 6, d % 6)] == 0.0)
         .collect();
-    let zero_block_modes = pinned.iter().skip(3).filter(|p| **p).count();
     let mut triplets = Vec::new();
     let mut push_block = |i: usize, j: usize, k: &Matrix6<f64>| {
         for r in 0..6 {
@@ -178,22 +230,22 @@ fn solve_direct(
     for (i, d) in op.diag.iter().enumerate() {
         push_block(i, i, d);
     }
-    for (e, (kpq, kqp)) in elements.iter().zip(&op.off) {
-        push_block(e.p, e.q, kpq);
-        push_block(e.q, e.p, kqp);
+    for (p, q, kpq, kqp) in &op.off {
+        push_block(*p, *q, kpq);
+        push_block(*q, *p, kqp);
     }
     for (d, _) in pinned.iter().enumerate().filter(|(_, p)| **p) {
         triplets.push(Triplet::new(d, d, 1.0));
     }
-    let not_converged = || PredictError::NotConverged {
+    let failed = || PredictError::NotConverged {
         residual: f64::INFINITY,
         iterations: 0,
         target: options.tolerance,
     };
     let a = SparseColMat::<usize, f64>::try_new_from_triplets(dofs, dofs, &triplets)
-        .map_err(|_| not_converged())?;
-    let symbolic = SymbolicLu::try_new(a.symbolic()).map_err(|_| not_converged())?;
-    let lu = Lu::try_new_with_symbolic(symbolic, a.as_ref()).map_err(|_| not_converged())?;
+        .map_err(|_| failed())?;
+    let symbolic = SymbolicLu::try_new(a.symbolic()).map_err(|_| failed())?;
+    let lu = Lu::try_new_with_symbolic(symbolic, a.as_ref()).map_err(|_| failed())?;
     let mut rhs = faer::Mat::<f64>::zeros(dofs, 6);
     for d in (0..dofs).filter(|&d| !pinned[d]) {
         for c in 0..6 {
@@ -213,12 +265,7 @@ fn solve_direct(
             target: options.tolerance,
         });
     }
-    Ok(ExactSolution {
-        field: x,
-        residual,
-        iterations: 0,
-        zero_block_modes,
-    })
+    Ok((x, residual))
 }
 
 /// `max_a ‖b − K x‖_a / ‖b‖_a` over the probes, against the force scale where `b` is rounding noise.
@@ -252,7 +299,7 @@ fn solve_cg(
     options: &ExactOptions,
 ) -> Result<ExactSolution, PredictError> {
     let n = network.len();
-    let op = BlockOperator::new(network, elements);
+    let op = BlockOperator::new(n, elements.iter().map(|e| (e.p, e.q, e.blocks())));
     let mut zero_block_modes = 0;
     let precond: Vec<Matrix6<f64>> = op
         .diag

@@ -5,6 +5,7 @@
 //! `l = X_q + H·s − X_p`, tension positive, moduli reported as `K R̄/kn`, `G R̄/kn`.
 
 pub mod assembly;
+pub mod bench;
 pub mod contact;
 pub mod dem;
 pub mod error;
@@ -14,6 +15,7 @@ pub mod laf;
 pub mod mandel;
 pub mod network;
 pub mod predict;
+pub mod prestress;
 pub mod report;
 pub mod shell;
 pub mod synth;

@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
 use lafield::assembly::Assembly;
-use lafield::dem::{self, Engine, Paths, ProbeRequest, yade::Yade};
+use lafield::dem::{self, Engine, Paths, ProbeRequest, liggghts::Liggghts, yade::Yade};
 use lafield::network::{self, Network};
 use lafield::predict::{self, AssemblySummary, PredictOptions};
 use lafield::report;
@@ -40,6 +40,20 @@ enum Command {
     Generate(GenerateArgs),
     /// Measures the true moduli with a DEM engine (frozen-contact probe of the non-rattler network).
     Probe(ProbeArgs),
+    /// Measures wall time, CPU time and peak memory of every estimator beside its accuracy.
+    Bench {
+        #[arg(long)]
+        assembly: PathBuf,
+        #[arg(long, default_value_t = 0.8)]
+        kt_kn: f64,
+        #[arg(long, default_value = "1..4")]
+        shells: String,
+        /// Replicate the cell n×n×n first (a larger N with the same local structure).
+        #[arg(long, default_value_t = 1)]
+        replicate: usize,
+        #[arg(long)]
+        json: bool,
+    },
     /// Runs the predictor on every bundled fixture and writes a Markdown and JSON report.
     Report {
         /// Directory holding one assembly directory per fixture.
@@ -78,6 +92,7 @@ struct PredictArgs {
 #[derive(Clone, Copy, ValueEnum)]
 enum EngineName {
     Yade,
+    Liggghts,
 }
 
 #[derive(Args)]
@@ -127,14 +142,22 @@ struct ProbeArgs {
     strain: f64,
     #[arg(long, value_enum, default_value = "k,g")]
     paths: PathsArg,
-    /// Residual force (relative to the mean contact force) at which the relaxation is static.
-    #[arg(long, default_value_t = 1e-8)]
-    tolerance: f64,
-    #[arg(long, default_value_t = 200_000)]
-    max_steps: u64,
+    /// Residual force (relative to the mean contact force) at which the relaxation is static
+    /// [YADE 1e-8; LIGGGHTS 1e-12: its probes are increments on a prestressed state].
+    #[arg(long)]
+    tolerance: Option<f64>,
+    /// Step budget of each relaxation [YADE 200000, LIGGGHTS 2000000].
+    #[arg(long)]
+    max_steps: Option<u64>,
+    /// One-sided probe (+e only) instead of central differences ±e.
+    #[arg(long)]
+    one_sided: bool,
     /// YADE: turn off avoidGranularRatcheting (symmetric mid-overlap kinematics).
     #[arg(long)]
     no_agr: bool,
+    /// LIGGGHTS: run under `mpirun -np K` (the Debian build is MPI).
+    #[arg(long, default_value_t = 1)]
+    mpi: usize,
     #[arg(long)]
     json: bool,
 }
@@ -170,6 +193,9 @@ struct SynthArgs {
     /// Jammed: stop FIRE when the largest net force is below this fraction of the mean overlap force.
     #[arg(long, default_value_t = 1e-9)]
     force_tolerance: f64,
+    /// Jammed: largest number of FIRE steps (a benchmark network need not be fully relaxed).
+    #[arg(long, default_value_t = 2_000_000)]
+    max_steps: usize,
     /// Jammed: thin the contacts at random down to this coordination number.
     #[arg(long)]
     thin_z: Option<f64>,
@@ -185,6 +211,26 @@ fn main() -> Result<()> {
         Command::Synth(args) => run_synth(&args),
         Command::Generate(args) => run_generate(&args),
         Command::Probe(args) => run_probe(&args),
+        Command::Bench {
+            assembly,
+            kt_kn,
+            shells,
+            replicate,
+            json,
+        } => {
+            let mut a = read(&assembly)?;
+            if replicate > 1 {
+                a = lafield::transform::replicate(&a, [replicate; 3]);
+            }
+            let net = Network::from_assembly(&a);
+            let rows = lafield::bench::run(&net, kt_kn, &parse_shells(&shells)?, !json)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                print!("{}", lafield::bench::table(&rows));
+            }
+            Ok(())
+        }
         Command::Report {
             fixtures,
             out,
@@ -310,7 +356,7 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
                 solid_fraction: args.phi,
                 seed: args.seed,
                 force_tolerance: args.force_tolerance,
-                max_steps: 2_000_000,
+                max_steps: args.max_steps,
             };
             let (mut a, r) = synth::jammed(&params)?;
             let z_full = Network::from_assembly(&a).coordination();
@@ -344,7 +390,9 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
 }
 
 fn run_generate(args: &GenerateArgs) -> Result<()> {
-    let EngineName::Yade = args.engine;
+    if let EngineName::Liggghts = args.engine {
+        bail!("packings are generated with YADE (--engine yade); LIGGGHTS probes them");
+    }
     let params = lafield::dem::yade::GenerateParams {
         particles: args.particles,
         pressure: args.pressure,
@@ -374,10 +422,17 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
 }
 
 fn run_probe(args: &ProbeArgs) -> Result<()> {
-    let EngineName::Yade = args.engine;
-    let engine = Yade::default();
+    let engine: Box<dyn Engine> = match args.engine {
+        EngineName::Yade => Box::new(Yade::default()),
+        EngineName::Liggghts => Box::new(Liggghts {
+            mpi: args.mpi,
+            ..Liggghts::default()
+        }),
+    };
     let mut options = serde_json::Map::new();
-    options.insert("avoid_granular_ratcheting".into(), json!(!args.no_agr));
+    if let EngineName::Yade = args.engine {
+        options.insert("avoid_granular_ratcheting".into(), json!(!args.no_agr));
+    }
     let request = ProbeRequest {
         kt_kn: args.kt_kn,
         strain: args.strain,
@@ -385,11 +440,18 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
             PathsArg::Kg => Paths::KG,
             PathsArg::Full => Paths::Full,
         },
-        tolerance: args.tolerance,
-        max_steps: args.max_steps,
+        tolerance: args.tolerance.unwrap_or(match args.engine {
+            EngineName::Yade => 1e-8,
+            EngineName::Liggghts => 1e-12,
+        }),
+        max_steps: args.max_steps.unwrap_or(match args.engine {
+            EngineName::Yade => 200_000,
+            EngineName::Liggghts => 2_000_000,
+        }),
+        central: !args.one_sided,
         options,
     };
-    let (result, cached) = dem::probe(&engine, &args.assembly, &request)
+    let (result, cached) = dem::probe(engine.as_ref(), &args.assembly, &request)
         .with_context(|| format!("probing {} with {}", args.assembly.display(), engine.name()))?;
     let comparison = dem::compare_with_exact(&args.assembly, &result, engine.convention(&request))?;
     if args.json {
@@ -418,8 +480,15 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         }
         for c in &comparison {
             println!(
-                "  exact ({:?} convention): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
+                "  exact ({:?} convention{}): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
                 c.convention,
+                if c.prestressed {
+                    ", prestressed"
+                } else if result.reference.is_some() {
+                    ", frozen, engine's reference network"
+                } else {
+                    ""
+                },
                 c.k,
                 result.k / c.k - 1.0,
                 c.g,

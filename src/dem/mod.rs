@@ -1,6 +1,7 @@
 //! The DEM engines that measure the true moduli (YADE, LIGGGHTS): one probe interface, a result cache next
 //! to the assembly, and the subprocess plumbing they share.
 
+pub mod liggghts;
 pub mod yade;
 
 use std::fs;
@@ -100,6 +101,9 @@ pub struct ProbeRequest {
     /// Relative residual force at which the relaxation counts as static.
     pub tolerance: f64,
     pub max_steps: u64,
+    /// Central differences `(σ(+e) − σ(−e)) / 2`: removes the O(e) geometric nonlinearity of a finite probe
+    /// (≈ 1.8 e relative on K), so results do not depend on e.
+    pub central: bool,
     /// Engine-specific switches (YADE: `avoid_granular_ratcheting`), part of the cache key.
     pub options: serde_json::Map<String, serde_json::Value>,
 }
@@ -137,6 +141,9 @@ pub struct ProbeResult {
     pub contacts: usize,
     pub request: ProbeRequest,
     pub paths: Vec<PathResult>,
+    /// Directory (beside the cache entry) of the reference state the engine probed, if it differs.
+    #[serde(default)]
+    pub reference: Option<String>,
 }
 
 /// One DEM program that can probe a network.
@@ -147,13 +154,26 @@ pub trait Engine {
     fn version(&self) -> Result<String, DemError>;
     /// The contact kinematics the engine's linearised problem has for this request (CONVENTION.md).
     fn convention(&self, request: &ProbeRequest) -> crate::contact::Convention;
-    /// Probes the network of `assembly` (already reduced to non-rattlers) and returns raw path stresses.
+    /// Probes the network of `assembly` (already reduced to non-rattlers) along unit strain `directions`
+    /// (scaled by `request.strain`).
     fn probe_paths(
         &self,
         assembly: &Assembly,
         request: &ProbeRequest,
+        directions: &[[f64; 6]],
         work: &Path,
-    ) -> Result<(Vec<PathResult>, String), DemError>;
+    ) -> Result<EngineOutput, DemError>;
+}
+
+/// What an engine's probe returns.
+pub struct EngineOutput {
+    /// The stress of each imposed direction, in order.
+    pub paths: Vec<PathResult>,
+    pub version: String,
+    /// The reference state the engine probed, when it is not the given one (LIGGGHTS relaxes first).
+    pub reference: Option<Assembly>,
+    /// Whether the probe started from the prestressed (compressed) state.
+    pub prestress: bool,
 }
 
 /// The network's particles and contacts as an assembly: what a frozen probe must see, since a particle
@@ -329,20 +349,64 @@ pub fn probe(
     let net = Network::from_assembly(&reduced);
     let work = tempfile::tempdir().map_err(io_error(Path::new("/tmp")))?;
     let start = std::time::Instant::now();
-    let (paths, version) = engine.probe_paths(&reduced, request, work.path())?;
+    let unit = request.paths.strains(1.0);
+    let directions: Vec<[f64; 6]> = if request.central {
+        unit.iter().flat_map(|d| [*d, d.map(|x| -x)]).collect()
+    } else {
+        unit.clone()
+    };
+    let output = engine.probe_paths(&reduced, request, &directions, work.path())?;
+    let raw = output.paths.clone();
+    if raw.len() != directions.len() {
+        return Err(DemError::BadOutput {
+            program: engine.name(),
+            path: work.path().to_path_buf(),
+            message: format!(
+                "{} paths returned for {} imposed",
+                raw.len(),
+                directions.len()
+            ),
+        });
+    }
+    let paths: Vec<PathResult> = if request.central {
+        raw.chunks(2)
+            .map(|pm| PathResult {
+                strain: pm[0].strain,
+                stress: std::array::from_fn(|i| {
+                    std::array::from_fn(|j| 0.5 * (pm[0].stress[i][j] - pm[1].stress[i][j]))
+                }),
+                residual: pm[0].residual.max(pm[1].residual),
+                steps: pm[0].steps + pm[1].steps,
+                seconds: pm[0].seconds + pm[1].seconds,
+            })
+            .collect()
+    } else {
+        raw
+    };
     let seconds = start.elapsed().as_secs_f64();
     let (moduli, stiffness) =
         moduli_from_paths(&paths, request.paths, request.strain, net.mean_radius());
+    let reference = match &output.reference {
+        Some(r) => {
+            let name = path
+                .file_stem()
+                .map(|s| format!("{}.reference", s.to_string_lossy()))
+                .expect("cache file has a name");
+            r.write_atomic(&path.with_file_name(&name))?;
+            Some(name)
+        }
+        None => None,
+    };
     let iso = |x: f64| if x.is_nan() { None } else { Some(x) };
     let result = ProbeResult {
         engine: engine.name().to_string(),
-        engine_version: version,
+        engine_version: output.version,
         k: moduli.k,
         g: moduli.g,
         k_iso: iso(moduli.k_iso),
         g_iso: iso(moduli.g_iso),
         stiffness,
-        prestress: false,
+        prestress: output.prestress,
         strain: request.strain,
         residual: paths.iter().map(|p| p.residual).fold(0.0, f64::max),
         steps: paths.iter().map(|p| p.steps).sum(),
@@ -351,6 +415,7 @@ pub fn probe(
         contacts: reduced.contacts.len(),
         request: request.clone(),
         paths,
+        reference,
     };
     write_cache(&path, &sha, &result)?;
     Ok((result, false))
@@ -409,6 +474,8 @@ pub fn run_logged(
 #[derive(Clone, Debug, Serialize)]
 pub struct ExactComparison {
     pub convention: crate::contact::Convention,
+    /// Whether the reference forces (prestress terms) are included.
+    pub prestressed: bool,
     pub k: f64,
     pub g: f64,
     pub k_iso: f64,
@@ -438,12 +505,52 @@ pub fn compare_with_exact(
         let e = p.get("exact", None, "stress").expect("exact ran");
         out.push(ExactComparison {
             convention,
+            prestressed: false,
             k: e.k,
             g: e.g,
             k_iso: e.k_iso,
             g_iso: e.g_iso,
             residual: p.exact.as_ref().map_or(f64::NAN, |x| x.residual),
         });
+    }
+    if let Some(name) = &result.reference {
+        // The engine probed its own reference state: the prestressed solution on it, with its forces.
+        use crate::prestress::{self, LeverArm, ReferenceForces};
+        let reference = Assembly::read(&dir.join("probes").join(name))?;
+        let rnet = Network::from_assembly(&reference);
+        let kn = reference
+            .meta
+            .get("kn")
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(1.0);
+        let law = crate::contact::ContactLaw {
+            kn,
+            kt: kn * result.request.kt_kn,
+        };
+        let forces = prestress::reference_forces(&reference, &rnet, ReferenceForces::Columns, kn)
+            .map_err(DemError::BadRequest)?;
+        for (forces, prestressed) in [
+            (forces, true),
+            (vec![nalgebra::Vector3::zeros(); rnet.contacts.len()], false),
+        ] {
+            let s = prestress::solve(
+                &rnet,
+                &forces,
+                &law,
+                LeverArm::MidOverlap,
+                &Default::default(),
+            )
+            .map_err(|e| DemError::BadRequest(e.to_string()))?;
+            out.push(ExactComparison {
+                convention: engine_convention,
+                prestressed,
+                k: s.moduli.k,
+                g: s.moduli.g,
+                k_iso: s.moduli.k_iso,
+                g_iso: s.moduli.g_iso,
+                residual: s.residual,
+            });
+        }
     }
     Ok(out)
 }

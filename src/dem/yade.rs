@@ -12,7 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use super::{DemError, Engine, PathResult, ProbeRequest, io_error, run_logged};
+use super::{DemError, Engine, EngineOutput, PathResult, ProbeRequest, io_error, run_logged};
 use crate::assembly::Assembly;
 use crate::contact::Convention;
 
@@ -186,8 +186,9 @@ impl Engine for Yade {
         &self,
         assembly: &Assembly,
         request: &ProbeRequest,
+        directions: &[[f64; 6]],
         work: &Path,
-    ) -> Result<(Vec<PathResult>, String), DemError> {
+    ) -> Result<EngineOutput, DemError> {
         let dir = work.join("network");
         assembly.write(&dir)?;
         let script = work.join("probe.py");
@@ -195,7 +196,7 @@ impl Engine for Yade {
         let out = work.join("result.json");
         let mut p = json!({
             "assembly": dir, "kn": 1.0, "kt": request.kt_kn, "strain": request.strain,
-            "paths": request.paths.strains(1.0), "tol": request.tolerance,
+            "paths": directions, "tol": request.tolerance,
             "max_steps": request.max_steps, "mode": "frozen", "out": out,
         });
         for (k, v) in &request.options {
@@ -211,7 +212,7 @@ impl Engine for Yade {
             path: out.clone(),
             message: e.to_string(),
         })?;
-        if parsed.paths.len() != request.paths.strains(1.0).len() {
+        if parsed.paths.len() != directions.len() {
             return Err(DemError::BadOutput {
                 program: "yade",
                 path: out,
@@ -229,6 +230,11 @@ impl Engine for Yade {
                 seconds: r.seconds,
             })
             .collect();
-        Ok((paths, parsed.engine_version))
+        Ok(EngineOutput {
+            paths,
+            version: parsed.engine_version,
+            reference: None,
+            prestress: false,
+        })
     }
 }

@@ -1,0 +1,208 @@
+//! Benchmarks: wall time, CPU time and peak memory of each estimator on one network, beside its accuracy.
+//!
+//! CPU time and peak RSS come from `/proc/self` (Linux); the peak is reset before each estimator through
+//! `/proc/self/clear_refs`, so each row's peak is its own (plus what the process already held).
+
+use std::fmt::Write as _;
+use std::fs;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::contact::{self, ContactLaw};
+use crate::exact::{self, ExactOptions};
+use crate::field;
+use crate::laf;
+use crate::mandel::Moduli;
+use crate::network::Network;
+
+/// One benchmark row.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRow {
+    pub estimator: String,
+    pub particles: usize,
+    pub m: Option<usize>,
+    pub wall_seconds: f64,
+    pub cpu_seconds: f64,
+    pub peak_rss_mib: f64,
+    /// CG iterations (exact) or mean inner particles per shell (laf).
+    pub work: String,
+    pub residual: Option<f64>,
+    /// Stress-based K and G, dimensionless, and their deviation from exact.
+    pub k: f64,
+    pub g: f64,
+    pub dev_k: Option<f64>,
+    pub dev_g: Option<f64>,
+}
+
+fn cpu_seconds() -> f64 {
+    // Fields 14 and 15 of /proc/self/stat: user and system time in clock ticks (100 per second on Linux).
+    let Ok(stat) = fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    let after = stat.rsplit_once(')').map(|(_, rest)| rest).unwrap_or("");
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let tick = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(f64::NAN)
+    };
+    (tick(11) + tick(12)) / 100.0
+}
+
+fn reset_peak() {
+    let _ = fs::write("/proc/self/clear_refs", "5");
+}
+
+fn peak_rss_mib() -> f64 {
+    fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|v| v.parse::<f64>().ok())
+            })
+        })
+        .map_or(f64::NAN, |kib| kib / 1024.0)
+}
+
+fn measure<T>(f: impl FnOnce() -> T) -> (T, f64, f64, f64) {
+    reset_peak();
+    let cpu = cpu_seconds();
+    let start = Instant::now();
+    let out = f();
+    (
+        out,
+        start.elapsed().as_secs_f64(),
+        cpu_seconds() - cpu,
+        peak_rss_mib(),
+    )
+}
+
+/// Runs uniform, exact and LAF for each shell order on a network and measures each.
+pub fn run(
+    network: &Network,
+    kt_kn: f64,
+    shells: &[usize],
+    progress: bool,
+) -> Result<Vec<BenchRow>, crate::error::PredictError> {
+    let law = ContactLaw::with_ratio(kt_kn);
+    let factor = network.mean_radius() / law.kn;
+    let n = network.len();
+    let mut rows = Vec::new();
+    let moduli = |m: &nalgebra::Matrix6<f64>| Moduli::from_stiffness(&(m * factor));
+
+    let (pair, wall, cpu, rss) = measure(|| {
+        let elements = contact::elements(network, &law);
+        field::evaluate(&elements, None, network.volume)
+    });
+    let u = moduli(&pair.stress);
+    rows.push(BenchRow {
+        estimator: "uniform".into(),
+        particles: n,
+        m: None,
+        wall_seconds: wall,
+        cpu_seconds: cpu,
+        peak_rss_mib: rss,
+        work: "-".into(),
+        residual: None,
+        k: u.k,
+        g: u.g,
+        dev_k: None,
+        dev_g: None,
+    });
+
+    let (solution, wall, cpu, rss) = measure(|| {
+        let elements = contact::elements(network, &law);
+        exact::solve(network, &elements, &ExactOptions::default()).map(|s| {
+            let pair = field::evaluate(&elements, Some(&s.field), network.volume);
+            (s.iterations, s.residual, pair)
+        })
+    });
+    let (iterations, residual, pair) = solution?;
+    let x = moduli(&pair.stress);
+    rows.push(BenchRow {
+        estimator: "exact".into(),
+        particles: n,
+        m: None,
+        wall_seconds: wall,
+        cpu_seconds: cpu,
+        peak_rss_mib: rss,
+        work: format!("{iterations} CG it."),
+        residual: Some(residual),
+        k: x.k,
+        g: x.g,
+        dev_k: Some(0.0),
+        dev_g: Some(0.0),
+    });
+    rows[0].dev_k = Some(u.k / x.k - 1.0);
+    rows[0].dev_g = Some(u.g / x.g - 1.0);
+
+    for &m in shells {
+        let ((stats, pair), wall, cpu, rss) = measure(|| {
+            let elements = contact::elements(network, &law);
+            let s = laf::solve(network, &elements, &law, m, progress);
+            let pair = field::evaluate(&elements, Some(&s.field), network.volume);
+            (s.stats, pair)
+        });
+        let l = moduli(&pair.stress);
+        rows.push(BenchRow {
+            estimator: "laf".into(),
+            particles: n,
+            m: Some(m),
+            wall_seconds: wall,
+            cpu_seconds: cpu,
+            peak_rss_mib: rss,
+            work: format!("{:.1} inner", stats.inner_mean),
+            residual: None,
+            k: l.k,
+            g: l.g,
+            dev_k: Some(l.k / x.k - 1.0),
+            dev_g: Some(l.g / x.g - 1.0),
+        });
+    }
+    Ok(rows)
+}
+
+/// The benchmark table.
+pub fn table(rows: &[BenchRow]) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{:<9} {:>8} {:>2} {:>9} {:>9} {:>9} {:>14} {:>9} {:>9} {:>9} {:>8} {:>8}",
+        "estimator",
+        "N",
+        "m",
+        "wall s",
+        "CPU s",
+        "peak MiB",
+        "work",
+        "residual",
+        "K R/kn",
+        "G R/kn",
+        "dK %",
+        "dG %"
+    );
+    for r in rows {
+        let pct = |d: Option<f64>| d.map_or("-".into(), |d| format!("{:+.3}", 100.0 * d));
+        let _ = writeln!(
+            out,
+            "{:<9} {:>8} {:>2} {:>9.3} {:>9.3} {:>9.1} {:>14} {:>9} {:>9.6} {:>9.6} {:>8} {:>8}",
+            r.estimator,
+            r.particles,
+            r.m.map_or("-".into(), |m| m.to_string()),
+            r.wall_seconds,
+            r.cpu_seconds,
+            r.peak_rss_mib,
+            r.work,
+            r.residual.map_or("-".into(), |x| format!("{x:.1e}")),
+            r.k,
+            r.g,
+            pct(r.dev_k),
+            pct(r.dev_g)
+        );
+    }
+    out
+}
