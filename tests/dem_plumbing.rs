@@ -96,6 +96,7 @@ fn a_corrupt_cache_entry_is_ignored_not_trusted() {
         contacts: 81,
         request: request(),
         paths: Vec::new(),
+        reference: None,
     };
     dem::write_cache(&path, &sha, &result).unwrap();
     assert_eq!(dem::read_cache(&path, &sha).unwrap().k, 0.25);

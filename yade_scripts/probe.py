@@ -1,5 +1,6 @@
 # -*- coding: utf-8 -*-
-"""Frozen-contact probe of a lafield assembly with YADE: the "true" (DEM) response to small strains.
+"""Frozen-contact and prestressed probes of a lafield assembly with YADE: the "true" (DEM) response to
+small strains.
 
 Usage:  yade -n -j1 -x probe.py params.json
 
@@ -11,7 +12,8 @@ The parameter file is a JSON object (keys marked * are required):
                 the imposed strain is e0 times each
   tol*          equilibrium tolerance on the residual (see below)
   max_steps*    relaxation steps allowed per path; exceeding them is an error
-  mode*         only "frozen" is implemented
+  mode*         "frozen" (zero-force reference, the paper's problem) or "prestress" (the reference carries
+                the assembly's contact forces; see below)
   out*          result JSON file to write
   avoid_granular_ratcheting   Ig2_Sphere_Sphere_ScGeom6D.avoidGranularRatcheting (default true, YADE's
                 default; see CONVENTION.md for the kinematics either choice implies)
@@ -33,6 +35,38 @@ Output JSON:
    "paths": [{"direction": [6], "strain": [6] (= e0*direction), "applied_strain": [[3x3]] (measured
               from the cell), "stress": [[3x3]], "residual": ..., "residual_max": ..., "steps": ...,
               "seconds": ...}, ...]}
+
+Prestress mode ("mode": "prestress") probes the compressed equilibrium state with its contact forces, as a
+DEM user at pressure p would. contacts.csv must then have the columns fx,fy,fz (force on p by q) and overlap,
+and meta.json the "kn" the forces were computed with (generate.py writes both). Differences from "frozen":
+  - Normal force kn*delta with delta the actual overlap (unp = 0): the normal prestress is the real one.
+  - Shear force initialised to the listed tangential force f - (f.n)n, set after the first (blocked) step,
+    because the contact law zeroes the shear force of a fresh interaction on its first step. Still cohesive,
+    never sliding or breaking, no rolling/twisting moment, no collider.
+  - Forces are rescaled by force_scale = kn / meta["kn"] (the normal part then equals kn*delta exactly):
+    the overlaps are geometry, so the prestress keeps the assembly's p*Rbar/kn whatever kn the probe uses
+    (the Rust driver sends kn = 1 while generate.py uses e.g. 1e5).
+  - Each path (fresh scene) first relaxes at the reference cell until residual < tol, with the residual
+    normalised by mean_c |f_c|: the listed forces are not exactly balanced ("initial_residual" says how
+    much). generate.py's own tolerance leaves ~1e-4; removing rattlers (< 3 contacts) from a frictional
+    packing leaves far more, because its 2-contact particles carry force (two-force members): up to ~2x
+    the mean contact force on single spheres, and the relaxation then puts a few contacts in tension
+    (see "min_normal_force"). Probe the network the packing was equilibrated with where that matters.
+  - Then the strain step and a second relaxation, whose residual is normalised by mean_c |f_c - f0_c|
+    (f0 the relaxed reference forces), so that tol means the same as in frozen mode: relative to the
+    forces the strain causes, not to the much larger prestress. max_steps applies to each relaxation.
+  - "stress" is the total stress sigma (not sigma - sigma0), in the current configuration. Its increment
+    therefore includes the change of V and l under the strain acting on sigma0 (for an isotropic sigma0 =
+    -p I: +2 e p I for e I), part of what a DEM user measures; take differences of +d and -d paths.
+  Extra output keys: top level "assembly_kn" (meta["kn"]), "force_scale" and "listed_normal_mismatch"
+  (max_c |f.n + meta_kn*overlap| / mean_c |f| of the listed forces: the normal component of YADE's stored
+  shear force, dropped here, see check_listed_forces); per path "initial_stress",
+  "initial_residual", "initial_residual_max" (the listed, rescaled forces, before any motion),
+  "reference_stress" (sigma0, 3x3), "reference_residual", "reference_residual_max", "reference_steps",
+  "min_normal_force" (smallest kn*delta over all contacts and all residual evaluations of the path, i.e.
+  compression positive: negative means a contact went into tension, which a real contact could not carry)
+  and "tension_contacts" (contacts in tension at the end of the path).
+
 On any failure the script writes "probe.py: error: ..." on stderr and exits with status 1 (2 for bad
 parameters).
 """
@@ -53,6 +87,7 @@ REQUIRED = ("assembly", "kn", "kt", "strain", "paths", "tol", "max_steps", "mode
 OPTIONAL = {"avoid_granular_ratcheting": True, "damping": 0.5}
 HUGE = 1e100  # cohesion large enough that no contact ever breaks or slides (its square stays finite)
 CHUNK = 50    # steps between residual evaluations
+MODES = ("frozen", "prestress")
 
 
 class ProbeError(Exception):
@@ -88,8 +123,8 @@ def read_params(path):
         p["paths"] = [[float(x) for x in path] for path in p["paths"]]
     except (TypeError, ValueError) as exc:
         fail("bad parameter type: %s" % exc, 2)
-    if p["mode"] != "frozen":
-        fail("mode %r not implemented (only \"frozen\")" % p["mode"], 2)
+    if p["mode"] not in MODES:
+        fail("mode %r not implemented (only %s)" % (p["mode"], ", ".join('"%s"' % m for m in MODES)), 2)
     if not isinstance(p["avoid_granular_ratcheting"], bool):
         fail("avoid_granular_ratcheting must be true or false", 2)
     if not p["paths"] or any(len(path) != 6 for path in p["paths"]):
@@ -101,7 +136,9 @@ def read_params(path):
     return p
 
 
-def read_assembly(d):
+def read_assembly(d, with_forces=False):
+    """ids, cell, centres, radii, contacts; with_forces also the listed contact forces (on p by q), the
+    listed overlaps and the kn they were computed with (prestress mode only: frozen needs none of them)."""
     try:
         with open(os.path.join(d, "meta.json")) as fh:
             meta = json.load(fh)
@@ -114,6 +151,14 @@ def read_assembly(d):
         with open(os.path.join(d, "contacts.csv")) as fh:
             crows = list(csv.DictReader(fh))
         contacts = [(int(r["p"]), int(r["q"]), (int(r["sx"]), int(r["sy"]), int(r["sz"]))) for r in crows]
+        if with_forces:
+            missing = [k for k in ("fx", "fy", "fz", "overlap") if k not in (crows[0] if crows else {})]
+            if missing or "kn" not in meta:
+                raise ProbeError("assembly %r lacks the reference forces prestress mode needs (contacts.csv "
+                                 "columns fx,fy,fz,overlap and meta.json kn, as generate.py writes them)" % d)
+            F = np.array([[float(r["fx"]), float(r["fy"]), float(r["fz"])] for r in crows])
+            overlaps = np.array([float(r["overlap"]) for r in crows])
+            kn_assembly = float(meta["kn"])
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ProbeError("cannot read assembly %r: %s" % (d, exc))
     if H.shape != (3, 3) or abs(np.linalg.det(H)) <= 0:
@@ -138,7 +183,11 @@ def read_assembly(d):
         out.append((index[a], index[b], np.array(s, dtype=int)))
     if not out:
         raise ProbeError("contacts.csv: no contacts")
-    return ids, H, X, R, out
+    if not with_forces:
+        return ids, H, X, R, out
+    if not kn_assembly > 0:
+        raise ProbeError("meta.json: kn must be > 0")
+    return ids, H, X, R, out, (F, overlaps, kn_assembly)
 
 
 def mat3(a):
@@ -149,8 +198,10 @@ def np3(m):
     return np.array([[m[i, j] for j in range(3)] for i in range(3)])
 
 
-def build_scene(p, H, X, R, contacts):
-    """Fresh scene at the reference state: zero force in every listed contact, nothing moving."""
+def build_scene(p, H, X, R, contacts, prestress=None):
+    """Fresh scene at the reference state, nothing moving: zero force in every listed contact, or, given
+    prestress (Nc x 3, the rescaled forces on p by q), the real normal force kn*delta and that tangential
+    force. O.forces then holds the reference resultants."""
     O.reset()
     O.periodic = True
     O.cell.hSize = mat3(H)
@@ -207,12 +258,44 @@ def build_scene(p, H, X, R, contacts):
         ph.fragile = False
         ph.momentRotationLaw = False
         ph.tangensOfFrictionAngle = 0.0
-        ph.unp = I.geom.penetrationDepth  # zero normal force at the reference positions
-        ph.shearForce = Vector3.Zero
-        ph.normalForce = Vector3.Zero
+        if prestress is None:
+            ph.unp = I.geom.penetrationDepth  # zero normal force at the reference positions
+            ph.shearForce = Vector3.Zero
+            ph.normalForce = Vector3.Zero
+    if prestress is not None:
+        expected = set_prestress(inters, prestress, p["kn"])
+        # A second blocked step: the law now sees a non-fresh interaction and keeps the shear force, and
+        # O.forces gets the resultants of the prestress (the first step's were computed without it).
+        O.run(1, True)
+        check_prestress(inters, expected)
     for b in O.bodies:
         b.state.blockedDOFs = ""
     return inters
+
+
+def set_prestress(inters, prestress, kn):
+    """Returns the forces on id1 by id2 the contacts should now carry."""
+    expected = []
+    for (I, flip), f in zip(inters, prestress):
+        ph, n = I.phys, np.array(I.geom.normal)  # n from id1 to id2
+        ph.unp = 0.0  # Fn = kn*penetrationDepth: the listed normal force, once rescaled
+        ft = f - f.dot(n) * n  # the tangential part does not depend on the sign of n
+        # The force on id1 is -(normalForce + shearForce). Stored as (p, q), that is f, so shearForce = -ft;
+        # stored as (q, p), it is -f (the force on q by p), so shearForce = +ft.
+        ph.shearForce = Vector3(*(ft if flip else -ft))
+        ph.normalForce = kn * I.geom.penetrationDepth * Vector3(*n)
+        expected.append(-(np.array(ph.normalForce) + np.array(ph.shearForce)))
+    return np.array(expected)
+
+
+def check_prestress(inters, expected):
+    """The law must have kept the shear forces set before the second step (it zeroes them on a fresh
+    interaction, and would silently do so again if the step count were off)."""
+    err = np.max(np.linalg.norm(np.array(contact_forces(inters)) - expected, axis=1))
+    scale = np.mean(np.linalg.norm(expected, axis=1))
+    if not err <= 1e-9 * scale:
+        raise ProbeError("prestress not kept by the contact law: max |f_yade - f_set| = %r (mean |f| %r)"
+                         % (err, scale))
 
 
 def check_reference(inters, H, X, R):
@@ -230,8 +313,13 @@ def contact_forces(inters):
     return [-(I.phys.normalForce + I.phys.shearForce) for I, _ in inters]  # on id1 by id2
 
 
-def residuals(inters, R):
-    fc = np.mean([f.norm() for f in contact_forces(inters)])
+def residuals(inters, R, ref=None):
+    """Residual normalised by the mean contact force, or, given ref (Nc x 3, forces on id1), by the mean
+    change of the contact forces from ref."""
+    if ref is None:
+        fc = np.mean([f.norm() for f in contact_forces(inters)])
+    else:
+        fc = np.mean(np.linalg.norm(np.array(contact_forces(inters)) - ref, axis=1))
     if not fc > 0:
         return float("inf"), float("inf")
     F = np.array([O.forces.f(i).norm() for i in range(len(R))])
@@ -250,6 +338,11 @@ def stress(inters):
     return sig / abs(np.linalg.det(H))
 
 
+def normal_forces(inters):
+    """kn*(penetrationDepth - unp) per contact, compression positive."""
+    return np.array([I.phys.normalForce.dot(I.geom.normal) for I, _ in inters])
+
+
 def check_intact(inters, nc):
     if O.interactions.countReal() != nc:
         raise ProbeError("number of interactions changed: %d, expected %d" % (O.interactions.countReal(), nc))
@@ -258,10 +351,77 @@ def check_intact(inters, nc):
             raise ProbeError("contact %d-%d broke" % (I.id1, I.id2))
 
 
+def relax(p, inters, R, nc, steps, ref=None, watch=None, what="relaxation"):
+    """Run until residual < tol (see residuals() for ref); steps counts from the given value. watch, if
+    given, is called at every residual evaluation; what names the relaxation in error messages (frozen
+    mode's default keeps its messages as they were)."""
+    where = "" if what == "relaxation" else " (%s)" % what
+    res = res_max = float("inf")
+    while True:
+        O.run(CHUNK, True)
+        steps += CHUNK
+        check_intact(inters, nc)
+        res, res_max = residuals(inters, R, ref)
+        if watch is not None:
+            watch()
+        if not math.isfinite(res) or res > 1e6:
+            raise ProbeError("%s diverged (residual %r at step %d; time step too large?)" % (what, res, steps))
+        if res < p["tol"]:
+            return res, res_max, steps
+        if steps >= p["max_steps"]:
+            raise ProbeError("no equilibrium within max_steps=%d%s: residual %r > tol %r"
+                             % (p["max_steps"], where, res, p["tol"]))
+
+
+def strain_tensor(p, direction):
+    e = p["strain"] * np.asarray(direction)
+    return e, np.array([[e[0], e[5], e[4]], [e[5], e[1], e[3]], [e[4], e[3], e[2]]])
+
+
+def probe_path_prestress(p, direction, H, X, R, contacts, prestress):
+    t0 = time.time()
+    e, eps = strain_tensor(p, direction)
+    inters = build_scene(p, H, X, R, contacts, prestress)
+    check_reference(inters, H, X, R)
+    nc = len(inters)
+    check_intact(inters, nc)
+    H0 = np3(O.cell.hSize)
+    init_res, init_res_max = residuals(inters, R)
+    init_sig = stress(inters)
+    fn_min = [float(np.min(normal_forces(inters)))]
+
+    def watch():
+        fn_min[0] = min(fn_min[0], float(np.min(normal_forces(inters))))
+
+    # Static equilibrium at the reference cell first: the strained state must be compared with an
+    # equilibrium, not with the listed forces' slight imbalance.
+    ref_res, ref_res_max, ref_steps = relax(p, inters, R, nc, 0, watch=watch, what="reference relaxation")
+    sig0 = stress(inters)
+    f0 = np.array(contact_forces(inters))
+    # The same one-step strain as frozen mode (see probe_path).
+    O.cell.velGrad = mat3(eps / O.dt)
+    O.run(1, True)
+    O.cell.velGrad = Matrix3.Zero
+    res, res_max, steps = relax(p, inters, R, nc, 1, ref=f0, watch=watch)
+    applied = np3(O.cell.hSize).dot(np.linalg.inv(H0)) - np.eye(3)
+    if np.max(np.abs(applied - eps)) > 1e-6 * p["strain"]:
+        raise ProbeError("cell strain %r differs from the imposed %r" % (applied.tolist(), eps.tolist()))
+    sig = stress(inters)
+    fn = normal_forces(inters)
+    return {"direction": list(direction), "strain": [float(x) for x in e],
+            "applied_strain": applied.tolist(), "stress": sig.tolist(),
+            "residual": float(res), "residual_max": float(res_max), "steps": steps,
+            "seconds": time.time() - t0,
+            "initial_stress": init_sig.tolist(), "initial_residual": float(init_res),
+            "initial_residual_max": float(init_res_max),
+            "reference_stress": sig0.tolist(), "reference_residual": float(ref_res),
+            "reference_residual_max": float(ref_res_max), "reference_steps": ref_steps,
+            "min_normal_force": fn_min[0], "tension_contacts": int(np.sum(fn < 0))}
+
+
 def probe_path(p, direction, H, X, R, contacts):
     t0 = time.time()
-    e = p["strain"] * np.asarray(direction)
-    eps = np.array([[e[0], e[5], e[4]], [e[5], e[1], e[3]], [e[4], e[3], e[2]]])
+    e, eps = strain_tensor(p, direction)
     inters = build_scene(p, H, X, R, contacts)
     check_reference(inters, H, X, R)
     nc = len(inters)
@@ -272,20 +432,7 @@ def probe_path(p, direction, H, X, R, contacts):
     O.cell.velGrad = mat3(eps / O.dt)
     O.run(1, True)
     O.cell.velGrad = Matrix3.Zero
-    steps = 1
-    res = res_max = float("inf")
-    while True:
-        O.run(CHUNK, True)
-        steps += CHUNK
-        check_intact(inters, nc)
-        res, res_max = residuals(inters, R)
-        if not math.isfinite(res) or res > 1e6:
-            raise ProbeError("relaxation diverged (residual %r at step %d; time step too large?)" % (res, steps))
-        if res < p["tol"]:
-            break
-        if steps >= p["max_steps"]:
-            raise ProbeError("no equilibrium within max_steps=%d: residual %r > tol %r"
-                             % (p["max_steps"], res, p["tol"]))
+    res, res_max, steps = relax(p, inters, R, nc, 1)
     applied = np3(O.cell.hSize).dot(np.linalg.inv(H0)) - np.eye(3)
     if np.max(np.abs(applied - eps)) > 1e-6 * p["strain"]:
         raise ProbeError("cell strain %r differs from the imposed %r" % (applied.tolist(), eps.tolist()))
@@ -296,17 +443,52 @@ def probe_path(p, direction, H, X, R, contacts):
             "seconds": time.time() - t0}
 
 
+def check_listed_forces(H, X, R, contacts, F, overlaps, kn_assembly):
+    """The overlap column must match the geometry and the listed normal forces must be -kn_assembly times
+    the overlaps: otherwise the prestress would not be the state these files describe. Returns the largest
+    |f.n + kn_assembly*overlap| / mean |f|. It is not zero: YADE rotates a stored shear force by a
+    linearised rotation and never projects it back onto the tangent plane, so the shear force of a long-lived
+    contact has a small normal component (up to ~3e-4 of it on generate.py's packings, ~1e-4 of the mean
+    contact force). Prestress mode drops it (normal force kn*delta exactly, shear force tangential)."""
+    worst = 0.0
+    for (a, b, s), f, ov in zip(contacts, F, overlaps):
+        l = X[b] + H.dot(s) - X[a]
+        d = np.linalg.norm(l)
+        if abs(R[a] + R[b] - d - ov) > 1e-9 * (R[a] + R[b]):
+            raise ProbeError("contacts.csv: contact %d-%d: overlap column %r differs from the geometry's %r"
+                             % (a, b, ov, R[a] + R[b] - d))
+        worst = max(worst, abs(f.dot(l / d) + kn_assembly * ov))  # f on p by q points from q to p
+    scale = np.mean(np.linalg.norm(F, axis=1))
+    if not worst <= 1e-3 * scale:  # a wrong kn or sign gives O(1)
+        raise ProbeError("contacts.csv: normal forces differ from -meta.kn * overlap by up to %r (mean |f| %r);"
+                         " wrong kn in meta.json or wrong sign of the forces?" % (worst, scale))
+    return worst / scale
+
+
 def main():
     if len(sys.argv) != 2:
         fail("usage: yade -n -j1 -x probe.py params.json", 2)
     p = read_params(sys.argv[1])
     t0 = time.time()
-    ids, H, X, R, contacts = read_assembly(p["assembly"])
+    extra = {}
+    if p["mode"] == "prestress":
+        ids, H, X, R, contacts, (F, overlaps, kn_assembly) = read_assembly(p["assembly"], with_forces=True)
+        mismatch = check_listed_forces(H, X, R, contacts, F, overlaps, kn_assembly)
+        scale = p["kn"] / kn_assembly
+        prestress = F * scale
+        extra = {"assembly_kn": kn_assembly, "force_scale": scale, "listed_normal_mismatch": mismatch}
+    else:
+        ids, H, X, R, contacts = read_assembly(p["assembly"])
     results = []
     for direction in p["paths"]:
-        r = probe_path(p, direction, H, X, R, contacts)
+        if p["mode"] == "prestress":
+            r = probe_path_prestress(p, direction, H, X, R, contacts, prestress)
+            sig = np.array(r["stress"]) - np.array(r["reference_stress"])
+        else:
+            r = probe_path(p, direction, H, X, R, contacts)
+            sig = np.array(r["stress"])
         results.append(r)
-        e0, sig = p["strain"], np.array(r["stress"])
+        e0 = p["strain"]
         # human-readable self-check; the moduli proper are computed by the Rust side
         print("PATH %s steps=%d residual=%.3g tr(sigma)/(9 e0 kn)=%r (s11-s22)/(4 e0 kn)=%r %.2fs"
               % (direction, r["steps"], r["residual"], np.trace(sig) / (9 * e0 * p["kn"]),
@@ -317,6 +499,7 @@ def main():
            "e0": p["strain"], "tol": p["tol"], "damping": p["damping"], "dt": O.dt,
            "assembly": os.path.abspath(p["assembly"]), "paths": results,
            "contacts": len(contacts), "particles": len(ids), "seconds": time.time() - t0}
+    out.update(extra)
     tmp = p["out"] + ".tmp"
     with open(tmp, "w") as fh:
         json.dump(out, fh, indent=1)  # floats are written with repr()

@@ -155,6 +155,13 @@ struct ProbeArgs {
     /// YADE: turn off avoidGranularRatcheting (symmetric mid-overlap kinematics).
     #[arg(long)]
     no_agr: bool,
+    /// YADE: probe the compressed equilibrium state with its contact forces (what a DEM user at
+    /// pressure p measures) instead of the force-free frozen network.
+    #[arg(long)]
+    prestress: bool,
+    /// Engine option NAME=VALUE (repeatable): YADE `damping`; LIGGGHTS `damping`, `visc`, `dtfac`, `nramp`.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    set: Vec<String>,
     /// LIGGGHTS: run under `mpirun -np K` (the Debian build is MPI).
     #[arg(long, default_value_t = 1)]
     mpi: usize,
@@ -432,6 +439,22 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
     let mut options = serde_json::Map::new();
     if let EngineName::Yade = args.engine {
         options.insert("avoid_granular_ratcheting".into(), json!(!args.no_agr));
+        if args.prestress {
+            options.insert("mode".into(), json!("prestress"));
+        }
+    } else if args.prestress {
+        bail!(
+            "--prestress is YADE's switch: LIGGGHTS probes always start from the prestressed state"
+        );
+    }
+    for item in &args.set {
+        let (name, value) = item
+            .split_once('=')
+            .with_context(|| format!("--set `{item}`: expected NAME=VALUE"))?;
+        let value: f64 = value
+            .parse()
+            .with_context(|| format!("--set `{item}`: `{value}` is not a number"))?;
+        options.insert(name.to_string(), json!(value));
     }
     let request = ProbeRequest {
         kt_kn: args.kt_kn,
@@ -482,12 +505,11 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
             println!(
                 "  exact ({:?} convention{}): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
                 c.convention,
-                if c.prestressed {
-                    ", prestressed"
-                } else if result.reference.is_some() {
-                    ", frozen, engine's reference network"
-                } else {
-                    ""
+                match (c.prestressed, c.engine_network) {
+                    (true, true) => ", prestressed, engine's reference network",
+                    (true, false) => ", prestressed",
+                    (false, true) => ", frozen, engine's reference network",
+                    (false, false) => ", frozen",
                 },
                 c.k,
                 result.k / c.k - 1.0,

@@ -285,28 +285,75 @@ impl Engine for Liggghts {
             let path = work.join(name);
             fs::write(&path, text).map_err(io_error(&path))?;
         }
-        let data = work.join("ref.lmpdata");
-        fs::write(&data, data_file(assembly)?).map_err(io_error(&data))?;
-        let indir = work.display().to_string();
-        let model = [
+        let mut model = vec![
             ("kn", format!("{kn:e}")),
             ("kt", format!("{:e}", kn * request.kt_kn)),
             ("tol", format!("{:e}", request.tolerance)),
             ("maxsteps", request.max_steps.to_string()),
         ];
-        let mut vars = vec![
-            ("indir", indir.clone()),
-            ("data", data.display().to_string()),
-            ("out", work.join("ref").display().to_string()),
-        ];
-        vars.extend(model.iter().cloned());
-        self.run(work, "relax.in", "relax", &vars)?;
-        let s = summary(&work.join("ref.summary"), "RELAX_DONE")?;
-        if s.len() < 15 {
-            return Err(bad_output(&work.join("ref.summary"), "too few fields"));
+        // Engine options are the scripts' own variables (damping, visc, dtfac, chunk, nramp).
+        for (k, v) in &request.options {
+            let name = ["damping", "visc", "dtfac", "chunk", "nramp"]
+                .into_iter()
+                .find(|n| n == k)
+                .ok_or_else(|| {
+                    DemError::BadRequest(format!(
+                        "LIGGGHTS has no option `{k}` (damping, visc, dtfac, chunk, nramp)"
+                    ))
+                })?;
+            let value = match v {
+                Value::String(s) => s.clone(),
+                other => other.to_string(),
+            };
+            model.push((name, value));
         }
-        let box_lengths = [s[5], s[6], s[7]];
-        let reference = reference_assembly(work, assembly, box_lengths)?;
+        let indir = work.display().to_string();
+        // LIGGGHTS re-detects contacts from the overlaps and restarts the tangential springs at zero, so a
+        // few contacts open on the first relaxation and a particle can become a rattler. Its zero modes
+        // would drift during the probe and it is not in the paper's network: remove it and relax again.
+        let mut current = assembly.clone();
+        let mut s = Vec::new();
+        let mut reference = None;
+        for _round in 0..4 {
+            let data = work.join("ref.lmpdata");
+            fs::write(&data, data_file(&current)?).map_err(io_error(&data))?;
+            let mut vars = vec![
+                ("indir", indir.clone()),
+                ("data", data.display().to_string()),
+                ("out", work.join("ref").display().to_string()),
+            ];
+            vars.extend(model.iter().cloned());
+            self.run(work, "relax.in", "relax", &vars)?;
+            s = summary(&work.join("ref.summary"), "RELAX_DONE")?;
+            if s.len() < 15 {
+                return Err(bad_output(&work.join("ref.summary"), "too few fields"));
+            }
+            let state = reference_assembly(work, &current, [s[5], s[6], s[7]])?;
+            let is_rattler = crate::network::rattlers(&state);
+            if !is_rattler.contains(&true) {
+                reference = Some(state);
+                break;
+            }
+            current = Assembly {
+                particles: state
+                    .particles
+                    .iter()
+                    .zip(&is_rattler)
+                    .filter(|(_, r)| !**r)
+                    .map(|(p, _)| p.clone())
+                    .collect(),
+                contacts: Vec::new(),
+                cell: state.cell,
+                meta: state.meta.clone(),
+                particle_extra: ExtraColumns::default(),
+                contact_extra: ExtraColumns::default(),
+            };
+        }
+        let reference = reference.ok_or_else(|| {
+            DemError::BadRequest(
+                "LIGGGHTS's reference network kept producing rattlers after 4 relaxations".into(),
+            )
+        })?;
         let ref_pairs = pair_set(&dump_rows(&work.join("ref.contacts"))?);
         let reference_contacts = ref_pairs.len();
         // A probe must stay below the strain that opens or closes a contact; the smallest overlap bounds it.

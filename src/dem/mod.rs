@@ -189,23 +189,32 @@ pub fn network_assembly(assembly: &Assembly) -> Assembly {
         .iter()
         .map(|&i| assembly.particles[i].clone())
         .collect();
-    let contacts = assembly
-        .contacts
-        .iter()
-        .filter(|c| local[c.p] != usize::MAX && local[c.q] != usize::MAX)
-        .map(|c| Contact {
+    let mut contact_extra = ExtraColumns {
+        names: assembly.contact_extra.names.clone(),
+        rows: Vec::new(),
+    };
+    let mut contacts = Vec::new();
+    for (k, c) in assembly.contacts.iter().enumerate() {
+        if local[c.p] == usize::MAX || local[c.q] == usize::MAX {
+            continue;
+        }
+        contacts.push(Contact {
             p: local[c.p],
             q: local[c.q],
             shift: c.shift,
-        })
-        .collect();
+        });
+        // The reference forces travel with their contacts (a prestressed probe needs them).
+        if let Some(row) = assembly.contact_extra.rows.get(k) {
+            contact_extra.rows.push(row.clone());
+        }
+    }
     Assembly {
         particles,
         contacts,
         cell: assembly.cell,
         meta: assembly.meta.clone(),
         particle_extra: ExtraColumns::default(),
-        contact_extra: ExtraColumns::default(),
+        contact_extra,
     }
 }
 
@@ -384,8 +393,12 @@ pub fn probe(
         raw
     };
     let seconds = start.elapsed().as_secs_f64();
-    let (moduli, stiffness) =
-        moduli_from_paths(&paths, request.paths, request.strain, net.mean_radius());
+    // Dimensionless with the R̄ of the network the engine actually probed.
+    let rbar = match &output.reference {
+        Some(r) => Network::from_assembly(r).mean_radius(),
+        None => net.mean_radius(),
+    };
+    let (moduli, stiffness) = moduli_from_paths(&paths, request.paths, request.strain, rbar);
     let reference = match &output.reference {
         Some(r) => {
             let name = path
@@ -476,6 +489,8 @@ pub struct ExactComparison {
     pub convention: crate::contact::Convention,
     /// Whether the reference forces (prestress terms) are included.
     pub prestressed: bool,
+    /// Whether it was solved on the engine's own reference network (else on the assembly's).
+    pub engine_network: bool,
     pub k: f64,
     pub g: f64,
     pub k_iso: f64,
@@ -506,11 +521,47 @@ pub fn compare_with_exact(
         out.push(ExactComparison {
             convention,
             prestressed: false,
+            engine_network: false,
             k: e.k,
             g: e.g,
             k_iso: e.k_iso,
             g_iso: e.g_iso,
             residual: p.exact.as_ref().map_or(f64::NAN, |x| x.residual),
+        });
+    }
+    if result.prestress && result.reference.is_none() {
+        // The engine probed the assembly's own compressed state: the prestressed solution with the
+        // force columns (mid-overlap arms, projected tangential springs: LIGGGHTS's linearisation, which
+        // YADE's differs from by its AGR kinematics and its rotation of the shear force).
+        use crate::prestress::{self, LeverArm, ReferenceForces};
+        let kn = assembly
+            .meta
+            .get("kn")
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(1.0);
+        let law = crate::contact::ContactLaw {
+            kn,
+            kt: kn * result.request.kt_kn,
+        };
+        let forces = prestress::reference_forces(&assembly, &net, ReferenceForces::Columns, kn)
+            .map_err(DemError::BadRequest)?;
+        let s = prestress::solve(
+            &net,
+            &forces,
+            &law,
+            LeverArm::MidOverlap,
+            &Default::default(),
+        )
+        .map_err(|e| DemError::BadRequest(e.to_string()))?;
+        out.push(ExactComparison {
+            convention: crate::contact::Convention::MidOverlap,
+            prestressed: true,
+            engine_network: false,
+            k: s.moduli.k,
+            g: s.moduli.g,
+            k_iso: s.moduli.k_iso,
+            g_iso: s.moduli.g_iso,
+            residual: s.residual,
         });
     }
     if let Some(name) = &result.reference {
@@ -544,6 +595,7 @@ pub fn compare_with_exact(
             out.push(ExactComparison {
                 convention: engine_convention,
                 prestressed,
+                engine_network: true,
                 k: s.moduli.k,
                 g: s.moduli.g,
                 k_iso: s.moduli.k_iso,

@@ -230,11 +230,12 @@ impl Engine for Yade {
                 seconds: r.seconds,
             })
             .collect();
+        let prestress = request.options.get("mode").and_then(Value::as_str) == Some("prestress");
         Ok(EngineOutput {
             paths,
             version: parsed.engine_version,
             reference: None,
-            prestress: false,
+            prestress,
         })
     }
 }
