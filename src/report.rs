@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde_json::json;
 
 use crate::assembly::Assembly;
+use crate::dem::ProbeResult;
 use crate::network::{self, Network, Statistics};
 use crate::predict::{self, PredictOptions, Prediction};
 
@@ -121,6 +122,7 @@ pub fn write_default(
         }
         let _ = writeln!(md, "## {name}\n\n```\n{}```\n", statistics_table(&stats));
         let mut predictions: Vec<Prediction> = Vec::new();
+        let recorded = crate::dem::recorded(&dir).unwrap_or_default();
         for &k in kt_kn {
             let mut options = PredictOptions::new(k, shells.to_vec());
             options.progress = progress;
@@ -129,6 +131,7 @@ pub fn write_default(
                 source,
             })?;
             let _ = writeln!(md, "```\n{}```\n", predict::table(&p, true));
+            let _ = write!(md, "{}", truth_table(&p, &recorded, k));
             predictions.push(p);
         }
         all.push(json!({"assembly": name, "statistics": stats, "predictions": predictions}));
@@ -138,6 +141,92 @@ pub fn write_default(
     let text = serde_json::to_string_pretty(&all).expect("JSON values serialise") + "\n";
     write_atomic(&out.join("predictions.json"), &text)?;
     Ok(md_path)
+}
+
+/// The label of a recorded DEM truth: engine, mode and convention switches.
+fn truth_label(r: &ProbeResult) -> String {
+    let mut label = r.engine.clone();
+    if r.prestress {
+        label.push_str(" prestressed");
+    } else {
+        label.push_str(" frozen");
+    }
+    if r.request.options.get("avoid_granular_ratcheting") == Some(&serde_json::Value::Bool(false)) {
+        label.push_str(" no-AGR");
+    }
+    if r.request.paths == crate::dem::Paths::Full {
+        label.push_str(" (6 paths)");
+    }
+    label
+}
+
+/// Deviations of every estimator from each recorded DEM truth at `kt_kn` (Markdown), or nothing.
+fn truth_table(p: &Prediction, recorded: &[ProbeResult], kt_kn: f64) -> String {
+    let truths: Vec<&ProbeResult> = recorded
+        .iter()
+        .filter(|r| (r.request.kt_kn - kt_kn).abs() < 1e-12)
+        .collect();
+    if truths.is_empty() {
+        return String::new();
+    }
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "DEM truths recorded at kt/kn = {kt_kn} (engine version, moduli K R/kn, G R/kn):\n"
+    );
+    for t in &truths {
+        let _ = writeln!(
+            out,
+            "- {} ({}): K = {:.6}, G = {:.6}{}, e = {:e}, residual {:.1e}",
+            truth_label(t),
+            t.engine_version,
+            t.k,
+            t.g,
+            match (t.k_iso, t.g_iso) {
+                (Some(k), Some(g)) => format!(", K_iso = {k:.6}, G_iso = {g:.6}"),
+                _ => String::new(),
+            },
+            t.strain,
+            t.residual
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\nRelative deviation (%) of each estimator's K / G from each truth:\n"
+    );
+    let _ = write!(out, "| estimator | m | basis |");
+    for t in &truths {
+        let _ = write!(out, " {} |", truth_label(t));
+    }
+    let _ = write!(out, "\n|---|---|---|");
+    for _ in &truths {
+        let _ = write!(out, "---|");
+    }
+    out.push('\n');
+    for e in p
+        .estimates
+        .iter()
+        .filter(|e| e.method != "uniform-analytical")
+    {
+        let _ = write!(
+            out,
+            "| {} | {} | {} |",
+            e.method,
+            e.m.map_or("-".into(), |m| m.to_string()),
+            e.basis
+        );
+        for t in &truths {
+            let _ = write!(
+                out,
+                " {:+.3} / {:+.3} |",
+                100.0 * (e.k / t.k - 1.0),
+                100.0 * (e.g / t.g - 1.0)
+            );
+        }
+        out.push('\n');
+    }
+    out.push('\n');
+    out
 }
 
 /// Writes `text` to `path` through a temporary file in the same directory and a rename.

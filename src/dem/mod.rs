@@ -311,6 +311,22 @@ pub fn read_cache(path: &Path, assembly_sha: &str) -> Option<ProbeResult> {
     }
 }
 
+/// Every intact probe result recorded for the assembly directory `dir` (its current content).
+pub fn recorded(dir: &Path) -> Result<Vec<ProbeResult>, DemError> {
+    let probes = dir.join("probes");
+    if !probes.is_dir() {
+        return Ok(Vec::new());
+    }
+    let sha = assembly_hash(dir)?;
+    let mut paths: Vec<PathBuf> = fs::read_dir(&probes)
+        .map_err(io_error(&probes))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    paths.sort();
+    Ok(paths.iter().filter_map(|p| read_cache(p, &sha)).collect())
+}
+
 /// Writes a cache entry through a temporary file and a rename.
 pub fn write_cache(path: &Path, assembly_sha: &str, result: &ProbeResult) -> Result<(), DemError> {
     let entry = CacheEntry {
