@@ -117,3 +117,42 @@ fn bad_input_is_a_clear_error_not_a_panic() {
     assert!(!out.status.success());
     assert!(String::from_utf8(out.stderr).unwrap().contains("--shells"));
 }
+
+#[test]
+fn report_runs_on_a_fixture_directory_and_shows_recorded_truths() {
+    let root = tempfile::tempdir().unwrap();
+    let fixtures = root.path().join("fixtures");
+    for name in ["fcc-2", "yade-p14e-3-2000"] {
+        let to = fixtures.join(name);
+        std::fs::create_dir_all(&to).unwrap();
+        for f in ["particles.csv", "contacts.csv", "meta.json"] {
+            std::fs::copy(fixture(name).join(f), to.join(f)).unwrap();
+        }
+        let probes = fixture(name).join("probes");
+        if probes.is_dir() {
+            std::fs::create_dir_all(to.join("probes")).unwrap();
+            for e in std::fs::read_dir(&probes).unwrap() {
+                let e = e.unwrap();
+                if e.path().is_file() {
+                    std::fs::copy(e.path(), to.join("probes").join(e.file_name())).unwrap();
+                }
+            }
+        }
+    }
+    let out = root.path().join("out");
+    let status = bin()
+        .args(["report", "--shells", "1", "--fixtures"])
+        .arg(&fixtures)
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## fcc-2") && md.contains("## yade-p14e-3-2000"));
+    // The YADE fixture carries recorded frozen probes at kt/kn = 0.8: the report shows them.
+    assert!(md.contains("DEM truths recorded at kt/kn = 0.8") && md.contains("yade frozen"), "{md}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("predictions.json")).unwrap()).unwrap();
+    assert_eq!(json.as_array().unwrap().len(), 2);
+}

@@ -339,6 +339,9 @@ pub fn write_cache(path: &Path, assembly_sha: &str, result: &ProbeResult) -> Res
     fs::create_dir_all(dir).map_err(io_error(dir))?;
     let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(io_error(dir))?;
     tmp.write_all(text.as_bytes()).map_err(io_error(path))?;
+    // A temporary file is private (0600); a recorded result is data to share like the assembly itself.
+    use std::os::unix::fs::PermissionsExt;
+    fs::set_permissions(tmp.path(), fs::Permissions::from_mode(0o644)).map_err(io_error(path))?;
     tmp.persist(path).map_err(|e| DemError::Io {
         path: path.to_path_buf(),
         source: e.error,
@@ -580,10 +583,12 @@ pub fn compare_with_exact(
             residual: s.residual,
         });
     }
-    if let Some(name) = &result.reference {
+    let reference_dir = result.reference.as_ref().map(|name| dir.join("probes").join(name));
+    // Recorded results are committed without their (large) reference states: compare what is there.
+    if let Some(reference_dir) = reference_dir.filter(|d| d.is_dir()) {
         // The engine probed its own reference state: the prestressed solution on it, with its forces.
         use crate::prestress::{self, LeverArm, ReferenceForces};
-        let reference = Assembly::read(&dir.join("probes").join(name))?;
+        let reference = Assembly::read(&reference_dir)?;
         let rnet = Network::from_assembly(&reference);
         let kn = reference
             .meta
