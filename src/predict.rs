@@ -27,6 +27,9 @@ pub struct PredictOptions {
     pub exact_options: ExactOptions,
     /// Contact kinematics: the paper's, or a DEM engine's for like-with-like comparisons.
     pub convention: Convention,
+    /// Also solve the prestressed problem (row `exact-prestressed`): reference forces `f⁰` of the
+    /// network's contacts in units of kn (force / kn), and the lever arm.
+    pub prestress: Option<(Vec<nalgebra::Vector3<f64>>, crate::prestress::LeverArm)>,
     pub progress: bool,
 }
 
@@ -40,6 +43,7 @@ impl PredictOptions {
             exact: true,
             exact_options: ExactOptions::default(),
             convention: Convention::Paper,
+            prestress: None,
             progress: false,
         }
     }
@@ -192,6 +196,28 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
             iterations: solution.iterations,
             zero_block_modes: solution.zero_block_modes,
             seconds,
+        });
+    }
+
+    if let Some((forces, lever)) = &options.prestress {
+        let start = Instant::now();
+        // Forces are given per unit kn; the solve takes them in the units of `law`.
+        let scaled: Vec<_> = forces.iter().map(|f| f * law.kn).collect();
+        let s = crate::prestress::solve(network, &scaled, &law, *lever, &options.exact_options)?;
+        let m = s.stiffness * factor;
+        let moduli = Moduli::from_stiffness(&m);
+        estimates.push(Estimate {
+            method: "exact-prestressed",
+            m: None,
+            basis: "stress",
+            k: moduli.k,
+            g: moduli.g,
+            k_iso: moduli.k_iso,
+            g_iso: moduli.g_iso,
+            dev_k: None,
+            dev_g: None,
+            seconds: start.elapsed().as_secs_f64(),
+            stiffness: Some(std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))),
         });
     }
 

@@ -84,9 +84,38 @@ struct PredictArgs {
     /// Relative residual of the exact solve.
     #[arg(long, default_value_t = 1e-10)]
     tolerance: f64,
+    /// Contact kinematics of the exact solution: paper, mid-overlap (R − δ/2 arms) or yade (AGR).
+    #[arg(long, value_enum, default_value = "paper")]
+    convention: ConventionArg,
+    /// Also the prestressed exact solution, with reference forces from the `fx,fy,fz` columns or from
+    /// the overlaps (kn δ, normal only); it needs the `kn` of meta.json.
+    #[arg(long, value_enum)]
+    prestress: Option<PrestressArg>,
+    /// Lever arm of the prestressed solution.
+    #[arg(long, value_enum, default_value = "mid-overlap")]
+    lever: LeverArg,
     /// Print one JSON object instead of tables.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ConventionArg {
+    Paper,
+    MidOverlap,
+    Yade,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum PrestressArg {
+    Columns,
+    Overlaps,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LeverArg {
+    Radius,
+    MidOverlap,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -143,7 +172,8 @@ struct ProbeArgs {
     #[arg(long, value_enum, default_value = "k,g")]
     paths: PathsArg,
     /// Residual force (relative to the mean contact force) at which the relaxation is static
-    /// [YADE 1e-8; LIGGGHTS 1e-12: its probes are increments on a prestressed state].
+    /// [YADE 1e-8; LIGGGHTS 1e-11: its probes are increments on a prestressed state, and its residual
+    /// has a floor near 1.5e-12 on loose 2000-sphere packings].
     #[arg(long)]
     tolerance: Option<f64>,
     /// Step budget of each relaxation [YADE 200000, LIGGGHTS 2000000].
@@ -300,12 +330,44 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
     let shells = parse_shells(&args.shells)?;
     let stats = network::statistics(&assembly);
     let network = Network::from_assembly(&assembly);
+    let prestress = match args.prestress {
+        None => None,
+        Some(source) => {
+            use lafield::prestress::{LeverArm, ReferenceForces};
+            let kn = assembly
+                .meta
+                .get("kn")
+                .and_then(serde_json::Value::as_f64)
+                .context("--prestress needs the `kn` of meta.json (the stiffness the forces were made with)")?;
+            let source = match source {
+                PrestressArg::Columns => ReferenceForces::Columns,
+                PrestressArg::Overlaps => ReferenceForces::Overlaps,
+            };
+            let forces = lafield::prestress::reference_forces(&assembly, &network, source, kn)
+                .map_err(anyhow::Error::msg)?;
+            let lever = match args.lever {
+                LeverArg::Radius => LeverArm::Radius,
+                LeverArg::MidOverlap => LeverArm::MidOverlap,
+            };
+            Some((
+                forces.into_iter().map(|f| f / kn).collect::<Vec<_>>(),
+                lever,
+            ))
+        }
+    };
+    let convention = match args.convention {
+        ConventionArg::Paper => lafield::contact::Convention::Paper,
+        ConventionArg::MidOverlap => lafield::contact::Convention::MidOverlap,
+        ConventionArg::Yade => lafield::contact::Convention::Yade,
+    };
     let mut predictions = Vec::new();
     for &kt_kn in &args.kt_kn {
         let mut options = PredictOptions::new(kt_kn, shells.clone());
         options.exact = !args.no_exact;
         options.exact_options.tolerance = args.tolerance;
         options.progress = !args.json;
+        options.convention = convention;
+        options.prestress = prestress.clone();
         let p = predict::predict(&network, &options).with_context(|| {
             format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display())
         })?;
@@ -465,7 +527,7 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         },
         tolerance: args.tolerance.unwrap_or(match args.engine {
             EngineName::Yade => 1e-8,
-            EngineName::Liggghts => 1e-12,
+            EngineName::Liggghts => 1e-11,
         }),
         max_steps: args.max_steps.unwrap_or(match args.engine {
             EngineName::Yade => 200_000,

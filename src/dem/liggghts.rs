@@ -314,7 +314,7 @@ impl Engine for Liggghts {
         let mut current = assembly.clone();
         let mut s = Vec::new();
         let mut reference = None;
-        for _round in 0..4 {
+        for _round in 0..12 {
             let data = work.join("ref.lmpdata");
             fs::write(&data, data_file(&current)?).map_err(io_error(&data))?;
             let mut vars = vec![
@@ -351,7 +351,7 @@ impl Engine for Liggghts {
         }
         let reference = reference.ok_or_else(|| {
             DemError::BadRequest(
-                "LIGGGHTS's reference network kept producing rattlers after 4 relaxations".into(),
+                "LIGGGHTS's reference network kept producing rattlers after 12 relaxations".into(),
             )
         })?;
         let ref_pairs = pair_set(&dump_rows(&work.join("ref.contacts"))?);
