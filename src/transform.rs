@@ -52,6 +52,26 @@ pub fn replicate(a: &Assembly, n: [usize; 3]) -> Assembly {
     }
 }
 
+/// The same periodic network described with another cell basis `H' = H U` (U integer, det ±1): image
+/// shifts become `U⁻¹ s`, so every branch vector is unchanged. A sheared (triclinic) description of an
+/// orthogonal packing, for invariance checks.
+pub fn rebase(a: &Assembly, u: [[i32; 3]; 3]) -> Option<Assembly> {
+    let um = Matrix3::from_fn(|i, j| u[i][j] as f64);
+    let det = um.determinant();
+    if (det.abs() - 1.0).abs() > 1e-12 {
+        return None;
+    }
+    let inv = um.try_inverse()?;
+    let mut out = a.clone();
+    out.cell = a.cell * um;
+    for c in &mut out.contacts {
+        let s = Vector3::new(c.shift[0] as f64, c.shift[1] as f64, c.shift[2] as f64);
+        let t = inv * s;
+        c.shift = [t.x.round() as i32, t.y.round() as i32, t.z.round() as i32];
+    }
+    Some(out)
+}
+
 /// Every position moved by `t`.
 pub fn translate(a: &Assembly, t: Vector3<f64>) -> Assembly {
     let mut out = a.clone();
