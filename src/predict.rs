@@ -294,7 +294,8 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
         }
         out.push('\n');
     }
-    if let Some(x) = &prediction.exact {
+    // Iterations and residual digits are solver details, not results: only the timed table shows them.
+    if let Some(x) = prediction.exact.as_ref().filter(|_| with_time) {
         let _ = writeln!(
             out,
             "exact: relative residual {:.2e} after {} CG iterations, {} zero block modes",
