@@ -102,6 +102,7 @@ pub fn write_default(
 ) -> Result<PathBuf, ReportError> {
     let mut md = String::new();
     let mut all = Vec::new();
+    let mut paper_rows = Vec::new();
     let _ = writeln!(md, "# lafield report\n");
     let _ = writeln!(
         md,
@@ -132,15 +133,105 @@ pub fn write_default(
             })?;
             let _ = writeln!(md, "```\n{}```\n", predict::table(&p, true));
             let _ = write!(md, "{}", truth_table(&p, &recorded, k));
+            if (k - 0.8).abs() < 1e-12 {
+                paper_rows.push(paper_row(&name, stats.z, &p, &recorded));
+            }
             predictions.push(p);
         }
         all.push(json!({"assembly": name, "statistics": stats, "predictions": predictions}));
     }
+    let _ = write!(md, "{}", paper_comparison(&paper_rows));
     let md_path = out.join("report.md");
     write_atomic(&md_path, &md)?;
     let text = serde_json::to_string_pretty(&all).expect("JSON values serialise") + "\n";
     write_atomic(&out.join("predictions.json"), &text)?;
     Ok(md_path)
+}
+
+/// One assembly's LAF shear and bulk deviations at kt/kn = 0.8 for m = 1..3, from the YADE frozen truth
+/// when one is recorded, else from the exact solution.
+struct PaperRow {
+    name: String,
+    z: f64,
+    truth: String,
+    /// (m, K stress, K energy, G stress, G energy) relative deviations.
+    rows: Vec<(usize, f64, f64, f64, f64)>,
+}
+
+fn paper_row(name: &str, z: f64, p: &Prediction, recorded: &[ProbeResult]) -> PaperRow {
+    let yade = recorded.iter().find(|r| {
+        r.engine == "yade"
+            && !r.prestress
+            && (r.request.kt_kn - 0.8).abs() < 1e-12
+            && r.request.paths == crate::dem::Paths::KG
+            && r.request.options.get("avoid_granular_ratcheting")
+                != Some(&serde_json::Value::Bool(false))
+    });
+    let (truth, k, g) = match (yade, p.get("exact", None, "stress")) {
+        (Some(t), _) => (format!("YADE frozen ({})", t.engine_version), t.k, t.g),
+        (None, Some(e)) => ("exact".to_string(), e.k, e.g),
+        (None, None) => ("-".to_string(), f64::NAN, f64::NAN),
+    };
+    let rows = (1..=3)
+        .filter_map(|m| {
+            let s = p.get("laf", Some(m), "stress")?;
+            let e = p.get("laf", Some(m), "energy")?;
+            Some((
+                m,
+                s.k / k - 1.0,
+                e.k / k - 1.0,
+                s.g / g - 1.0,
+                e.g / g - 1.0,
+            ))
+        })
+        .collect();
+    PaperRow {
+        name: name.to_string(),
+        z,
+        truth,
+        rows,
+    }
+}
+
+/// The paper's reported deviations (METHOD.md) beside ours, for the assembly closest to its Z = 5.52.
+fn paper_comparison(rows: &[PaperRow]) -> String {
+    let Some(best) = rows
+        .iter()
+        .filter(|r| !r.rows.is_empty())
+        .min_by(|a, b| (a.z - 5.52).abs().total_cmp(&(b.z - 5.52).abs()))
+    else {
+        return String::new();
+    };
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "## Against the paper (kt/kn = 0.8)\n\nKruyt (2014) reports, for Z = 5.52 and m = 3, K within 1 % (stress) and \
+         4 % (energy) and G within 4 % and 14 % of the DEM moduli, and shear deviations of 29, 12, 4 % for m = 1, 2, 3 \
+         (23, 16, 11 % in 2D, Kruyt et al. 2010). Ours, on `{}` (Z = {:.2}), against {}:\n",
+        best.name, best.z, best.truth
+    );
+    let _ = writeln!(
+        out,
+        "| m | K stress | K energy | G stress | G energy | paper G (3D) | paper G (2D) |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+    let paper_g = [(29.0, 23.0), (12.0, 16.0), (4.0, 11.0)];
+    for &(m, ks, ke, gs, ge) in &best.rows {
+        let (p3, p2) = paper_g[m - 1];
+        let _ = writeln!(
+            out,
+            "| {m} | {:+.2} % | {:+.2} % | {:+.2} % | {:+.2} % | {p3} % | {p2} % |",
+            100.0 * ks,
+            100.0 * ke,
+            100.0 * gs,
+            100.0 * ge
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\nThe paper's m = 3 values at Z = 5.52: K 1 % / 4 %, G 4 % / 14 % (stress / energy).\n"
+    );
+    out
 }
 
 /// The label of a recorded DEM truth: engine, mode and convention switches.
