@@ -7,7 +7,7 @@
 //! 1988); every solution gives the same contact forces. The block pseudo-inverse drops the exact zero modes
 //! of the diagonal blocks (the rotations at `kt = 0`).
 
-use nalgebra::{Matrix6, SymmetricEigen, Vector6};
+use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector6};
 use rayon::prelude::*;
 
 use crate::contact::ContactElement;
@@ -120,6 +120,141 @@ impl BlockOperator {
             }
             *yi = acc;
         });
+    }
+}
+
+/// `K = Σ_c Bᵀ S B` applied contact by contact when every `B_p = [−I R_p]`, `B_q = [I R_q]` (the paper's
+/// and the mid-overlap conventions): `f = S (u_q − u_p + R_p w_p + R_q w_q)` costs a third of the two
+/// 6×6 block products it replaces, and `S`, `R_p`, `R_q` are a quarter of their storage.
+struct ContactOperator {
+    ends: Vec<(usize, usize)>,
+    /// `S`, `R_p`, `R_q` of each contact, row-major.
+    mats: Vec<[[f64; 9]; 3]>,
+    /// Per particle, its contacts (index times two) with its end in the low bit (0 for p, 1 for q).
+    incidence_start: Vec<usize>,
+    incidence: Vec<usize>,
+}
+
+/// Row-major copy of a 3×3 matrix.
+fn row_major(m: &Matrix3<f64>) -> [f64; 9] {
+    std::array::from_fn(|k| m[(k / 3, k % 3)])
+}
+
+/// Per probe column, `f = S (u_q − u_p + R_p w_p + R_q w_q)`, stored as 6 columns of 3.
+#[inline(always)]
+fn contact_force(m: &[[f64; 9]; 3], xp: &[f64], xq: &[f64], f: &mut [f64; 18]) {
+    let [s, rp, rq] = m;
+    for c in 0..6 {
+        let (xp, xq) = (&xp[6 * c..6 * c + 6], &xq[6 * c..6 * c + 6]);
+        let mut d = [0.0; 3];
+        for r in 0..3 {
+            d[r] = xq[r] - xp[r]
+                + rp[3 * r] * xp[3]
+                + rp[3 * r + 1] * xp[4]
+                + rp[3 * r + 2] * xp[5]
+                + rq[3 * r] * xq[3]
+                + rq[3 * r + 1] * xq[4]
+                + rq[3 * r + 2] * xq[5];
+        }
+        for r in 0..3 {
+            f[3 * c + r] = s[3 * r] * d[0] + s[3 * r + 1] * d[1] + s[3 * r + 2] * d[2];
+        }
+    }
+}
+
+impl ContactOperator {
+    /// `None` when some contact's translation blocks are not exactly `∓I`. Particle `i` is `rank[i]` here.
+    fn new(n: usize, elements: &[ContactElement], rank: &[usize]) -> Option<Self> {
+        let eye = Matrix3::identity();
+        let mut ends = Vec::with_capacity(elements.len());
+        let mut mats = Vec::with_capacity(elements.len());
+        // Contacts in the order of their first end, so that the force pass sweeps x almost in order.
+        let mut order: Vec<usize> = (0..elements.len()).collect();
+        order.sort_by_key(|&c| rank[elements[c].p].min(rank[elements[c].q]));
+        for e in order.iter().map(|&c| &elements[c]) {
+            if e.bp.fixed_view::<3, 3>(0, 0) != -eye || e.bq.fixed_view::<3, 3>(0, 0) != eye {
+                return None;
+            }
+            ends.push((rank[e.p], rank[e.q]));
+            mats.push([
+                row_major(&e.s),
+                row_major(&e.bp.fixed_view::<3, 3>(0, 3).into_owned()),
+                row_major(&e.bq.fixed_view::<3, 3>(0, 3).into_owned()),
+            ]);
+        }
+        let mut start = vec![0usize; n + 1];
+        for &(p, q) in &ends {
+            start[p + 1] += 1;
+            start[q + 1] += 1;
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut incidence = vec![0; start[n]];
+        for (k, &(p, q)) in ends.iter().enumerate() {
+            incidence[fill[p]] = 2 * k;
+            fill[p] += 1;
+            incidence[fill[q]] = 2 * k + 1;
+            fill[q] += 1;
+        }
+        Some(Self {
+            ends,
+            mats,
+            incidence_start: start,
+            incidence,
+        })
+    }
+
+    /// `y = K x` in two passes: contact forces `f_c` (independent per contact), then per particle the
+    /// gathered `B_iᵀ f_c` (independent per particle), both parallel and deterministic. Returns the
+    /// column dots `xᵀ K x` too, which CG needs right after.
+    fn apply(
+        &self,
+        x: &[Matrix6<f64>],
+        y: &mut [Matrix6<f64>],
+        forces: &mut Vec<[f64; 18]>,
+    ) -> Vector6<f64> {
+        forces.resize(self.ends.len(), [0.0; 18]);
+        forces
+            .par_iter_mut()
+            .zip(self.ends.par_iter().zip(self.mats.par_iter()))
+            .with_min_len(1024)
+            .for_each(|(f, (&(p, q), m))| contact_force(m, x[p].as_slice(), x[q].as_slice(), f));
+        let forces = &forces[..];
+        y.par_iter_mut()
+            .zip(x.par_iter())
+            .enumerate()
+            .with_min_len(512)
+            .map(|(i, (yi, xi))| {
+                let mut acc = [0.0; 36];
+                for &k in &self.incidence[self.incidence_start[i]..self.incidence_start[i + 1]] {
+                    let f = &forces[k >> 1];
+                    let at_q = k & 1 == 1;
+                    let rot = &self.mats[k >> 1][1 + (k & 1)];
+                    let sign = if at_q { 1.0 } else { -1.0 };
+                    for c in 0..6 {
+                        let f = &f[3 * c..3 * c + 3];
+                        let a = &mut acc[6 * c..6 * c + 6];
+                        a[0] += sign * f[0];
+                        a[1] += sign * f[1];
+                        a[2] += sign * f[2];
+                        // Rᵀ f: the generalised moment of the contact force.
+                        for r in 0..3 {
+                            a[3 + r] += rot[r] * f[0] + rot[3 + r] * f[1] + rot[6 + r] * f[2];
+                        }
+                    }
+                }
+                *yi = Matrix6::from_column_slice(&acc);
+                let (xs, mut dots) = (xi.as_slice(), Vector6::zeros());
+                for c in 0..6 {
+                    dots[c] = (0..6).map(|r| xs[6 * c + r] * acc[6 * c + r]).sum::<f64>();
+                }
+                dots
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold(Vector6::zeros(), |s, v| s + v)
     }
 }
 
@@ -278,7 +413,12 @@ fn true_residual(
     let mut kx = vec![Matrix6::zeros(); x.len()];
     op.apply(x, &mut kx);
     let r: Field = b.iter().zip(&kx).map(|(bi, ki)| bi - ki).collect();
-    let rn = column_dots(&r, &r).map(f64::sqrt);
+    relative_residual(b, &r, scale)
+}
+
+/// `max_a ‖r‖_a / ‖b‖_a`, against the force scale where `b` is rounding noise.
+fn relative_residual(b: &[Matrix6<f64>], r: &[Matrix6<f64>], scale: &Vector6<f64>) -> f64 {
+    let rn = column_dots(r, r).map(f64::sqrt);
     let bn = column_dots(b, b).map(f64::sqrt);
     (0..6)
         .map(|a| {
@@ -292,6 +432,32 @@ fn true_residual(
         .fold(0.0, f64::max)
 }
 
+/// The symmetric `K` as CG applies it: contact by contact where the kinematics allow, else by blocks.
+enum SymmetricOperator {
+    Contacts(ContactOperator, Vec<[f64; 18]>),
+    Blocks(BlockOperator),
+}
+
+impl SymmetricOperator {
+    /// `y = K x` and the column dots `xᵀ K x`.
+    fn apply(&mut self, x: &[Matrix6<f64>], y: &mut [Matrix6<f64>]) -> Vector6<f64> {
+        match self {
+            Self::Contacts(op, forces) => op.apply(x, y, forces),
+            Self::Blocks(op) => {
+                op.apply(x, y);
+                column_dots(x, y)
+            }
+        }
+    }
+
+    fn residual(&mut self, b: &[Matrix6<f64>], x: &[Matrix6<f64>], scale: &Vector6<f64>) -> f64 {
+        let mut kx = vec![Matrix6::zeros(); x.len()];
+        self.apply(x, &mut kx);
+        let r: Field = b.iter().zip(&kx).map(|(bi, ki)| bi - ki).collect();
+        relative_residual(b, &r, scale)
+    }
+}
+
 /// Block-Jacobi preconditioned CG for symmetric `K`.
 fn solve_cg(
     network: &Network,
@@ -299,10 +465,29 @@ fn solve_cg(
     options: &ExactOptions,
 ) -> Result<ExactSolution, PredictError> {
     let n = network.len();
-    let op = BlockOperator::new(n, elements.iter().map(|e| (e.p, e.q, e.blocks())));
+    // CG runs on particles renumbered breadth-first: neighbours get nearby numbers, so the operator's
+    // gathers hit cache (a generated network's numbering is spatially random). Every vector is permuted
+    // alike, so nothing but the order of floating-point sums changes.
+    let order = breadth_first_order(n, elements);
+    let mut rank = vec![0; n];
+    for (k, &i) in order.iter().enumerate() {
+        rank[i] = k;
+    }
+    let mut diag = vec![Matrix6::<f64>::zeros(); n];
+    for e in elements {
+        let [kpp, _, _, kqq] = e.blocks();
+        diag[rank[e.p]] += kpp;
+        diag[rank[e.q]] += kqq;
+    }
+    let mut op = match ContactOperator::new(n, elements, &rank) {
+        Some(op) => SymmetricOperator::Contacts(op, Vec::new()),
+        None => SymmetricOperator::Blocks(BlockOperator::new(
+            n,
+            elements.iter().map(|e| (rank[e.p], rank[e.q], e.blocks())),
+        )),
+    };
     let mut zero_block_modes = 0;
-    let precond: Vec<Matrix6<f64>> = op
-        .diag
+    let precond: Vec<Matrix6<f64>> = diag
         .iter()
         .map(|d| {
             let (inv, dropped) = block_pseudo_inverse(d);
@@ -310,7 +495,9 @@ fn solve_cg(
             inv
         })
         .collect();
+    drop(diag);
     let (b, scale) = right_hand_side(network, elements);
+    let b: Field = order.iter().map(|&i| b[i]).collect();
     let bnorm = column_dots(&b, &b).map(f64::sqrt);
     // A probe whose load is rounding noise (perfect lattices: every particle is a centre of symmetry) has
     // U' = 0 as its exact answer; CG on noise would only chase it.
@@ -334,18 +521,17 @@ fn solve_cg(
     let mut p = z.clone();
     let mut kp = vec![Matrix6::zeros(); n];
     let mut rz = column_dots(&r, &z);
+    let mut rr = column_dots(&r, &r);
     let mut iterations = 0;
-    let converged = |r: &Field| {
-        let rn = column_dots(r, r).map(f64::sqrt);
-        (0..6).all(|a| !active[a] || rn[a] <= options.tolerance * reference[a])
+    let converged = |rr: &Vector6<f64>| {
+        (0..6).all(|a| !active[a] || rr[a].sqrt() <= options.tolerance * reference[a])
     };
-    while !converged(&r) {
+    while !converged(&rr) {
         if iterations >= options.max_iterations {
             break;
         }
         iterations += 1;
-        op.apply(&p, &mut kp);
-        let pkp = column_dots(&p, &kp);
+        let pkp = op.apply(&p, &mut kp);
         // Probes already converged (or inactive) keep alpha = 0: their search directions may vanish.
         let alpha = Vector6::from_fn(|a, _| {
             if pkp[a] > 0.0 && rz[a] > 0.0 {
@@ -355,26 +541,42 @@ fn solve_cg(
             }
         });
         let da = Matrix6::from_diagonal(&alpha);
-        x.par_iter_mut()
-            .zip(p.par_iter())
-            .for_each(|(xi, pi)| *xi += pi * da);
-        r.par_iter_mut()
-            .zip(kp.par_iter())
-            .for_each(|(ri, kpi)| *ri -= kpi * da);
-        z.par_iter_mut()
-            .zip(r.par_iter().zip(precond.par_iter()))
-            .for_each(|(zi, (ri, mi))| *zi = mi * ri);
-        let rz_new = column_dots(&r, &z);
+        // One pass over memory for the x, r, z updates and both dots the next step needs.
+        let (rz_new, rr_new) = x
+            .par_iter_mut()
+            .zip(r.par_iter_mut())
+            .zip(z.par_iter_mut())
+            .zip(p.par_iter().zip(kp.par_iter()).zip(precond.par_iter()))
+            .with_min_len(1024)
+            .map(|(((xi, ri), zi), ((pi, kpi), mi))| {
+                *xi += pi * da;
+                *ri -= kpi * da;
+                *zi = mi * *ri;
+                (
+                    ri.component_mul(zi).row_sum().transpose(),
+                    ri.component_mul(ri).row_sum().transpose(),
+                )
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold((Vector6::zeros(), Vector6::zeros()), |(a, b), (c, d)| {
+                (a + c, b + d)
+            });
         let beta = Vector6::from_fn(|a, _| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
         let db = Matrix6::from_diagonal(&beta);
         p.par_iter_mut()
             .zip(z.par_iter())
             .for_each(|(pi, zi)| *pi = zi + *pi * db);
         rz = rz_new;
+        rr = rr_new;
     }
     remove_mean_translation(&mut x);
     // The recurrence residual drifts from the true one; report the true one.
-    let residual = true_residual(&op, &b, &x, &scale);
+    let residual = op.residual(&b, &x, &scale);
+    let mut field = vec![Matrix6::zeros(); n];
+    for (k, &i) in order.iter().enumerate() {
+        field[i] = x[k];
+    }
     if residual.is_nan() || residual > options.tolerance * 10.0 {
         return Err(PredictError::NotConverged {
             residual,
@@ -383,11 +585,53 @@ fn solve_cg(
         });
     }
     Ok(ExactSolution {
-        field: x,
+        field,
         residual,
         iterations,
         zero_block_modes,
     })
+}
+
+/// Particles in breadth-first order over the contacts (Cuthill–McKee without the degree sort), every
+/// connected component in turn.
+fn breadth_first_order(n: usize, elements: &[ContactElement]) -> Vec<usize> {
+    let mut start = vec![0usize; n + 1];
+    for e in elements {
+        start[e.p + 1] += 1;
+        start[e.q + 1] += 1;
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut adjacent = vec![0; start[n]];
+    for e in elements {
+        adjacent[fill[e.p]] = e.q;
+        fill[e.p] += 1;
+        adjacent[fill[e.q]] = e.p;
+        fill[e.q] += 1;
+    }
+    let mut seen = vec![false; n];
+    let mut order = Vec::with_capacity(n);
+    for root in 0..n {
+        if seen[root] {
+            continue;
+        }
+        seen[root] = true;
+        let mut head = order.len();
+        order.push(root);
+        while head < order.len() {
+            let i = order[head];
+            head += 1;
+            for &j in &adjacent[start[i]..start[i + 1]] {
+                if !seen[j] {
+                    seen[j] = true;
+                    order.push(j);
+                }
+            }
+        }
+    }
+    order
 }
 
 /// Removes the mean translation: a rigid translation is a zero mode of the periodic problem.

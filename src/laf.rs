@@ -53,6 +53,13 @@ pub struct ShellStats {
     pub seconds: f64,
 }
 
+/// One contact's element blocks `[K_pp, K_pq, K_qp, K_qq]` (Eq. 14) and loads `(F_p, F_q)` (Eq. 22),
+/// computed once per contact instead of once per shell that contains it (≈ 2 · inner of them).
+struct CachedElement {
+    blocks: [Matrix6<f64>; 4],
+    load: (Matrix6<f64>, Matrix6<f64>),
+}
+
 /// What one shell solve returns: the centre's fluctuation and the zero modes it found.
 struct CentreSolution {
     centre: Matrix6<f64>,
@@ -63,7 +70,7 @@ struct CentreSolution {
 /// Solves the shell of order `m` around `centre` and returns the centre's 6 × probe fluctuation.
 fn solve_shell(
     network: &Network,
-    elements: &[ContactElement],
+    elements: &[CachedElement],
     law: &ContactLaw,
     centre: usize,
     m: usize,
@@ -114,32 +121,32 @@ fn solve_shell(
 /// for every inner pair and `load(i, F)` for every inner node, outer nodes being prescribed zero.
 fn for_each_block(
     shell: &Shell,
-    elements: &[ContactElement],
+    elements: &[CachedElement],
     mut block: impl FnMut(usize, usize, &Matrix6<f64>),
     mut load: impl FnMut(usize, &Matrix6<f64>),
 ) {
     for &(c, i, j) in &shell.edges {
         let e = &elements[c];
-        let [kpp, kpq, kqp, kqq] = e.blocks();
-        let (fp, fq) = e.mean_forces();
+        let [kpp, kpq, kqp, kqq] = &e.blocks;
+        let (fp, fq) = &e.load;
         let (i_in, j_in) = (i < shell.inner, j < shell.inner);
         if i_in {
-            block(i, i, &kpp);
-            load(i, &fp);
+            block(i, i, kpp);
+            load(i, fp);
         }
         if j_in {
-            block(j, j, &kqq);
-            load(j, &fq);
+            block(j, j, kqq);
+            load(j, fq);
         }
         if i_in && j_in {
-            block(i, j, &kpq);
-            block(j, i, &kqp);
+            block(i, j, kpq);
+            block(j, i, kqp);
         }
     }
 }
 
 /// The shell's system as a dense matrix and its six right-hand sides (first `nd` dofs of each node).
-fn assemble_dense(shell: &Shell, elements: &[ContactElement], nd: usize) -> (Mat<f64>, Mat<f64>) {
+fn assemble_dense(shell: &Shell, elements: &[CachedElement], nd: usize) -> (Mat<f64>, Mat<f64>) {
     let n = shell.inner * nd;
     let mut a = Mat::<f64>::zeros(n, n);
     let mut b = Mat::<f64>::zeros(n, 6);
@@ -165,7 +172,7 @@ fn assemble_dense(shell: &Shell, elements: &[ContactElement], nd: usize) -> (Mat
 }
 
 /// Sparse Cholesky (faer, supernodal with AMD ordering) of a large shell; `None` if not positive definite.
-fn solve_sparse(shell: &Shell, elements: &[ContactElement], nd: usize) -> Option<Mat<f64>> {
+fn solve_sparse(shell: &Shell, elements: &[CachedElement], nd: usize) -> Option<Mat<f64>> {
     let n = shell.inner * nd;
     let mut triplets = Vec::new();
     let mut rhs = Mat::<f64>::zeros(n, 6);
@@ -250,10 +257,17 @@ pub fn solve(
     } else {
         ProgressBar::hidden()
     };
+    let cached: Vec<CachedElement> = elements
+        .par_iter()
+        .map(|e| CachedElement {
+            blocks: e.blocks(),
+            load: e.mean_forces(),
+        })
+        .collect();
     let solutions: Vec<CentreSolution> = (0..network.len())
         .into_par_iter()
         .map(|p| {
-            let s = solve_shell(network, elements, law, p, m);
+            let s = solve_shell(network, &cached, law, p, m);
             bar.inc(1);
             s
         })

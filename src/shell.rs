@@ -4,6 +4,7 @@
 //! depends on the cell size, and replicating the cell changes no shell at all.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use crate::network::Network;
 
@@ -22,6 +23,37 @@ pub struct Shell {
     pub edges: Vec<(usize, usize, usize)>,
 }
 
+/// A multiply–xor hasher for small integer keys: shells hash a node per contact visited, and SipHash's
+/// flood resistance buys nothing here. Node order comes from the breadth-first search, not the hash.
+#[derive(Default)]
+struct NodeHasher(u64);
+
+impl Hasher for NodeHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+
+    fn write_usize(&mut self, v: usize) {
+        self.write_u64(v as u64);
+    }
+
+    fn write_i32(&mut self, v: i32) {
+        self.write_u64(v as u32 as u64);
+    }
+}
+
+type NodeMap = HashMap<Node, usize, BuildHasherDefault<NodeHasher>>;
+
 fn add(a: [i32; 3], b: [i32; 3], sign: i32) -> [i32; 3] {
     [a[0] + sign * b[0], a[1] + sign * b[1], a[2] + sign * b[2]]
 }
@@ -29,7 +61,7 @@ fn add(a: [i32; 3], b: [i32; 3], sign: i32) -> [i32; 3] {
 impl Shell {
     /// Builds the shell of order `m ≥ 1` around network particle `centre` by breadth-first search.
     pub fn build(network: &Network, centre: usize, m: usize) -> Self {
-        let mut index: HashMap<Node, usize> = HashMap::new();
+        let mut index = NodeMap::default();
         let mut nodes = vec![(centre, [0, 0, 0])];
         let mut depth = vec![0];
         index.insert(nodes[0], 0);

@@ -583,7 +583,10 @@ pub fn compare_with_exact(
             residual: s.residual,
         });
     }
-    let reference_dir = result.reference.as_ref().map(|name| dir.join("probes").join(name));
+    let reference_dir = result
+        .reference
+        .as_ref()
+        .map(|name| dir.join("probes").join(name));
     // Recorded results are committed without their (large) reference states: compare what is there.
     if let Some(reference_dir) = reference_dir.filter(|d| d.is_dir()) {
         // The engine probed its own reference state: the prestressed solution on it, with its forces.
