@@ -39,7 +39,7 @@ pub struct LafSolution {
 }
 
 /// Shell sizes and solver events of one shell order.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct ShellStats {
     pub m: usize,
     /// Inner particles per shell (the free unknowns are 6 per inner particle, 3 at kt = 0).
@@ -242,11 +242,24 @@ pub fn solve(
     m: usize,
     progress: bool,
 ) -> LafSolution {
+    solve_centres(network, elements, law, m, 0..network.len(), progress)
+}
+
+/// The local adjustment field of order `m` for the centres in `centres` only (a slice of the work for
+/// `predict --partition`): `field[k]` belongs to centre `centres.start + k`.
+pub fn solve_centres(
+    network: &Network,
+    elements: &[ContactElement],
+    law: &ContactLaw,
+    m: usize,
+    centres: std::ops::Range<usize>,
+    progress: bool,
+) -> LafSolution {
     let start = Instant::now();
     // Shells run in parallel: each factorisation stays on its own thread.
     faer::set_global_parallelism(Par::Seq);
     let bar = if progress {
-        let bar = ProgressBar::new(network.len() as u64);
+        let bar = ProgressBar::new(centres.len() as u64);
         bar.set_style(
             ProgressStyle::with_template("  laf m={msg} [{bar:40}] {pos}/{len} shells, eta {eta}")
                 .expect("valid template")
@@ -264,7 +277,7 @@ pub fn solve(
             load: e.mean_forces(),
         })
         .collect();
-    let solutions: Vec<CentreSolution> = (0..network.len())
+    let solutions: Vec<CentreSolution> = centres
         .into_par_iter()
         .map(|p| {
             let s = solve_shell(network, &cached, law, p, m);

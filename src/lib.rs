@@ -14,6 +14,7 @@ pub mod field;
 pub mod laf;
 pub mod mandel;
 pub mod network;
+pub mod partition;
 pub mod predict;
 pub mod prestress;
 pub mod report;

@@ -101,7 +101,8 @@ impl Prediction {
     }
 }
 
-fn rows(
+/// The stress- and energy-based rows of one estimator's stiffness pair (dimensionless by `factor`).
+pub fn rows(
     method: &'static str,
     m: Option<usize>,
     pair: &StiffnessPair,

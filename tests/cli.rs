@@ -151,32 +151,64 @@ fn report_runs_on_a_fixture_directory_and_shows_recorded_truths() {
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("## fcc-2") && md.contains("## yade-p14e-3-2000"));
     // The YADE fixture carries recorded frozen probes at kt/kn = 0.8: the report shows them.
-    assert!(md.contains("DEM truths recorded at kt/kn = 0.8") && md.contains("yade frozen"), "{md}");
+    assert!(
+        md.contains("DEM truths recorded at kt/kn = 0.8") && md.contains("yade frozen"),
+        "{md}"
+    );
     let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("predictions.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("predictions.json")).unwrap())
+            .unwrap();
     assert_eq!(json.as_array().unwrap().len(), 2);
 }
 
 #[test]
 fn prestressed_exact_row_from_the_force_columns() {
     let out = bin()
-        .args(["predict", "--shells", "none", "--json", "--prestress", "columns", "--convention", "mid-overlap", "--assembly"])
+        .args([
+            "predict",
+            "--shells",
+            "none",
+            "--json",
+            "--prestress",
+            "columns",
+            "--convention",
+            "mid-overlap",
+            "--assembly",
+        ])
         .arg(fixture("yade-p7e-3-500"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows = v["estimates"].as_array().unwrap();
-    let find = |m: &str| rows.iter().find(|e| e["method"] == m && e["basis"] == "stress").unwrap();
+    let find = |m: &str| {
+        rows.iter()
+            .find(|e| e["method"] == m && e["basis"] == "stress")
+            .unwrap()
+    };
     let (frozen, pre) = (find("exact"), find("exact-prestressed"));
     let dk = pre["k"].as_f64().unwrap() / frozen["k"].as_f64().unwrap() - 1.0;
     let dg = pre["g"].as_f64().unwrap() / frozen["g"].as_f64().unwrap() - 1.0;
     // At p R̄/kn = 7e-3 the prestress raises K and lowers G by a few percent (YADE and LIGGGHTS probes
     // measure +2.7 % and −4.9 % on the 2000-sphere packing): the sign and size, not the digits.
-    assert!(dk > 0.01 && dk < 0.05 && dg < -0.02 && dg > -0.08, "{dk} {dg}");
+    assert!(
+        dk > 0.01 && dk < 0.05 && dg < -0.02 && dg > -0.08,
+        "{dk} {dg}"
+    );
     // Without a kn in meta.json the forces have no scale: a clear error.
     let out = bin()
-        .args(["predict", "--shells", "none", "--prestress", "columns", "--assembly"])
+        .args([
+            "predict",
+            "--shells",
+            "none",
+            "--prestress",
+            "columns",
+            "--assembly",
+        ])
         .arg(fixture("jammed-z6-500"))
         .output()
         .unwrap();

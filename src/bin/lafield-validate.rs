@@ -54,6 +54,16 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Combines the slices of `predict --partition I/N` into the LAF moduli (identical to one run).
+    Merge {
+        #[arg(long)]
+        assembly: PathBuf,
+        /// The slice files.
+        #[arg(required = true)]
+        slices: Vec<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Runs the predictor on every bundled fixture and writes a Markdown and JSON report.
     Report {
         /// Directory holding one assembly directory per fixture.
@@ -94,6 +104,13 @@ struct PredictArgs {
     /// Lever arm of the prestressed solution.
     #[arg(long, value_enum, default_value = "mid-overlap")]
     lever: LeverArg,
+    /// Compute only the LAF shells of slice I of N of the centres (`I/N`), written to `--out`; combine
+    /// the slices with `merge`.
+    #[arg(long, requires = "out")]
+    partition: Option<String>,
+    /// Where `--partition` writes its slice.
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Print one JSON object instead of tables.
     #[arg(long)]
     json: bool,
@@ -268,6 +285,38 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
+        Command::Merge {
+            assembly,
+            slices,
+            json,
+        } => {
+            let a = read(&assembly)?;
+            let sha = dem::assembly_hash(&assembly)?;
+            let net = Network::from_assembly(&a);
+            let slices = slices
+                .iter()
+                .map(|p| lafield::partition::read(p))
+                .collect::<Result<Vec<_>, _>>()?;
+            let (estimates, shells) = lafield::partition::merge(&net, &sha, &slices)?;
+            let kt_kn = slices[0].kt_kn;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(
+                        &json!({"kt_kn": kt_kn, "estimates": estimates, "shells": shells})
+                    )?
+                );
+            } else {
+                let p = lafield::predict::Prediction {
+                    kt_kn,
+                    estimates,
+                    shells,
+                    exact: None,
+                };
+                print!("{}", predict::table(&p, true));
+            }
+            Ok(())
+        }
         Command::Report {
             fixtures,
             out,
@@ -328,6 +377,26 @@ fn parse_shells(text: &str) -> Result<Vec<usize>> {
 fn run_predict(args: &PredictArgs) -> Result<()> {
     let assembly = read(&args.assembly)?;
     let shells = parse_shells(&args.shells)?;
+    if let (Some(part), Some(out)) = (&args.partition, &args.out) {
+        let (i, n) = lafield::partition::parse(part)?;
+        if args.kt_kn.len() != 1 || shells.is_empty() {
+            bail!("--partition computes LAF shells for one --kt-kn: give one value and --shells");
+        }
+        let sha = dem::assembly_hash(&args.assembly)?;
+        let net = Network::from_assembly(&assembly);
+        let slice =
+            lafield::partition::compute(&net, &sha, args.kt_kn[0], &shells, (i, n), !args.json);
+        lafield::partition::write(&slice, out)?;
+        println!(
+            "slice {i}/{n}: centres {}..{} of {}, shells {:?}, written to {}",
+            slice.start,
+            slice.end,
+            slice.particles,
+            shells,
+            out.display()
+        );
+        return Ok(());
+    }
     let stats = network::statistics(&assembly);
     let network = Network::from_assembly(&assembly);
     let prestress = match args.prestress {
