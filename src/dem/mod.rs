@@ -517,6 +517,49 @@ pub struct ExactComparison {
     pub residual: f64,
 }
 
+/// The mid-overlap solution on an assembly's network, with its `fx,fy,fz` reference forces (in units of
+/// its meta.json `kn`) or without them.
+fn prestressed_comparison(
+    assembly: &Assembly,
+    kt_kn: f64,
+    prestressed: bool,
+    engine_network: bool,
+) -> Result<ExactComparison, DemError> {
+    use crate::prestress::{self, LeverArm, ReferenceForces};
+    let net = Network::from_assembly(assembly);
+    let kn = assembly
+        .meta
+        .get("kn")
+        .and_then(serde_json::Value::as_f64)
+        .unwrap_or(1.0);
+    let law = crate::contact::ContactLaw { kn, kt: kn * kt_kn };
+    let source = if prestressed {
+        ReferenceForces::Columns
+    } else {
+        ReferenceForces::Zero
+    };
+    let forces =
+        prestress::reference_forces(assembly, &net, source, kn).map_err(DemError::BadRequest)?;
+    let s = prestress::solve(
+        &net,
+        &forces,
+        &law,
+        LeverArm::MidOverlap,
+        &Default::default(),
+    )
+    .map_err(|e| DemError::BadRequest(e.to_string()))?;
+    Ok(ExactComparison {
+        convention: crate::contact::Convention::MidOverlap,
+        prestressed,
+        engine_network,
+        k: s.moduli.k,
+        g: s.moduli.g,
+        k_iso: s.moduli.k_iso,
+        g_iso: s.moduli.g_iso,
+        residual: s.residual,
+    })
+}
+
 /// Exact stress-based moduli of the assembly's network under the paper's and the engine's conventions.
 pub fn compare_with_exact(
     dir: &Path,
@@ -552,36 +595,12 @@ pub fn compare_with_exact(
         // The engine probed the assembly's own compressed state: the prestressed solution with the
         // force columns (mid-overlap arms, projected tangential springs: LIGGGHTS's linearisation, which
         // YADE's differs from by its AGR kinematics and its rotation of the shear force).
-        use crate::prestress::{self, LeverArm, ReferenceForces};
-        let kn = assembly
-            .meta
-            .get("kn")
-            .and_then(serde_json::Value::as_f64)
-            .unwrap_or(1.0);
-        let law = crate::contact::ContactLaw {
-            kn,
-            kt: kn * result.request.kt_kn,
-        };
-        let forces = prestress::reference_forces(&assembly, &net, ReferenceForces::Columns, kn)
-            .map_err(DemError::BadRequest)?;
-        let s = prestress::solve(
-            &net,
-            &forces,
-            &law,
-            LeverArm::MidOverlap,
-            &Default::default(),
-        )
-        .map_err(|e| DemError::BadRequest(e.to_string()))?;
-        out.push(ExactComparison {
-            convention: crate::contact::Convention::MidOverlap,
-            prestressed: true,
-            engine_network: false,
-            k: s.moduli.k,
-            g: s.moduli.g,
-            k_iso: s.moduli.k_iso,
-            g_iso: s.moduli.g_iso,
-            residual: s.residual,
-        });
+        out.push(prestressed_comparison(
+            &assembly,
+            result.request.kt_kn,
+            true,
+            false,
+        )?);
     }
     let reference_dir = result
         .reference
@@ -589,43 +608,15 @@ pub fn compare_with_exact(
         .map(|name| dir.join("probes").join(name));
     // Recorded results are committed without their (large) reference states: compare what is there.
     if let Some(reference_dir) = reference_dir.filter(|d| d.is_dir()) {
-        // The engine probed its own reference state: the prestressed solution on it, with its forces.
-        use crate::prestress::{self, LeverArm, ReferenceForces};
+        // The engine probed its own reference state: the solution on it, with and without its forces.
         let reference = Assembly::read(&reference_dir)?;
-        let rnet = Network::from_assembly(&reference);
-        let kn = reference
-            .meta
-            .get("kn")
-            .and_then(serde_json::Value::as_f64)
-            .unwrap_or(1.0);
-        let law = crate::contact::ContactLaw {
-            kn,
-            kt: kn * result.request.kt_kn,
-        };
-        let forces = prestress::reference_forces(&reference, &rnet, ReferenceForces::Columns, kn)
-            .map_err(DemError::BadRequest)?;
-        for (forces, prestressed) in [
-            (forces, true),
-            (vec![nalgebra::Vector3::zeros(); rnet.contacts.len()], false),
-        ] {
-            let s = prestress::solve(
-                &rnet,
-                &forces,
-                &law,
-                LeverArm::MidOverlap,
-                &Default::default(),
-            )
-            .map_err(|e| DemError::BadRequest(e.to_string()))?;
-            out.push(ExactComparison {
-                convention: engine_convention,
+        for prestressed in [true, false] {
+            out.push(prestressed_comparison(
+                &reference,
+                result.request.kt_kn,
                 prestressed,
-                engine_network: true,
-                k: s.moduli.k,
-                g: s.moduli.g,
-                k_iso: s.moduli.k_iso,
-                g_iso: s.moduli.g_iso,
-                residual: s.residual,
-            });
+                true,
+            )?);
         }
     }
     Ok(out)
