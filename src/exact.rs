@@ -41,6 +41,35 @@ pub struct ExactSolution {
     pub iterations: usize,
     /// Eigen-directions of the diagonal blocks dropped as exact zero modes (3 per particle at `kt = 0`).
     pub zero_block_modes: usize,
+    /// Condition number of the preconditioned operator on the Krylov space (zero modes excluded),
+    /// estimated from the CG coefficients of the first loaded probe (Lanczos); none for direct solves.
+    pub condition_estimate: Option<f64>,
+}
+
+/// Extreme eigenvalues of the Lanczos tridiagonal built from CG's `α_j`, `β_j` (Saad, Iterative
+/// Methods, §6.7.3): `T_jj = 1/α_j + β_{j−1}/α_{j−1}`, `T_{j,j+1} = √β_j / α_j`. Returns λmax/λmin.
+fn lanczos_condition(alpha: &[f64], beta: &[f64]) -> Option<f64> {
+    let k = alpha.len();
+    if k < 2 {
+        return None;
+    }
+    let mut t = nalgebra::DMatrix::<f64>::zeros(k, k);
+    for j in 0..k {
+        t[(j, j)] = 1.0 / alpha[j]
+            + if j > 0 {
+                beta[j - 1] / alpha[j - 1]
+            } else {
+                0.0
+            };
+        if j + 1 < k {
+            let off = beta[j].sqrt() / alpha[j];
+            t[(j, j + 1)] = off;
+            t[(j + 1, j)] = off;
+        }
+    }
+    let eig = nalgebra::SymmetricEigen::new(t).eigenvalues;
+    let (lo, hi) = (eig.min(), eig.max());
+    (lo > 0.0).then(|| hi / lo)
 }
 
 /// One contact's share of Eq. 22 in general (possibly non-symmetric) form: the blocks
@@ -328,6 +357,7 @@ pub fn solve(
             residual,
             iterations: 0,
             zero_block_modes,
+            condition_estimate: None,
         })
     }
 }
@@ -523,6 +553,8 @@ fn solve_cg(
     let mut rz = column_dots(&r, &z);
     let mut rr = column_dots(&r, &r);
     let mut iterations = 0;
+    let watched = active.iter().position(|&a| a);
+    let (mut alphas, mut betas) = (Vec::new(), Vec::new());
     let converged = |rr: &Vector6<f64>| {
         (0..6).all(|a| !active[a] || rr[a].sqrt() <= options.tolerance * reference[a])
     };
@@ -563,6 +595,10 @@ fn solve_cg(
                 (a + c, b + d)
             });
         let beta = Vector6::from_fn(|a, _| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
+        if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
+            alphas.push(alpha[w]);
+            betas.push(beta[w]);
+        }
         let db = Matrix6::from_diagonal(&beta);
         p.par_iter_mut()
             .zip(z.par_iter())
@@ -589,6 +625,7 @@ fn solve_cg(
         residual,
         iterations,
         zero_block_modes,
+        condition_estimate: lanczos_condition(&alphas, &betas),
     })
 }
 
@@ -649,6 +686,36 @@ fn remove_mean_translation(x: &mut [Matrix6<f64>]) {
 
 #[cfg(test)]
 mod tests {
+    /// Plain CG on diag(1..=40) with b = 1: after 40 steps the Lanczos tridiagonal has exactly the
+    /// matrix's eigenvalues, so the estimate is the true condition number 40.
+    #[test]
+    fn lanczos_estimate_recovers_a_known_condition_number() {
+        let d: Vec<f64> = (1..=40).map(|k| k as f64).collect();
+        let (mut x, mut r) = (vec![0.0; 40], vec![1.0; 40]);
+        let mut p = r.clone();
+        let mut rr: f64 = r.iter().map(|v| v * v).sum();
+        let (mut alphas, mut betas) = (Vec::new(), Vec::new());
+        for _ in 0..40 {
+            let kp: Vec<f64> = p.iter().zip(&d).map(|(pi, di)| pi * di).collect();
+            let alpha = rr / p.iter().zip(&kp).map(|(a, b)| a * b).sum::<f64>();
+            for k in 0..40 {
+                x[k] += alpha * p[k];
+                r[k] -= alpha * kp[k];
+            }
+            let rr_new: f64 = r.iter().map(|v| v * v).sum();
+            let beta = rr_new / rr;
+            alphas.push(alpha);
+            betas.push(beta);
+            for k in 0..40 {
+                p[k] = r[k] + beta * p[k];
+            }
+            rr = rr_new;
+        }
+        let kappa = lanczos_condition(&alphas, &betas).unwrap();
+        assert!((kappa / 40.0 - 1.0).abs() < 1e-6, "{kappa}");
+        assert!((x[9] - 0.1).abs() < 1e-9);
+    }
+
     use super::*;
 
     #[test]

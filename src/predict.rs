@@ -79,6 +79,8 @@ pub struct ExactReport {
     pub residual: f64,
     pub iterations: usize,
     pub zero_block_modes: usize,
+    /// Lanczos estimate of the preconditioned condition number (CG solves only).
+    pub condition_estimate: Option<f64>,
     pub seconds: f64,
 }
 
@@ -196,6 +198,7 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
             residual: solution.residual,
             iterations: solution.iterations,
             zero_block_modes: solution.zero_block_modes,
+            condition_estimate: solution.condition_estimate,
             seconds,
         });
     }
@@ -299,8 +302,13 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
     if let Some(x) = prediction.exact.as_ref().filter(|_| with_time) {
         let _ = writeln!(
             out,
-            "exact: relative residual {:.2e} after {} CG iterations, {} zero block modes",
-            x.residual, x.iterations, x.zero_block_modes
+            "exact: relative residual {:.2e} after {} CG iterations, {} zero block modes, condition ≈ {}",
+            x.residual,
+            x.iterations,
+            x.zero_block_modes,
+            x.condition_estimate.map_or("-".to_string(), |c| format!(
+                "{c:.2e} (preconditioned, Lanczos)"
+            ))
         );
     }
     if !prediction.shells.is_empty() {
