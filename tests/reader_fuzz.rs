@@ -1,0 +1,73 @@
+//! Property tests of the assembly reader: arbitrary, mostly-broken files never panic, and every error
+//! names the file it is about (and, for CSV content, a line).
+
+use std::fs;
+
+use lafield::assembly::Assembly;
+use proptest::prelude::*;
+
+const META: &str = r#"{"cell": [[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [0.0, 0.0, 10.0]]}"#;
+
+/// Tokens that exercise every parser path: numbers, bad numbers, specials, empty fields.
+fn token() -> impl Strategy<Value = String> {
+    prop_oneof![
+        (-5i64..20).prop_map(|v| v.to_string()),
+        (-20.0f64..20.0).prop_map(|v| format!("{v:?}")),
+        Just("NaN".to_string()),
+        Just("inf".to_string()),
+        Just("".to_string()),
+        Just("1e400".to_string()),
+        Just("x".to_string()),
+        Just("0.5".to_string()),
+    ]
+}
+
+fn line(width: usize) -> impl Strategy<Value = String> {
+    prop::collection::vec(token(), width..=width).prop_map(|t| t.join(","))
+}
+
+fn table(header: &'static str, width: usize) -> impl Strategy<Value = String> {
+    (prop::collection::vec(line(width), 0..12), prop::bool::ANY).prop_map(move |(rows, ragged)| {
+        let mut text = format!("{header}\n{}\n", rows.join("\n"));
+        if ragged {
+            text.push_str("1,2\n");
+        }
+        text
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(1024))]
+
+    #[test]
+    fn reader_never_panics_and_names_the_file(
+        particles in table("id,x,y,z,radius", 5),
+        contacts in table("p,q,sx,sy,sz", 5),
+        meta_choice in 0usize..10,
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        let meta = [META, "{", r#"{"cell": [[1,0,0],[0,0,0],[0,0,1]]}"#, r#"{"cell": "x"}"#][meta_choice.saturating_sub(6)];
+        fs::write(dir.path().join("meta.json"), meta).unwrap();
+        fs::write(dir.path().join("particles.csv"), &particles).unwrap();
+        fs::write(dir.path().join("contacts.csv"), &contacts).unwrap();
+        match Assembly::read(dir.path()) {
+            Ok(a) => {
+                // Whatever was accepted is valid: positive finite radii, contacts between known particles.
+                prop_assert!(a.particles.iter().all(|p| p.radius > 0.0 && p.radius.is_finite()));
+                prop_assert!(a.contacts.iter().all(|c| c.p != c.q && c.p < a.particles.len() && c.q < a.particles.len()));
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                prop_assert!(
+                    msg.contains("meta.json") || msg.contains("particles.csv") || msg.contains("contacts.csv"),
+                    "error names no file: {}", msg
+                );
+                if msg.contains(".csv:") {
+                    // file:line:
+                    let after = msg.split(".csv:").nth(1).unwrap();
+                    prop_assert!(after.chars().next().is_some_and(|c| c.is_ascii_digit()), "no line in {}", msg);
+                }
+            }
+        }
+    }
+}
