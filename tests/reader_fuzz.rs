@@ -62,7 +62,9 @@ proptest! {
                     msg.contains("meta.json") || msg.contains("particles.csv") || msg.contains("contacts.csv"),
                     "error names no file: {}", msg
                 );
-                if msg.contains(".csv:") {
+                // Whole-file problems (unreadable, no rows) have no line; every other CSV error has one.
+                let whole_file = msg.contains("cannot read") || msg.contains("no particles");
+                if msg.contains(".csv:") && !whole_file {
                     // file:line:
                     let after = msg.split(".csv:").nth(1).unwrap();
                     prop_assert!(after.chars().next().is_some_and(|c| c.is_ascii_digit()), "no line in {}", msg);
