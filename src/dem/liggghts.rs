@@ -179,35 +179,44 @@ fn data_file(a: &Assembly) -> Result<String, DemError> {
     Ok(out)
 }
 
-/// The reference state after `relax.in` as an assembly, with the contact forces as `fx,fy,fz` columns.
+/// A relaxed state written by relax.in or probe.in (prefix `name`) as an assembly, with the contact forces
+/// as `fx,fy,fz` columns, and the LIGGGHTS atom id of each particle. Atom id k + 1 is particle k of
+/// `source` (the data file's numbering; deleted atoms keep their ids).
 fn reference_assembly(
     work: &Path,
+    name: &str,
     source: &Assembly,
     box_lengths: [f64; 3],
-) -> Result<Assembly, DemError> {
-    let atoms_path = work.join("ref.atoms");
+) -> Result<(Assembly, Vec<usize>), DemError> {
+    let atoms_path = work.join(format!("{name}.atoms"));
     let atoms = dump_rows(&atoms_path)?;
-    let mut particles = vec![None; source.particles.len()];
+    let mut present: Vec<(usize, Vector3<f64>)> = Vec::with_capacity(atoms.len());
     for row in &atoms {
-        if row.len() < 8 {
-            return Err(bad_output(&atoms_path, "short atom row"));
+        if row.len() < 8 || row[0] < 1.0 || row[0] as usize > source.particles.len() {
+            return Err(bad_output(
+                &atoms_path,
+                format!("bad atom row (id {})", row[0]),
+            ));
         }
-        let index = row[0] as usize - 1;
-        let slot = particles
-            .get_mut(index)
-            .ok_or_else(|| bad_output(&atoms_path, format!("unknown atom id {}", row[0])))?;
-        *slot = Some(Particle {
-            id: source.particles[index].id,
-            position: Vector3::new(row[1], row[2], row[3]),
-            radius: source.particles[index].radius,
-        });
+        present.push((row[0] as usize, Vector3::new(row[1], row[2], row[3])));
     }
-    let particles: Vec<Particle> = particles
-        .into_iter()
-        .collect::<Option<_>>()
-        .ok_or_else(|| bad_output(&atoms_path, "an atom is missing"))?;
+    present.sort_by_key(|(id, _)| *id);
+    let mut local = vec![usize::MAX; source.particles.len() + 1];
+    let particles: Vec<Particle> = present
+        .iter()
+        .enumerate()
+        .map(|(k, (id, x))| {
+            local[*id] = k;
+            Particle {
+                id: source.particles[id - 1].id,
+                position: *x,
+                radius: source.particles[id - 1].radius,
+            }
+        })
+        .collect();
+    let atom_ids: Vec<usize> = present.iter().map(|(id, _)| *id).collect();
     let cell = Matrix3::from_diagonal(&Vector3::from(box_lengths));
-    let contacts_path = work.join("ref.contacts");
+    let contacts_path = work.join(format!("{name}.contacts"));
     let mut contacts = Vec::new();
     let mut extra = ExtraColumns {
         names: ["fx", "fy", "fz", "overlap"].map(String::from).to_vec(),
@@ -217,10 +226,10 @@ fn reference_assembly(
         if row.len() < 7 {
             return Err(bad_output(&contacts_path, "short contact row"));
         }
-        let (p, q) = (row[0] as usize - 1, row[1] as usize - 1);
-        if p >= particles.len() || q >= particles.len() {
+        let lookup = |v: f64| local.get(v as usize).copied().filter(|&k| k != usize::MAX);
+        let (Some(p), Some(q)) = (lookup(row[0]), lookup(row[1])) else {
             return Err(bad_output(&contacts_path, "contact to an unknown atom"));
-        }
+        };
         // Minimum image: the cell is many diameters wide, so the touching image is the nearest one.
         let raw = particles[q].position - particles[p].position;
         let shift = [0, 1, 2].map(|k| -(raw[k] / box_lengths[k]).round() as i32);
@@ -238,14 +247,17 @@ fn reference_assembly(
             "LIGGGHTS relax.in reference state (positions, contacts and forces after relaxation)",
         ),
     );
-    Ok(Assembly {
-        particles,
-        contacts,
-        cell,
-        meta,
-        particle_extra: ExtraColumns::default(),
-        contact_extra: extra,
-    })
+    Ok((
+        Assembly {
+            particles,
+            contacts,
+            cell,
+            meta,
+            particle_extra: ExtraColumns::default(),
+            contact_extra: extra,
+        },
+        atom_ids,
+    ))
 }
 
 impl Engine for Liggghts {
@@ -310,54 +322,72 @@ impl Engine for Liggghts {
         let indir = work.display().to_string();
         // LIGGGHTS re-detects contacts from the overlaps and restarts the tangential springs at zero, so a
         // few contacts open on the first relaxation and a particle can become a rattler. Its zero modes
-        // would drift during the probe and it is not in the paper's network: remove it and relax again.
-        let mut current = assembly.clone();
-        let mut s = Vec::new();
-        let mut reference = None;
-        for _round in 0..12 {
-            let data = work.join("ref.lmpdata");
-            fs::write(&data, data_file(&current)?).map_err(io_error(&data))?;
-            let mut vars = vec![
-                ("indir", indir.clone()),
-                ("data", data.display().to_string()),
-                ("out", work.join("ref").display().to_string()),
-            ];
-            vars.extend(model.iter().cloned());
-            self.run(work, "relax.in", "relax", &vars)?;
-            s = summary(&work.join("ref.summary"), "RELAX_DONE")?;
-            if s.len() < 15 {
-                return Err(bad_output(&work.join("ref.summary"), "too few fields"));
-            }
-            let state = reference_assembly(work, &current, [s[5], s[6], s[7]])?;
-            let is_rattler = crate::network::rattlers(&state);
+        // would drift during the probe and it is not in the paper's network: delete it inside LIGGGHTS
+        // (probe.in with zero strain and a `rattlers` group), which keeps the other springs, and relax
+        // again, until the network is rattler-free.
+        let data = work.join("ref.lmpdata");
+        fs::write(&data, data_file(assembly)?).map_err(io_error(&data))?;
+        let mut vars = vec![
+            ("indir", indir.clone()),
+            ("data", data.display().to_string()),
+            ("out", work.join("ref").display().to_string()),
+        ];
+        vars.extend(model.iter().cloned());
+        self.run(work, "relax.in", "relax", &vars)?;
+        let s = summary(&work.join("ref.summary"), "RELAX_DONE")?;
+        if s.len() < 15 {
+            return Err(bad_output(&work.join("ref.summary"), "too few fields"));
+        }
+        let mut delta_min = s[3];
+        let mut prefix = "ref".to_string();
+        let (mut reference, mut atom_ids) =
+            reference_assembly(work, &prefix, assembly, [s[5], s[6], s[7]])?;
+        let mut round = 0;
+        loop {
+            let is_rattler = crate::network::rattlers(&reference);
             if !is_rattler.contains(&true) {
-                reference = Some(state);
                 break;
             }
-            current = Assembly {
-                particles: state
-                    .particles
-                    .iter()
-                    .zip(&is_rattler)
-                    .filter(|(_, r)| !**r)
-                    .map(|(p, _)| p.clone())
-                    .collect(),
-                contacts: Vec::new(),
-                cell: state.cell,
-                meta: state.meta.clone(),
-                particle_extra: ExtraColumns::default(),
-                contact_extra: ExtraColumns::default(),
-            };
+            round += 1;
+            if round > 20 {
+                return Err(DemError::BadRequest(
+                    "LIGGGHTS's reference network kept producing rattlers after 20 prunings".into(),
+                ));
+            }
+            let ids: Vec<String> = atom_ids
+                .iter()
+                .zip(&is_rattler)
+                .filter(|(_, r)| **r)
+                .map(|(id, _)| id.to_string())
+                .collect();
+            let group = work.join(format!("prune{round}.in"));
+            fs::write(&group, format!("group rattlers id {}\n", ids.join(" ")))
+                .map_err(io_error(&group))?;
+            let next = format!("prune{round}");
+            let mut vars = vec![
+                ("indir", indir.clone()),
+                ("ref", work.join(&prefix).display().to_string()),
+                ("out", work.join(&next).display().to_string()),
+                ("prune", group.display().to_string()),
+                ("doprune", "1".to_string()),
+            ];
+            vars.extend(model.iter().cloned());
+            self.run(work, "probe.in", &next, &vars)?;
+            let f = summary(&work.join(format!("{next}.summary")), "PROBE_DONE")?;
+            if f.len() < 20 {
+                return Err(bad_output(
+                    &work.join(format!("{next}.summary")),
+                    "too few fields",
+                ));
+            }
+            delta_min = f[8];
+            prefix = next;
+            (reference, atom_ids) =
+                reference_assembly(work, &prefix, assembly, [f[10], f[11], f[12]])?;
         }
-        let reference = reference.ok_or_else(|| {
-            DemError::BadRequest(
-                "LIGGGHTS's reference network kept producing rattlers after 12 relaxations".into(),
-            )
-        })?;
-        let ref_pairs = pair_set(&dump_rows(&work.join("ref.contacts"))?);
+        let ref_pairs = pair_set(&dump_rows(&work.join(format!("{prefix}.contacts")))?);
         let reference_contacts = ref_pairs.len();
         // A probe must stay below the strain that opens or closes a contact; the smallest overlap bounds it.
-        let delta_min = s[3];
         let rmean = assembly.particles.iter().map(|p| p.radius).sum::<f64>()
             / assembly.particles.len() as f64;
         let bound = delta_min / (2.0 * rmean);
@@ -373,7 +403,7 @@ impl Engine for Liggghts {
             let name = format!("path{k}");
             let mut vars = vec![
                 ("indir", indir.clone()),
-                ("ref", work.join("ref").display().to_string()),
+                ("ref", work.join(&prefix).display().to_string()),
                 ("out", work.join(&name).display().to_string()),
                 ("e11", format!("{:e}", d[0] * request.strain)),
                 ("e22", format!("{:e}", d[1] * request.strain)),
