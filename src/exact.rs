@@ -111,22 +111,8 @@ impl BlockOperator {
             diag[q] += kqq;
             off.push((p, q, kpq, kqp));
         }
-        let mut start = vec![0usize; n + 1];
-        for &(p, q, _, _) in &off {
-            start[p + 1] += 1;
-            start[q + 1] += 1;
-        }
-        for i in 0..n {
-            start[i + 1] += start[i];
-        }
-        let mut fill = start.clone();
-        let mut incidence = vec![0; start[n]];
-        for (k, &(p, q, _, _)) in off.iter().enumerate() {
-            for end in [p, q] {
-                incidence[fill[end]] = k;
-                fill[end] += 1;
-            }
-        }
+        let (start, incidence) =
+            crate::network::incidence_lists(n, off.iter().map(|&(p, q, _, _)| (p, q)));
         Self {
             diag,
             off,

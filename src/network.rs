@@ -107,22 +107,7 @@ impl Network {
         cell: Matrix3<f64>,
     ) -> Self {
         let n = members.len();
-        let mut count = vec![0usize; n + 1];
-        for c in &contacts {
-            count[c.p + 1] += 1;
-            count[c.q + 1] += 1;
-        }
-        for i in 0..n {
-            count[i + 1] += count[i];
-        }
-        let mut fill = count.clone();
-        let mut incidence = vec![0usize; count[n]];
-        for (k, c) in contacts.iter().enumerate() {
-            for end in [c.p, c.q] {
-                incidence[fill[end]] = k;
-                fill[end] += 1;
-            }
-        }
+        let (count, incidence) = incidence_lists(n, contacts.iter().map(|c| (c.p, c.q)));
         Self {
             members,
             ids,
@@ -165,6 +150,31 @@ impl Network {
     pub fn solid_fraction(&self) -> f64 {
         self.radius.iter().map(|r| sphere_volume(*r)).sum::<f64>() / self.volume
     }
+}
+
+/// Compressed incidence lists of `n` vertices and the edges `(p, q)`: `start[i]..start[i + 1]` indexes
+/// the edges touching vertex i in `edges`.
+pub fn incidence_lists(
+    n: usize,
+    ends: impl Iterator<Item = (usize, usize)> + Clone,
+) -> (Vec<usize>, Vec<usize>) {
+    let mut start = vec![0usize; n + 1];
+    for (p, q) in ends.clone() {
+        start[p + 1] += 1;
+        start[q + 1] += 1;
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut edges = vec![0usize; start[n]];
+    for (k, (p, q)) in ends.enumerate() {
+        for end in [p, q] {
+            edges[fill[end]] = k;
+            fill[end] += 1;
+        }
+    }
+    (start, edges)
 }
 
 fn sphere_volume(r: f64) -> f64 {
