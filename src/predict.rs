@@ -111,26 +111,38 @@ pub fn rows(
     factor: f64,
     seconds: f64,
 ) -> [Estimate; 2] {
-    let row = |basis: &'static str, mat: &Matrix6<f64>| {
-        let scaled = mat * factor;
-        let moduli = Moduli::from_stiffness(&scaled);
-        Estimate {
-            method,
-            m,
-            basis,
-            k: moduli.k,
-            g: moduli.g,
-            k_iso: moduli.k_iso,
-            g_iso: moduli.g_iso,
-            dev_k: None,
-            dev_g: None,
-            seconds,
-            stiffness: Some(std::array::from_fn(|i| {
-                std::array::from_fn(|j| scaled[(i, j)])
-            })),
-        }
-    };
-    [row("stress", &pair.stress), row("energy", &pair.energy)]
+    [
+        row(method, m, "stress", &pair.stress, factor, seconds),
+        row(method, m, "energy", &pair.energy, factor, seconds),
+    ]
+}
+
+/// One row from one Mandel stiffness, made dimensionless by `factor`.
+fn row(
+    method: &'static str,
+    m: Option<usize>,
+    basis: &'static str,
+    stiffness: &Matrix6<f64>,
+    factor: f64,
+    seconds: f64,
+) -> Estimate {
+    let scaled = stiffness * factor;
+    let moduli = Moduli::from_stiffness(&scaled);
+    Estimate {
+        method,
+        m,
+        basis,
+        k: moduli.k,
+        g: moduli.g,
+        k_iso: moduli.k_iso,
+        g_iso: moduli.g_iso,
+        dev_k: None,
+        dev_g: None,
+        seconds,
+        stiffness: Some(std::array::from_fn(|i| {
+            std::array::from_fn(|j| scaled[(i, j)])
+        })),
+    }
 }
 
 /// Runs the estimators that `options` asks for on a network.
@@ -208,21 +220,15 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
         // Forces are given per unit kn; the solve takes them in the units of `law`.
         let scaled: Vec<_> = forces.iter().map(|f| f * law.kn).collect();
         let s = crate::prestress::solve(network, &scaled, &law, *lever, &options.exact_options)?;
-        let m = s.stiffness * factor;
-        let moduli = Moduli::from_stiffness(&m);
-        estimates.push(Estimate {
-            method: "exact-prestressed",
-            m: None,
-            basis: "stress",
-            k: moduli.k,
-            g: moduli.g,
-            k_iso: moduli.k_iso,
-            g_iso: moduli.g_iso,
-            dev_k: None,
-            dev_g: None,
-            seconds: start.elapsed().as_secs_f64(),
-            stiffness: Some(std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))),
-        });
+        let seconds = start.elapsed().as_secs_f64();
+        estimates.push(row(
+            "exact-prestressed",
+            None,
+            "stress",
+            &s.stiffness,
+            factor,
+            seconds,
+        ));
     }
 
     let mut shells = Vec::new();
