@@ -453,6 +453,18 @@ pub fn probe(
     Ok((result, false))
 }
 
+/// A program that could not be started: not installed (naming the package), or another I/O error.
+fn spawn_error(program: &'static str, package: &'static str, e: std::io::Error) -> DemError {
+    if e.kind() == std::io::ErrorKind::NotFound {
+        DemError::NotInstalled { program, package }
+    } else {
+        DemError::Io {
+            path: PathBuf::from(program),
+            source: e,
+        }
+    }
+}
+
 /// Runs a program, logging stdout and stderr to `log`, calling `on_line` on each stdout line; on a
 /// non-zero exit returns the log's tail.
 pub fn run_logged(
@@ -469,16 +481,7 @@ pub fn run_logged(
         .stderr(Stdio::from(stderr_file))
         .stdin(Stdio::null())
         .spawn()
-        .map_err(|e| {
-            if e.kind() == std::io::ErrorKind::NotFound {
-                DemError::NotInstalled { program, package }
-            } else {
-                DemError::Io {
-                    path: PathBuf::from(program),
-                    source: e,
-                }
-            }
-        })?;
+        .map_err(|e| spawn_error(program, package, e))?;
     let stdout = child.stdout.take().expect("piped stdout");
     let mut writer = std::io::LineWriter::new(log_file);
     for line in BufReader::new(stdout).lines() {

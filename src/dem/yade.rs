@@ -166,19 +166,7 @@ impl Engine for Yade {
         let out = Command::new(&self.program)
             .arg("--version")
             .output()
-            .map_err(|e| {
-                if e.kind() == std::io::ErrorKind::NotFound {
-                    DemError::NotInstalled {
-                        program: "yade",
-                        package: "yade",
-                    }
-                } else {
-                    DemError::Io {
-                        path: self.program.clone(),
-                        source: e,
-                    }
-                }
-            })?;
+            .map_err(|e| super::spawn_error("yade", "yade", e))?;
         Ok(String::from_utf8_lossy(&out.stdout).trim().to_string())
     }
 
