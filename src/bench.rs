@@ -68,7 +68,8 @@ fn peak_rss_mib() -> f64 {
         .map_or(f64::NAN, |kib| kib / 1024.0)
 }
 
-fn measure<T>(f: impl FnOnce() -> T) -> (T, f64, f64, f64) {
+/// Runs `f` and returns its value, wall seconds, CPU seconds and peak RSS (MiB) since the reset.
+pub fn measure<T>(f: impl FnOnce() -> T) -> (T, f64, f64, f64) {
     reset_peak();
     let cpu = cpu_seconds();
     let start = Instant::now();

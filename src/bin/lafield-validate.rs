@@ -11,6 +11,7 @@ use lafield::dem::{self, Engine, Paths, ProbeRequest, liggghts::Liggghts, yade::
 use lafield::network::{self, Network};
 use lafield::predict::{self, AssemblySummary, PredictOptions};
 use lafield::report;
+use lafield::scene::Scene;
 use lafield::synth::{self, JammedParams, Lattice};
 
 #[derive(Parser)]
@@ -64,17 +65,16 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Runs the predictor on every bundled fixture and writes a Markdown and JSON report.
+    /// Runs a scene (default: the bundled one on the bundled fixtures) and writes its report.
     Report {
-        /// Directory holding one assembly directory per fixture.
-        #[arg(long, default_value = "fixtures")]
-        fixtures: PathBuf,
+        /// Scene file (TOML); without it, scenes/default.toml (bundled into the binary).
+        #[arg(long)]
+        scene: Option<PathBuf>,
         #[arg(long, default_value = "reports/default")]
         out: PathBuf,
-        #[arg(long, default_value = "0.8", value_delimiter = ',')]
-        kt_kn: Vec<f64>,
-        #[arg(long, default_value = "1..3")]
-        shells: String,
+        /// Compute every job afresh instead of using OUT/cache.
+        #[arg(long)]
+        no_cache: bool,
     },
 }
 
@@ -318,14 +318,26 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Report {
-            fixtures,
+            scene,
             out,
-            kt_kn,
-            shells,
+            no_cache,
         } => {
-            let shells = parse_shells(&shells)?;
-            let written = report::write_default(&fixtures, &out, &kt_kn, &shells, true)?;
-            println!("report written to {}", written.display());
+            let scene = match &scene {
+                Some(path) => Scene::read(path)?,
+                None => Scene::bundled_default(Path::new("."))?,
+            };
+            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            let start = std::time::Instant::now();
+            let written = report::write(&scene, &out, !no_cache, true, &command)
+                .with_context(|| format!("report of scene {}", scene.source.display()))?;
+            println!(
+                "report written to {} ({} jobs computed, {} from the cache, {} live DEM probes, {:.1} s)",
+                written.markdown.display(),
+                written.computed,
+                written.cached,
+                written.live_probes,
+                start.elapsed().as_secs_f64()
+            );
             Ok(())
         }
     }

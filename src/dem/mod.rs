@@ -283,6 +283,20 @@ fn checksum(assembly: &str, result: &ProbeResult) -> String {
     hex(&Sha256::digest(text.as_bytes()))
 }
 
+/// The checksum entries written before `ProbeResult::reference` existed carry: the same, without
+/// that key (their content is otherwise what `checksum` covers).
+fn legacy_checksum(assembly: &str, result: &ProbeResult) -> String {
+    if result.reference.is_some() {
+        return String::new();
+    }
+    let mut value = serde_json::to_value(result).expect("JSON values serialise");
+    if let Some(map) = value.as_object_mut() {
+        map.remove("reference");
+    }
+    let text = serde_json::to_string(&(assembly, value)).expect("JSON values serialise");
+    hex(&Sha256::digest(text.as_bytes()))
+}
+
 /// Where the cached result of a request lives: `DIR/probes/<engine>-<key>.json`.
 pub fn cache_path(dir: &Path, engine: &str, assembly_sha: &str, request: &ProbeRequest) -> PathBuf {
     let key = serde_json::to_string(&(assembly_sha, request)).expect("JSON values serialise");
@@ -297,7 +311,8 @@ pub fn read_cache(path: &Path, assembly_sha: &str) -> Option<ProbeResult> {
     match serde_json::from_str::<CacheEntry>(&text) {
         Ok(e)
             if e.assembly_sha256 == assembly_sha
-                && e.checksum == checksum(&e.assembly_sha256, &e.result) =>
+                && (e.checksum == checksum(&e.assembly_sha256, &e.result)
+                    || e.checksum == legacy_checksum(&e.assembly_sha256, &e.result)) =>
         {
             Some(e.result)
         }

@@ -1,0 +1,536 @@
+//! Carrying out a scene's plan: assemblies made or read, each job computed or taken from the
+//! content-keyed cache, each DEM truth taken from the recorded probes or measured live.
+
+use std::collections::HashMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+use sha2::{Digest, Sha256};
+
+use crate::assembly::Assembly;
+use crate::dem::{self, Engine, Paths, ProbeRequest, ProbeResult};
+use crate::dem::{liggghts::Liggghts, yade::Yade};
+use crate::network::{self, Network, Statistics};
+use crate::predict::{self, PredictOptions};
+use crate::scene::{DemPolicy, Job, JobKind, Scene, Truth};
+
+use super::ReportError;
+
+/// One estimate row of a job: method, shell order, basis and the dimensionless moduli.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    pub method: String,
+    pub m: Option<usize>,
+    pub basis: String,
+    pub k: f64,
+    pub g: f64,
+    pub k_iso: f64,
+    pub g_iso: f64,
+}
+
+/// What one job gave and what it cost; also the cache entry's content.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobRecord {
+    pub assembly: String,
+    pub kt_kn: f64,
+    pub kind: String,
+    pub rows: Vec<Row>,
+    pub wall_seconds: f64,
+    pub cpu_seconds: f64,
+    pub peak_rss_mib: f64,
+    /// Solver details: CG iterations, residual and condition (exact), shell statistics (laf).
+    pub detail: Value,
+    /// Whether this run took it from the cache.
+    #[serde(skip)]
+    pub cached: bool,
+}
+
+/// A truth's moduli at one assembly and kt/kn, and where they come from.
+#[derive(Clone, Debug, Serialize)]
+pub struct TruthRecord {
+    pub assembly: usize,
+    pub kt_kn: f64,
+    pub truth: Truth,
+    pub k: f64,
+    pub g: f64,
+    /// `computed`, `recorded` (a probe cache entry made earlier) or `live` (run now).
+    pub source: &'static str,
+    /// The program that produced it, with its version.
+    pub producer: String,
+    pub seconds: f64,
+    pub strain: Option<f64>,
+    pub residual: Option<f64>,
+    /// For LIGGGHTS: it probed its own relaxed reference network, not exactly the assembly's.
+    pub note: Option<String>,
+}
+
+/// An assembly as the report sees it.
+#[derive(Clone, Debug, Serialize)]
+pub struct AssemblyInfo {
+    pub name: String,
+    pub path: PathBuf,
+    pub sha256: String,
+    pub statistics: Statistics,
+    /// `p R̄ / kn` measured by the generating engine, when the provenance records it.
+    pub pressure: Option<f64>,
+    /// How the assembly was made (the provenance's command), if recorded.
+    pub command: Option<String>,
+}
+
+/// Everything the sections are written from.
+#[derive(Clone, Debug)]
+pub struct Results {
+    pub assemblies: Vec<AssemblyInfo>,
+    /// Parallel to the scene's jobs.
+    pub jobs: Vec<JobRecord>,
+    pub truths: Vec<TruthRecord>,
+    /// Versions of the DEM programs whose results were used.
+    pub engines: Vec<String>,
+}
+
+impl Results {
+    /// The row of an estimator on an assembly at kt/kn.
+    pub fn row(
+        &self,
+        a: &str,
+        kt_kn: f64,
+        method: &str,
+        m: Option<usize>,
+        basis: &str,
+    ) -> Option<&Row> {
+        self.jobs
+            .iter()
+            .filter(|j| j.assembly == a && j.kt_kn == kt_kn)
+            .flat_map(|j| j.rows.iter())
+            .find(|r| r.method == method && r.m == m && r.basis == basis)
+    }
+
+    /// The job that computed an estimator.
+    pub fn job(&self, a: &str, kt_kn: f64, kind: JobKind) -> Option<&JobRecord> {
+        self.jobs
+            .iter()
+            .find(|j| j.assembly == a && j.kt_kn == kt_kn && j.kind == kind.label())
+    }
+
+    /// A truth at an assembly (index) and kt/kn.
+    pub fn truth(&self, a: usize, kt_kn: f64, truth: Truth) -> Option<&TruthRecord> {
+        self.truths
+            .iter()
+            .find(|t| t.assembly == a && t.kt_kn == kt_kn && t.truth == truth)
+    }
+}
+
+/// The probe request a live run of `truth` makes, with the scene's settings.
+fn live_request(scene: &Scene, truth: Truth, kt_kn: f64) -> ProbeRequest {
+    let mut options = serde_json::Map::new();
+    let yade = truth.engine() == Some("yade");
+    if yade {
+        options.insert(
+            "avoid_granular_ratcheting".into(),
+            json!(truth != Truth::YadeNoAgr),
+        );
+        if truth == Truth::YadePrestressed {
+            options.insert("mode".into(), json!("prestress"));
+        }
+    }
+    ProbeRequest {
+        kt_kn,
+        strain: if yade {
+            scene.probe.yade_strain
+        } else {
+            scene.probe.liggghts_strain
+        },
+        paths: Paths::KG,
+        tolerance: if yade {
+            scene.probe.yade_tolerance
+        } else {
+            scene.probe.liggghts_tolerance
+        },
+        max_steps: if yade { 200_000 } else { 2_000_000 },
+        central: true,
+        options,
+    }
+}
+
+/// Whether a recorded probe measured `truth` at `kt_kn` (the strain and tolerance may differ: the
+/// probes are central differences, independent of the strain to their tolerance).
+fn measures(r: &ProbeResult, truth: Truth, kt_kn: f64) -> bool {
+    let agr = r.request.options.get("avoid_granular_ratcheting") != Some(&Value::Bool(false));
+    let kind = match (r.engine.as_str(), r.prestress, agr) {
+        ("yade", false, true) => Truth::YadeFrozen,
+        ("yade", false, false) => Truth::YadeNoAgr,
+        ("yade", true, _) => Truth::YadePrestressed,
+        ("liggghts", _, _) => Truth::Liggghts,
+        _ => return false,
+    };
+    kind == truth && r.request.kt_kn == kt_kn && r.request.paths == Paths::KG
+}
+
+fn engine_for(truth: Truth) -> Option<Box<dyn Engine>> {
+    match truth.engine()? {
+        "yade" => Some(Box::new(Yade::default())),
+        _ => Some(Box::new(Liggghts::default())),
+    }
+}
+
+fn sha_hex(text: &str) -> String {
+    Sha256::digest(text.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// The cache key of a job: lafield's version, the assembly's content hash and the job's parameters.
+pub fn job_key(assembly_sha: &str, job: &Job) -> String {
+    sha_hex(&format!(
+        "lafield {}\nassembly {assembly_sha}\nkt_kn {:?}\njob {}\n",
+        env!("CARGO_PKG_VERSION"),
+        job.kt_kn,
+        job.kind.label()
+    ))
+}
+
+#[derive(Serialize, Deserialize)]
+struct CacheEntry {
+    key: String,
+    record: JobRecord,
+    checksum: String,
+}
+
+fn record_checksum(key: &str, record: &JobRecord) -> String {
+    sha_hex(&serde_json::to_string(&(key, record)).expect("JSON values serialise"))
+}
+
+fn read_cached(path: &Path, key: &str) -> Option<JobRecord> {
+    let text = fs::read_to_string(path).ok()?;
+    match serde_json::from_str::<CacheEntry>(&text) {
+        Ok(e) if e.key == key && e.checksum == record_checksum(key, &e.record) => Some(e.record),
+        _ => {
+            eprintln!(
+                "warning: {}: corrupt or stale cache entry, recomputed",
+                path.display()
+            );
+            None
+        }
+    }
+}
+
+fn write_cached(path: &Path, key: &str, record: &JobRecord) -> Result<(), ReportError> {
+    let entry = CacheEntry {
+        key: key.to_string(),
+        record: record.clone(),
+        checksum: record_checksum(key, record),
+    };
+    let text = serde_json::to_string_pretty(&entry).expect("JSON values serialise") + "\n";
+    super::write_atomic(path, &text)
+}
+
+fn compute_job(
+    net: &Network,
+    job: &Job,
+    name: &str,
+) -> Result<JobRecord, crate::error::PredictError> {
+    let mut options = PredictOptions::new(job.kt_kn, Vec::new());
+    options.exact = job.kind == JobKind::Exact;
+    if let JobKind::Laf(m) = job.kind {
+        options.shells = vec![m];
+    }
+    let (prediction, wall, cpu, peak) = crate::bench::measure(|| predict::predict(net, &options));
+    let p = prediction?;
+    let keep = |method: &str| match job.kind {
+        JobKind::Uniform => method.starts_with("uniform"),
+        JobKind::Exact => method == "exact",
+        JobKind::Laf(_) => method == "laf",
+    };
+    let rows = p
+        .estimates
+        .iter()
+        .filter(|e| keep(e.method))
+        .map(|e| Row {
+            method: e.method.to_string(),
+            m: e.m,
+            basis: e.basis.to_string(),
+            k: e.k,
+            g: e.g,
+            k_iso: e.k_iso,
+            g_iso: e.g_iso,
+        })
+        .collect();
+    let detail = match job.kind {
+        JobKind::Uniform => Value::Null,
+        JobKind::Exact => serde_json::to_value(&p.exact).expect("serialisable"),
+        JobKind::Laf(_) => serde_json::to_value(&p.shells).expect("serialisable"),
+    };
+    Ok(JobRecord {
+        assembly: name.to_string(),
+        kt_kn: job.kt_kn,
+        kind: job.kind.label(),
+        rows,
+        wall_seconds: wall,
+        cpu_seconds: cpu,
+        peak_rss_mib: peak,
+        detail,
+        cached: false,
+    })
+}
+
+/// Options of a report run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Where the cache of job results lives (`None`: compute everything afresh).
+    pub cache: Option<PathBuf>,
+    pub progress: bool,
+}
+
+fn bar(progress: bool, len: u64) -> ProgressBar {
+    if !progress {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("  {bar:30} {pos}/{len} {elapsed} {msg}").expect("template"),
+    );
+    bar.enable_steady_tick(std::time::Duration::from_millis(250));
+    bar
+}
+
+/// Checks, before any work, that every declared truth can be had: recorded, or measurable live.
+fn preflight(scene: &Scene) -> Result<HashMap<(usize, u64, Truth), ProbeResult>, ReportError> {
+    let mut recorded = HashMap::new();
+    let mut installed: HashMap<&'static str, Result<String, String>> = HashMap::new();
+    let mut check = |engine: &'static str| -> Result<(), ReportError> {
+        let state = installed.entry(engine).or_insert_with(|| {
+            let e: Box<dyn Engine> = match engine {
+                "yade" => Box::new(Yade::default()),
+                _ => Box::new(Liggghts::default()),
+            };
+            e.version().map_err(|e| e.to_string())
+        });
+        state.clone().map(|_| ()).map_err(ReportError::Plan)
+    };
+    for (a, spec) in scene.assemblies.iter().enumerate() {
+        let exists = spec.path.join("meta.json").is_file();
+        if !exists {
+            // Declared with `generate` (the scene checks that): YADE must be there to make it.
+            check("yade").map_err(|e| {
+                ReportError::Plan(format!(
+                    "assembly `{}` does not exist yet and must be generated: {e}",
+                    spec.name
+                ))
+            })?;
+        }
+        let probes = if exists {
+            dem::recorded(&spec.path).map_err(ReportError::Dem)?
+        } else {
+            Vec::new()
+        };
+        for t in scene.truths.iter().filter(|t| t.assembly == a) {
+            let Some(engine) = t.truth.engine() else {
+                continue;
+            };
+            let want = live_request(scene, t.truth, t.kt_kn);
+            let mut found: Vec<&ProbeResult> = probes
+                .iter()
+                .filter(|r| measures(r, t.truth, t.kt_kn))
+                .collect();
+            // Prefer the scene's own request, then the smallest strain; the order is the cache's.
+            found.sort_by(|x, y| {
+                (x.request != want)
+                    .cmp(&(y.request != want))
+                    .then(x.strain.total_cmp(&y.strain))
+            });
+            if let Some(r) = found.first() {
+                recorded.insert((a, t.kt_kn.to_bits(), t.truth), (*r).clone());
+                continue;
+            }
+            let missing = format!(
+                "truth `{}` of `{}` at kt/kn = {} is not recorded in {}",
+                t.truth.name(),
+                spec.name,
+                t.kt_kn,
+                spec.path.join("probes").display()
+            );
+            if scene.dem == DemPolicy::Recorded {
+                return Err(ReportError::Plan(format!(
+                    "{missing}, and the scene says dem = \"recorded\""
+                )));
+            }
+            check(engine)
+                .map_err(|e| ReportError::Plan(format!("{missing} and cannot be measured: {e}")))?;
+        }
+    }
+    Ok(recorded)
+}
+
+/// Carries out the scene's plan.
+pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> {
+    let recorded = preflight(scene)?;
+
+    for spec in &scene.assemblies {
+        if spec.path.join("meta.json").is_file() {
+            continue;
+        }
+        let g = spec.generate.as_ref().expect("the scene requires generate");
+        if options.progress {
+            eprintln!(
+                "generating `{}` with YADE: {} particles at p R/kn = {}",
+                spec.name, g.particles, g.pressure
+            );
+        }
+        let params = dem::yade::GenerateParams {
+            particles: g.particles,
+            pressure: g.pressure,
+            friction: g.friction,
+            kt_kn: g.kt_kn,
+            seed: g.seed,
+            kn: g.kn,
+            max_seconds: g.max_seconds,
+        };
+        Yade::default()
+            .generate(&params, &spec.path, options.progress)
+            .map_err(ReportError::Dem)?;
+    }
+
+    let mut assemblies = Vec::new();
+    let mut networks = Vec::new();
+    for spec in &scene.assemblies {
+        let assembly = Assembly::read(&spec.path)?;
+        let provenance = assembly.meta.get("provenance");
+        let pressure = provenance
+            .and_then(|p| p.get("pressure_measured"))
+            .and_then(Value::as_f64);
+        let command = provenance
+            .and_then(|p| p.get("command"))
+            .and_then(Value::as_str)
+            .map(str::to_string);
+        assemblies.push(AssemblyInfo {
+            name: spec.name.clone(),
+            path: spec.path.clone(),
+            sha256: dem::assembly_hash(&spec.path).map_err(ReportError::Dem)?,
+            statistics: network::statistics(&assembly),
+            pressure,
+            command,
+        });
+        networks.push(Network::from_assembly(&assembly));
+    }
+
+    let progress = bar(options.progress, scene.jobs.len() as u64);
+    let mut jobs = Vec::with_capacity(scene.jobs.len());
+    for job in &scene.jobs {
+        let info = &assemblies[job.assembly];
+        progress.set_message(format!(
+            "{} kt/kn = {} {}",
+            info.name,
+            job.kt_kn,
+            job.kind.label()
+        ));
+        let key = job_key(&info.sha256, job);
+        let path = options
+            .cache
+            .as_ref()
+            .map(|c| c.join(format!("{key}.json")));
+        let hit = path
+            .as_ref()
+            .and_then(|p| p.is_file().then(|| read_cached(p, &key)).flatten());
+        let record = match hit {
+            Some(mut r) => {
+                r.cached = true;
+                r
+            }
+            None => {
+                let r =
+                    compute_job(&networks[job.assembly], job, &info.name).map_err(|source| {
+                        ReportError::Predict {
+                            assembly: info.path.clone(),
+                            source,
+                        }
+                    })?;
+                if let Some(p) = &path {
+                    write_cached(p, &key, &r)?;
+                }
+                r
+            }
+        };
+        jobs.push(record);
+        progress.inc(1);
+    }
+    progress.finish_and_clear();
+
+    let mut truths = Vec::new();
+    let mut engines = std::collections::BTreeSet::new();
+    for t in &scene.truths {
+        let info = &assemblies[t.assembly];
+        if t.truth == Truth::Exact {
+            let job = jobs
+                .iter()
+                .find(|j| j.assembly == info.name && j.kt_kn == t.kt_kn && j.kind == "exact")
+                .expect("the plan computes the exact job of an exact truth");
+            let row = job
+                .rows
+                .iter()
+                .find(|r| r.basis == "stress")
+                .expect("exact rows");
+            truths.push(TruthRecord {
+                assembly: t.assembly,
+                kt_kn: t.kt_kn,
+                truth: t.truth,
+                k: row.k,
+                g: row.g,
+                source: "computed",
+                producer: format!("lafield {} exact", env!("CARGO_PKG_VERSION")),
+                seconds: job.wall_seconds,
+                strain: None,
+                residual: job.detail.get("residual").and_then(Value::as_f64),
+                note: None,
+            });
+            continue;
+        }
+        let (result, source) = match recorded.get(&(t.assembly, t.kt_kn.to_bits(), t.truth)) {
+            Some(r) => (r.clone(), "recorded"),
+            None => {
+                let engine = engine_for(t.truth).expect("DEM truth");
+                if options.progress {
+                    eprintln!(
+                        "probing `{}` at kt/kn = {} with {} (live)",
+                        info.name,
+                        t.kt_kn,
+                        engine.name()
+                    );
+                }
+                let request = live_request(scene, t.truth, t.kt_kn);
+                let (r, cached) =
+                    dem::probe(engine.as_ref(), &info.path, &request).map_err(ReportError::Dem)?;
+                (r, if cached { "recorded" } else { "live" })
+            }
+        };
+        let producer = format!("{} {}", result.engine, result.engine_version);
+        engines.insert(producer.clone());
+        truths.push(TruthRecord {
+            assembly: t.assembly,
+            kt_kn: t.kt_kn,
+            truth: t.truth,
+            k: result.k,
+            g: result.g,
+            source,
+            producer,
+            seconds: result.seconds,
+            strain: Some(result.strain),
+            residual: Some(result.residual),
+            note: result.reference.as_ref().map(|_| {
+                format!(
+                    "probed its own relaxed reference network ({} particles, {} contacts)",
+                    result.particles, result.contacts
+                )
+            }),
+        });
+    }
+    Ok(Results {
+        assemblies,
+        jobs,
+        truths,
+        engines: engines.into_iter().collect(),
+    })
+}

@@ -1,0 +1,182 @@
+//! The report: a scene's deviation tables, figures and costs, as Markdown, CSV and SVG.
+//!
+//! `compute` carries out the scene's plan (with a content-keyed cache), `sections` writes the tables,
+//! `plots` the figures. Everything but the timing (the speed section of the Markdown and `speed.csv`)
+//! is a deterministic function of the scene and the assemblies.
+
+use std::fmt::Write as _;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use crate::network::Statistics;
+use crate::scene::Scene;
+
+pub mod compute;
+pub mod plots;
+pub mod sections;
+
+pub use compute::{Results, RunOptions};
+
+/// Why a report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error(transparent)]
+    Assembly(#[from] crate::error::AssemblyError),
+    #[error("{assembly}: {source}")]
+    Predict {
+        assembly: PathBuf,
+        source: crate::error::PredictError,
+    },
+    #[error(transparent)]
+    Dem(crate::dem::DemError),
+    #[error(transparent)]
+    Figure(#[from] crate::figures::FigureError),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The scene cannot be carried out as declared (found before any work).
+    #[error("{0}")]
+    Plan(String),
+}
+
+/// Marks the start and end of the Markdown section whose numbers are timings (not reproducible).
+pub const TIMING_BEGIN: &str = "<!-- timing: measured on this machine, differs between runs -->";
+/// See [`TIMING_BEGIN`].
+pub const TIMING_END: &str = "<!-- end of timing -->";
+
+/// What a report run wrote and how much it computed.
+#[derive(Clone, Debug)]
+pub struct Written {
+    pub markdown: PathBuf,
+    pub files: Vec<PathBuf>,
+    pub computed: usize,
+    pub cached: usize,
+    pub live_probes: usize,
+}
+
+/// Runs a scene and writes its report into `out`: `report.md`, `assemblies.csv`, `deviations.csv`,
+/// `truths.csv`, `speed.csv`, `results.json` and `figures/*.svg`, each through a temporary file and a
+/// rename. The cache of job results lives in `out/cache` unless `cache` is false.
+pub fn write(
+    scene: &Scene,
+    out: &Path,
+    cache: bool,
+    progress: bool,
+    command: &str,
+) -> Result<Written, ReportError> {
+    let options = RunOptions {
+        cache: cache.then(|| out.join("cache")),
+        progress,
+    };
+    let results = compute::run(scene, &options)?;
+    let (markdown, files) = render(scene, &results, out, command)?;
+    let cached = results.jobs.iter().filter(|j| j.cached).count();
+    Ok(Written {
+        markdown,
+        files,
+        computed: results.jobs.len() - cached,
+        cached,
+        live_probes: results.truths.iter().filter(|t| t.source == "live").count(),
+    })
+}
+
+/// Writes the report files of computed results into `out`; returns the Markdown path and every file.
+pub fn render(
+    scene: &Scene,
+    results: &Results,
+    out: &Path,
+    command: &str,
+) -> Result<(PathBuf, Vec<PathBuf>), ReportError> {
+    let mut files = Vec::new();
+    let mut put = |name: &str, text: &str| -> Result<(), ReportError> {
+        let path = out.join(name);
+        write_atomic(&path, text)?;
+        files.push(path);
+        Ok(())
+    };
+    let figures = plots::all(scene, results)?;
+    for (name, svg) in &figures {
+        put(&format!("figures/{name}"), svg)?;
+    }
+    put("assemblies.csv", &sections::assemblies_csv(results))?;
+    put("deviations.csv", &sections::deviations_csv(scene, results))?;
+    put("truths.csv", &sections::truths_csv(results))?;
+    put("speed.csv", &sections::speed_csv(results))?;
+    let json = serde_json::to_string_pretty(&serde_json::json!({
+        "scene": scene.title,
+        "assemblies": results.assemblies,
+        "jobs": results.jobs,
+        "truths": results.truths,
+    }))
+    .expect("JSON values serialise")
+        + "\n";
+    put("results.json", &json)?;
+    let names: Vec<&str> = figures.iter().map(|(n, _)| n.as_str()).collect();
+    let md = sections::markdown(scene, results, &names, command);
+    put("report.md", &md)?;
+    Ok((out.join("report.md"), files))
+}
+
+/// A human table of an assembly's statistics.
+pub fn statistics_table(s: &Statistics) -> String {
+    let mut out = String::new();
+    let rows: Vec<(&str, String)> = vec![
+        ("particles", s.particles.to_string()),
+        ("contacts", s.contacts.to_string()),
+        ("rattlers (< 3 contacts, iterative)", s.rattlers.to_string()),
+        ("network contacts", s.network_contacts.to_string()),
+        ("Z (network)", format!("{:.4}", s.z)),
+        ("Z (all particles)", format!("{:.4}", s.z_all)),
+        ("redundancy index Z/4", format!("{:.4}", s.redundancy_index)),
+        (
+            "solid fraction (all)",
+            format!("{:.4}", s.solid_fraction_all),
+        ),
+        (
+            "solid fraction (no rattlers)",
+            format!("{:.4}", s.solid_fraction_network),
+        ),
+        (
+            "<R>, <R^2>, <R^3>",
+            format!(
+                "{:.5}, {:.5}, {:.5}",
+                s.mean_radius, s.mean_radius2, s.mean_radius3
+            ),
+        ),
+        ("radius ratio max/min", format!("{:.4}", s.radius_ratio)),
+        ("mean overlap / R", format!("{:.3e}", s.mean_overlap)),
+        (
+            "fabric eigenvalues",
+            format!(
+                "{:.4}, {:.4}, {:.4}",
+                s.fabric_eigenvalues[0], s.fabric_eigenvalues[1], s.fabric_eigenvalues[2]
+            ),
+        ),
+        ("fabric anisotropy a", format!("{:.4}", s.fabric_anisotropy)),
+    ];
+    for (k, v) in rows {
+        let _ = writeln!(out, "{k:<36} {v}");
+    }
+    out
+}
+
+/// Writes `text` to `path` through a temporary file in the same directory and a rename.
+pub fn write_atomic(path: &Path, text: &str) -> Result<(), ReportError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ReportError::Io { path, source }
+    };
+    let dir = path.parent().unwrap_or(Path::new("."));
+    fs::create_dir_all(dir).map_err(io(dir))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        path.file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default(),
+        std::process::id()
+    ));
+    fs::write(&tmp, text).map_err(io(&tmp))?;
+    fs::rename(&tmp, path).map_err(io(path))
+}

@@ -1,0 +1,754 @@
+//! Scenes: what a report computes, declared in a TOML file and checked before any work.
+//!
+//! A scene names its assemblies, the runs (assemblies × kt/kn × estimators × shell orders × truths) and
+//! the figures. The plan is exactly the union of the runs: nothing else is computed, and every name a
+//! run or a figure uses must be declared, or the scene is refused with the line that names it.
+
+use std::collections::BTreeSet;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use toml::Spanned;
+
+/// The scene bundled into the binary (`scenes/default.toml`), whose paths are relative to `scenes/`.
+pub const DEFAULT_SCENE: &str = include_str!("../scenes/default.toml");
+
+/// Why a scene was refused: the file, the line, what is wrong.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}:{line}: {message}")]
+pub struct SceneError {
+    pub path: PathBuf,
+    pub line: usize,
+    pub message: String,
+}
+
+/// An estimator a run can ask for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Estimator {
+    /// Uniform strain, discrete and analytical (Eq. 29).
+    Uniform,
+    /// The exact global solution (paper's convention).
+    Exact,
+    /// The local adjustment field, for each of the run's shell orders.
+    Laf,
+}
+
+/// A truth the estimators are measured against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Truth {
+    /// The exact global solution of the paper's linear problem.
+    Exact,
+    /// A YADE probe with frozen contacts (its default `avoidGranularRatcheting`).
+    YadeFrozen,
+    /// A YADE frozen probe without `avoidGranularRatcheting` (mid-overlap arms).
+    YadeNoAgr,
+    /// A YADE probe from the prestressed state.
+    YadePrestressed,
+    /// A LIGGGHTS probe (always prestressed, on its own relaxed reference network).
+    Liggghts,
+}
+
+impl Truth {
+    /// The name used in scenes and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Truth::Exact => "exact",
+            Truth::YadeFrozen => "yade-frozen",
+            Truth::YadeNoAgr => "yade-no-agr",
+            Truth::YadePrestressed => "yade-prestressed",
+            Truth::Liggghts => "liggghts",
+        }
+    }
+
+    /// The DEM engine that measures this truth, if any.
+    pub fn engine(self) -> Option<&'static str> {
+        match self {
+            Truth::Exact => None,
+            Truth::YadeFrozen | Truth::YadeNoAgr | Truth::YadePrestressed => Some("yade"),
+            Truth::Liggghts => Some("liggghts"),
+        }
+    }
+}
+
+/// Where DEM truths come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DemPolicy {
+    /// Only recorded results (the probe cache beside each assembly); a missing one refuses the scene.
+    Recorded,
+    /// Recorded where present, a live run where not (the engine must then be installed).
+    #[default]
+    Auto,
+}
+
+/// How an assembly that does not exist yet is made.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GenerateSpec {
+    /// Only `yade` generates packings.
+    pub engine: GenerateEngine,
+    pub particles: usize,
+    /// `p R̄ / kn`.
+    pub pressure: f64,
+    #[serde(default = "default_friction")]
+    pub friction: f64,
+    #[serde(default = "default_kt_kn")]
+    pub kt_kn: f64,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    #[serde(default = "default_kn")]
+    pub kn: f64,
+    #[serde(default = "default_max_seconds")]
+    pub max_seconds: f64,
+}
+
+/// The engine that can generate packings.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GenerateEngine {
+    Yade,
+}
+
+fn default_friction() -> f64 {
+    0.3
+}
+fn default_kt_kn() -> f64 {
+    0.8
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_kn() -> f64 {
+    1e5
+}
+fn default_max_seconds() -> f64 {
+    7200.0
+}
+
+/// Probe parameters for live DEM runs (the recorded ones carry their own).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProbeSettings {
+    #[serde(default = "default_yade_strain")]
+    pub yade_strain: f64,
+    #[serde(default = "default_liggghts_strain")]
+    pub liggghts_strain: f64,
+    #[serde(default = "default_yade_tolerance")]
+    pub yade_tolerance: f64,
+    #[serde(default = "default_liggghts_tolerance")]
+    pub liggghts_tolerance: f64,
+}
+
+impl Default for ProbeSettings {
+    fn default() -> Self {
+        Self {
+            yade_strain: default_yade_strain(),
+            liggghts_strain: default_liggghts_strain(),
+            yade_tolerance: default_yade_tolerance(),
+            liggghts_tolerance: default_liggghts_tolerance(),
+        }
+    }
+}
+
+fn default_yade_strain() -> f64 {
+    1e-6
+}
+fn default_liggghts_strain() -> f64 {
+    2e-8
+}
+fn default_yade_tolerance() -> f64 {
+    1e-8
+}
+fn default_liggghts_tolerance() -> f64 {
+    1e-11
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScene {
+    title: Option<String>,
+    #[serde(default)]
+    dem: DemPolicy,
+    #[serde(rename = "assembly", default)]
+    assemblies: Vec<RawAssembly>,
+    #[serde(rename = "run", default)]
+    runs: Vec<Spanned<RawRun>>,
+    #[serde(default)]
+    probe: ProbeSettings,
+    #[serde(default)]
+    figures: RawFigures,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAssembly {
+    name: Spanned<String>,
+    path: Spanned<String>,
+    generate: Option<GenerateSpec>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRun {
+    assemblies: Vec<Spanned<String>>,
+    kt_kn: Spanned<Vec<f64>>,
+    shells: Option<Spanned<Vec<usize>>>,
+    estimators: Spanned<Vec<Estimator>>,
+    #[serde(default)]
+    truths: Vec<Truth>,
+}
+
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFigures {
+    shell_size: Option<Spanned<AtAssembly>>,
+    coordination: Option<Spanned<AtRatio>>,
+    stiffness_ratio: Option<Spanned<OfAssembly>>,
+    speed_accuracy: Option<Spanned<SpeedFigure>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AtAssembly {
+    assembly: Spanned<String>,
+    kt_kn: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AtRatio {
+    kt_kn: f64,
+    /// Which assemblies to draw (default: every one with the truth at kt/kn).
+    #[serde(default)]
+    assemblies: Vec<Spanned<String>>,
+    #[serde(default = "default_truth")]
+    truth: Truth,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OfAssembly {
+    assembly: Spanned<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpeedFigure {
+    assembly: Spanned<String>,
+    kt_kn: f64,
+    #[serde(default = "default_truth")]
+    truth: Truth,
+}
+
+fn default_truth() -> Truth {
+    Truth::Exact
+}
+
+/// One declared assembly.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneAssembly {
+    pub name: String,
+    /// Resolved against the scene file's directory.
+    pub path: PathBuf,
+    pub generate: Option<GenerateSpec>,
+}
+
+/// One computation: an estimator (a shell order for LAF) on an assembly at one stiffness ratio.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+pub enum JobKind {
+    Uniform,
+    Exact,
+    Laf(usize),
+}
+
+impl JobKind {
+    /// Short name: `uniform`, `exact`, `laf-m3`.
+    pub fn label(self) -> String {
+        match self {
+            JobKind::Uniform => "uniform".into(),
+            JobKind::Exact => "exact".into(),
+            JobKind::Laf(m) => format!("laf-m{m}"),
+        }
+    }
+}
+
+/// A computation of the plan, keyed by assembly index and kt/kn.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Job {
+    pub assembly: usize,
+    pub kt_kn: f64,
+    pub kind: JobKind,
+}
+
+/// A truth the plan needs at one assembly and kt/kn.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TruthJob {
+    pub assembly: usize,
+    pub kt_kn: f64,
+    pub truth: Truth,
+}
+
+/// The figures a scene declares, with the names resolved.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Figures {
+    /// Fig. 3: moduli against m, for (assembly, kt/kn).
+    pub shell_size: Option<(usize, f64)>,
+    /// Fig. 4: deviations against Z at kt/kn, from a truth, over these assemblies.
+    pub coordination: Option<(f64, Truth, Vec<usize>)>,
+    /// Fig. 5: moduli against kt/kn, for an assembly.
+    pub stiffness_ratio: Option<usize>,
+    /// Speed–accuracy: deviation against wall time, for (assembly, kt/kn), from a truth.
+    pub speed_accuracy: Option<(usize, f64, Truth)>,
+}
+
+/// A checked scene and its plan.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    pub title: String,
+    /// The file it was read from (`<bundled default>` for the built-in one).
+    pub source: PathBuf,
+    /// The scene's text, for the report's reproduction section.
+    pub text: String,
+    pub dem: DemPolicy,
+    pub assemblies: Vec<SceneAssembly>,
+    pub probe: ProbeSettings,
+    /// Every computation, deduplicated and in a fixed order (assembly, kt/kn, estimator).
+    pub jobs: Vec<Job>,
+    /// Every truth a run declares (the exact truth is also a job).
+    pub truths: Vec<TruthJob>,
+    pub figures: Figures,
+}
+
+fn line_of(text: &str, offset: usize) -> usize {
+    1 + text.as_bytes()[..offset.min(text.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+}
+
+impl Scene {
+    /// Reads and checks a scene file; relative paths are resolved against its directory.
+    pub fn read(path: &Path) -> Result<Self, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+            path: path.to_path_buf(),
+            line: 0,
+            message: format!("cannot read the scene: {e}"),
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Self::parse(&text, path, base)
+    }
+
+    /// The bundled default scene, with its paths resolved against `scenes/` under `root`.
+    pub fn bundled_default(root: &Path) -> Result<Self, SceneError> {
+        Self::parse(
+            DEFAULT_SCENE,
+            Path::new("<bundled scenes/default.toml>"),
+            &root.join("scenes"),
+        )
+    }
+
+    /// Parses and checks a scene's text; `source` names it in errors, `base` resolves its paths.
+    pub fn parse(text: &str, source: &Path, base: &Path) -> Result<Self, SceneError> {
+        let err = |span: Option<Range<usize>>, message: String| SceneError {
+            path: source.to_path_buf(),
+            line: span.map_or(0, |s| line_of(text, s.start)),
+            message,
+        };
+        let raw: RawScene =
+            toml::from_str(text).map_err(|e| err(e.span(), e.message().trim().to_string()))?;
+        if raw.assemblies.is_empty() {
+            return Err(err(None, "the scene declares no [[assembly]]".into()));
+        }
+        let mut assemblies: Vec<SceneAssembly> = Vec::new();
+        for a in &raw.assemblies {
+            if assemblies.iter().any(|b| b.name == *a.name.get_ref()) {
+                return Err(err(
+                    Some(a.name.span()),
+                    format!("assembly `{}` is declared twice", a.name.get_ref()),
+                ));
+            }
+            let path = base.join(a.path.get_ref());
+            let exists = path.join("meta.json").is_file();
+            if !exists && a.generate.is_none() {
+                return Err(err(
+                    Some(a.path.span()),
+                    format!(
+                        "assembly `{}`: {} is not an assembly directory (no meta.json) and no \
+                         `generate` is given",
+                        a.name.get_ref(),
+                        path.display()
+                    ),
+                ));
+            }
+            if let Some(g) = &a.generate
+                && !(g.pressure > 0.0 && g.pressure < 0.1 && g.particles >= 4)
+            {
+                return Err(err(
+                    Some(a.path.span()),
+                    format!(
+                        "assembly `{}`: generate needs particles ≥ 4 and 0 < pressure < 0.1",
+                        a.name.get_ref()
+                    ),
+                ));
+            }
+            assemblies.push(SceneAssembly {
+                name: a.name.get_ref().clone(),
+                path,
+                generate: a.generate.clone(),
+            });
+        }
+        let index = |name: &Spanned<String>| {
+            assemblies
+                .iter()
+                .position(|a| a.name == *name.get_ref())
+                .ok_or_else(|| {
+                    err(
+                        Some(name.span()),
+                        format!(
+                            "unknown assembly `{}` (declared: {})",
+                            name.get_ref(),
+                            assemblies
+                                .iter()
+                                .map(|a| a.name.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    )
+                })
+        };
+
+        let mut jobs: BTreeSet<(usize, u64, JobKind)> = BTreeSet::new();
+        let mut truths: BTreeSet<(usize, u64, Truth)> = BTreeSet::new();
+        if raw.runs.is_empty() {
+            return Err(err(None, "the scene declares no [[run]]".into()));
+        }
+        for run in &raw.runs {
+            let span = run.span();
+            let run = run.get_ref();
+            if run.assemblies.is_empty() {
+                return Err(err(Some(span), "a run with no assemblies".into()));
+            }
+            if let Some(&k) = run
+                .kt_kn
+                .get_ref()
+                .iter()
+                .find(|k| !(k.is_finite() && **k >= 0.0))
+            {
+                return Err(err(
+                    Some(run.kt_kn.span()),
+                    format!("kt_kn = {k}: must be finite and ≥ 0"),
+                ));
+            }
+            if run.kt_kn.get_ref().is_empty() {
+                return Err(err(Some(run.kt_kn.span()), "kt_kn is empty".into()));
+            }
+            let laf = run.estimators.get_ref().contains(&Estimator::Laf);
+            let (shells, shells_span): (&[usize], _) = match &run.shells {
+                Some(s) => (s.get_ref(), s.span()),
+                None => (&[], span.clone()),
+            };
+            if laf && shells.is_empty() {
+                return Err(err(
+                    Some(run.estimators.span()),
+                    "estimator `laf` needs `shells = [...]`".into(),
+                ));
+            }
+            if !laf && !shells.is_empty() {
+                return Err(err(
+                    Some(shells_span.clone()),
+                    "`shells` given but the run has no `laf` estimator".into(),
+                ));
+            }
+            if let Some(&m) = shells.iter().find(|&&m| m == 0 || m > 12) {
+                return Err(err(
+                    Some(shells_span),
+                    format!("shell order {m}: must be 1..=12"),
+                ));
+            }
+            for name in &run.assemblies {
+                let a = index(name)?;
+                for &k in run.kt_kn.get_ref() {
+                    let key = k.to_bits();
+                    for e in run.estimators.get_ref() {
+                        match e {
+                            Estimator::Uniform => {
+                                jobs.insert((a, key, JobKind::Uniform));
+                            }
+                            Estimator::Exact => {
+                                jobs.insert((a, key, JobKind::Exact));
+                            }
+                            Estimator::Laf => {
+                                for &m in shells {
+                                    jobs.insert((a, key, JobKind::Laf(m)));
+                                }
+                            }
+                        }
+                    }
+                    for &t in &run.truths {
+                        truths.insert((a, key, t));
+                        if t == Truth::Exact {
+                            jobs.insert((a, key, JobKind::Exact));
+                        }
+                    }
+                }
+            }
+        }
+        // Sort by the value of kt/kn, not its bits (identical for the non-negative values allowed).
+        let jobs: Vec<Job> = jobs
+            .into_iter()
+            .map(|(assembly, k, kind)| Job {
+                assembly,
+                kt_kn: f64::from_bits(k),
+                kind,
+            })
+            .collect();
+        let truths: Vec<TruthJob> = truths
+            .into_iter()
+            .map(|(assembly, k, truth)| TruthJob {
+                assembly,
+                kt_kn: f64::from_bits(k),
+                truth,
+            })
+            .collect();
+
+        let has_job = |a: usize, k: f64, f: &dyn Fn(JobKind) -> bool| {
+            jobs.iter()
+                .any(|j| j.assembly == a && j.kt_kn == k && f(j.kind))
+        };
+        let has_truth = |a: usize, k: f64, t: Truth| {
+            truths
+                .iter()
+                .any(|j| j.assembly == a && j.kt_kn == k && j.truth == t)
+        };
+        let is_laf = |k: JobKind| matches!(k, JobKind::Laf(_));
+        let mut figures = Figures::default();
+        if let Some(f) = &raw.figures.shell_size {
+            let a = index(&f.get_ref().assembly)?;
+            let k = f.get_ref().kt_kn;
+            if !has_job(a, k, &is_laf) {
+                return Err(err(
+                    Some(f.span()),
+                    format!(
+                        "figure shell_size: no run computes laf on `{}` at kt/kn = {k}",
+                        assemblies[a].name
+                    ),
+                ));
+            }
+            figures.shell_size = Some((a, k));
+        }
+        if let Some(f) = &raw.figures.coordination {
+            let (k, t) = (f.get_ref().kt_kn, f.get_ref().truth);
+            let chosen: Vec<usize> = if f.get_ref().assemblies.is_empty() {
+                (0..assemblies.len()).collect()
+            } else {
+                f.get_ref()
+                    .assemblies
+                    .iter()
+                    .map(&index)
+                    .collect::<Result<_, _>>()?
+            };
+            let chosen: Vec<usize> = chosen
+                .into_iter()
+                .filter(|&a| has_job(a, k, &is_laf) && has_truth(a, k, t))
+                .collect();
+            let n = chosen.len();
+            if n < 2 {
+                return Err(err(
+                    Some(f.span()),
+                    format!(
+                        "figure coordination: needs laf and truth `{}` on at least two assemblies at \
+                         kt/kn = {k}; the runs give {n}",
+                        t.name()
+                    ),
+                ));
+            }
+            figures.coordination = Some((k, t, chosen));
+        }
+        if let Some(f) = &raw.figures.stiffness_ratio {
+            let a = index(&f.get_ref().assembly)?;
+            let ratios: BTreeSet<u64> = jobs
+                .iter()
+                .filter(|j| j.assembly == a && is_laf(j.kind))
+                .map(|j| j.kt_kn.to_bits())
+                .collect();
+            if ratios.len() < 2 {
+                return Err(err(
+                    Some(f.span()),
+                    format!(
+                        "figure stiffness_ratio: needs laf on `{}` at two kt/kn values or more",
+                        assemblies[a].name
+                    ),
+                ));
+            }
+            figures.stiffness_ratio = Some(a);
+        }
+        if let Some(f) = &raw.figures.speed_accuracy {
+            let s = f.get_ref();
+            let a = index(&s.assembly)?;
+            if !has_job(a, s.kt_kn, &|_| true) || !has_truth(a, s.kt_kn, s.truth) {
+                return Err(err(
+                    Some(f.span()),
+                    format!(
+                        "figure speed_accuracy: no run computes `{}` at kt/kn = {} with truth `{}`",
+                        assemblies[a].name,
+                        s.kt_kn,
+                        s.truth.name()
+                    ),
+                ));
+            }
+            figures.speed_accuracy = Some((a, s.kt_kn, s.truth));
+        }
+        if raw.probe.yade_strain <= 0.0 || raw.probe.liggghts_strain <= 0.0 {
+            return Err(err(None, "[probe] strains must be positive".into()));
+        }
+        Ok(Scene {
+            title: raw.title.unwrap_or_else(|| "lafield report".into()),
+            source: source.to_path_buf(),
+            text: text.to_string(),
+            dem: raw.dem,
+            assemblies,
+            probe: raw.probe,
+            jobs,
+            truths,
+            figures,
+        })
+    }
+
+    /// The distinct kt/kn values the plan uses on an assembly, ascending.
+    pub fn ratios(&self, assembly: usize) -> Vec<f64> {
+        let mut k: Vec<f64> = self
+            .jobs
+            .iter()
+            .filter(|j| j.assembly == assembly)
+            .map(|j| j.kt_kn)
+            .collect();
+        k.sort_by(f64::total_cmp);
+        k.dedup();
+        k
+    }
+
+    /// The truths declared for an assembly at kt/kn, in a fixed order.
+    pub fn truths_at(&self, assembly: usize, kt_kn: f64) -> Vec<Truth> {
+        self.truths
+            .iter()
+            .filter(|t| t.assembly == assembly && t.kt_kn == kt_kn)
+            .map(|t| t.truth)
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fixture_scene(body: &str) -> Result<Scene, SceneError> {
+        let text = format!(
+            "[[assembly]]\nname = \"fcc\"\npath = \"fcc-2\"\n\n[[assembly]]\nname = \"sc\"\npath = \"sc-3\"\n\n{body}"
+        );
+        let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        Scene::parse(&text, Path::new("t.toml"), &base)
+    }
+
+    #[test]
+    fn plan_is_the_union_of_the_runs() {
+        let s = fixture_scene(
+            "[[run]]\nassemblies = [\"fcc\", \"sc\"]\nkt_kn = [0.8]\nshells = [1, 2]\nestimators = [\"laf\"]\ntruths = [\"exact\"]\n\n\
+             [[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.2, 0.8]\nestimators = [\"uniform\"]\n",
+        )
+        .unwrap();
+        let labels: Vec<String> = s
+            .jobs
+            .iter()
+            .map(|j| {
+                format!(
+                    "{}@{}:{}",
+                    s.assemblies[j.assembly].name,
+                    j.kt_kn,
+                    j.kind.label()
+                )
+            })
+            .collect();
+        assert_eq!(
+            labels,
+            [
+                "fcc@0.2:uniform",
+                "fcc@0.8:uniform",
+                "fcc@0.8:exact",
+                "fcc@0.8:laf-m1",
+                "fcc@0.8:laf-m2",
+                "sc@0.8:exact",
+                "sc@0.8:laf-m1",
+                "sc@0.8:laf-m2"
+            ]
+        );
+        assert_eq!(s.truths.len(), 2);
+    }
+
+    #[test]
+    fn unknown_names_are_refused_with_their_line() {
+        let e = fixture_scene(
+            "[[run]]\nassemblies = [\"fcc\",\n  \"nope\"]\nkt_kn = [0.8]\nestimators = [\"uniform\"]\n",
+        )
+        .unwrap_err();
+        assert_eq!(e.line, 11, "{e}");
+        assert!(e.to_string().contains("unknown assembly `nope`"), "{e}");
+
+        let e = fixture_scene(
+            "[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"uniform\",\n \"magic\"]\n",
+        )
+        .unwrap_err();
+        assert_eq!(e.line, 13, "{e}");
+        assert!(e.to_string().contains("magic"), "{e}");
+
+        let e = fixture_scene(
+            "[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"uniform\"]\ntruths = [\"abaqus\"]\n",
+        )
+        .unwrap_err();
+        assert_eq!(e.line, 13, "{e}");
+
+        let e = fixture_scene("[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"uniform\"]\ncolour = 1\n")
+            .unwrap_err();
+        assert_eq!(e.line, 13, "{e}");
+        assert!(e.to_string().contains("colour"), "{e}");
+    }
+
+    #[test]
+    fn figures_must_be_computed_by_a_run() {
+        let e = fixture_scene(
+            "[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"uniform\"]\n\n[figures]\nstiffness_ratio = { assembly = \"fcc\" }\n",
+        )
+        .unwrap_err();
+        assert_eq!(e.line, 15, "{e}");
+        assert!(e.to_string().contains("stiffness_ratio"), "{e}");
+    }
+
+    #[test]
+    fn bad_paths_and_values_are_refused() {
+        let text = "[[assembly]]\nname = \"x\"\npath = \"no-such-dir\"\n[[run]]\nassemblies = [\"x\"]\nkt_kn = [0.8]\nestimators = [\"exact\"]\n";
+        let e = Scene::parse(text, Path::new("t.toml"), Path::new("/nonexistent")).unwrap_err();
+        assert_eq!(e.line, 3, "{e}");
+        let e = fixture_scene(
+            "[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [-1.0]\nestimators = [\"uniform\"]\n",
+        )
+        .unwrap_err();
+        assert_eq!(e.line, 11, "{e}");
+        let e = fixture_scene(
+            "[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"laf\"]\n",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("shells"), "{e}");
+    }
+
+    #[test]
+    fn the_bundled_default_scene_is_valid() {
+        let s = Scene::bundled_default(Path::new(env!("CARGO_MANIFEST_DIR"))).unwrap();
+        assert!(!s.jobs.is_empty());
+        assert!(s.figures.shell_size.is_some());
+        assert!(s.figures.coordination.is_some());
+        assert!(s.figures.stiffness_ratio.is_some());
+        assert!(s.figures.speed_accuracy.is_some());
+    }
+}
