@@ -3,16 +3,13 @@
 //! A node is a (particle, image shift) pair, so two images of one particle are two nodes: a shell never
 //! depends on the cell size, and replicating the cell changes no shell at all.
 
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
-
 use crate::network::Network;
 
 /// A node of the unfolded graph: network particle and the integer image of the cell it sits in.
 pub type Node = (usize, [i32; 3]);
 
 /// The shell of order m around a centre: nodes at graph distance ≤ m, node 0 the centre.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct Shell {
     pub nodes: Vec<Node>,
     /// Graph distance of each node from the centre; non-decreasing (breadth-first order).
@@ -23,93 +20,206 @@ pub struct Shell {
     pub edges: Vec<(usize, usize, usize)>,
 }
 
-/// A multiply–xor hasher for small integer keys: shells hash a node per contact visited, and SipHash's
-/// flood resistance buys nothing here. Node order comes from the breadth-first search, not the hash.
-#[derive(Default)]
-struct NodeHasher(u64);
+/// One end of a contact as seen from a particle: the particle at the other end, the contact, its image
+/// shift, and whether this particle is the contact's p end.
+#[derive(Clone, Copy, Debug)]
+struct HalfEdge {
+    other: u32,
+    contact: u32,
+    shift: [i32; 3],
+    forward: bool,
+}
 
-impl Hasher for NodeHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
+/// The contact graph in a compact, contiguous form for shell building: each particle's half-edges side by
+/// side (24 bytes each), so a breadth-first search reads a few cache lines per particle instead of one
+/// `NetContact` per contact.
+#[derive(Clone, Debug)]
+pub struct ShellGraph {
+    start: Vec<usize>,
+    half_edges: Vec<HalfEdge>,
+}
 
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.write_u64(u64::from(b));
+impl ShellGraph {
+    /// The graph of a network's contacts.
+    pub fn new(network: &Network) -> Self {
+        let n = network.len();
+        let mut start = vec![0usize; n + 1];
+        for c in &network.contacts {
+            start[c.p + 1] += 1;
+            start[c.q + 1] += 1;
         }
+        for k in 0..n {
+            start[k + 1] += start[k];
+        }
+        let mut fill = start.clone();
+        let empty = HalfEdge {
+            other: 0,
+            contact: 0,
+            shift: [0; 3],
+            forward: false,
+        };
+        let mut half_edges = vec![empty; start[n]];
+        for (k, c) in network.contacts.iter().enumerate() {
+            // A contact of a particle with its own image gives that particle both half-edges: the unfolded
+            // graph joins (p, t) to (p, t + s) and to (p, t − s).
+            let forward = HalfEdge {
+                other: c.q as u32,
+                contact: k as u32,
+                shift: c.shift,
+                forward: true,
+            };
+            half_edges[fill[c.p]] = forward;
+            fill[c.p] += 1;
+            half_edges[fill[c.q]] = HalfEdge {
+                other: c.p as u32,
+                forward: false,
+                ..forward
+            };
+            fill[c.q] += 1;
+        }
+        Self { start, half_edges }
     }
 
-    fn write_u64(&mut self, v: u64) {
-        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.start.len() - 1
     }
 
-    fn write_usize(&mut self, v: usize) {
-        self.write_u64(v as u64);
+    /// True when the graph has no particle.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 
-    fn write_i32(&mut self, v: i32) {
-        self.write_u64(v as u32 as u64);
+    fn half_edges(&self, a: usize) -> &[HalfEdge] {
+        &self.half_edges[self.start[a]..self.start[a + 1]]
     }
 }
 
-type NodeMap = HashMap<Node, usize, BuildHasherDefault<NodeHasher>>;
+/// Reusable scratch for building shells: an index from network particle to the shell nodes that are its
+/// images, valid for the current shell only (by epoch), so a shell costs no hashing and no clearing of
+/// per-particle memory. Its size is linear in the network (one entry per particle).
+#[derive(Clone, Debug, Default)]
+pub struct ShellBuilder {
+    /// Shell whose nodes `first` currently indexes; entries of older shells are stale.
+    epoch: Vec<u32>,
+    /// First node of each particle in the current shell (valid where `epoch` matches).
+    first: Vec<u32>,
+    /// Next node that is an image of the same particle, or `u32::MAX` (usually the only image).
+    next_image: Vec<u32>,
+    current: u32,
+}
 
 fn add(a: [i32; 3], b: [i32; 3], sign: i32) -> [i32; 3] {
     [a[0] + sign * b[0], a[1] + sign * b[1], a[2] + sign * b[2]]
 }
 
-impl Shell {
-    /// Builds the shell of order `m ≥ 1` around network particle `centre` by breadth-first search.
-    pub fn build(network: &Network, centre: usize, m: usize) -> Self {
-        let mut index = NodeMap::default();
-        let mut nodes = vec![(centre, [0, 0, 0])];
-        let mut depth = vec![0];
-        index.insert(nodes[0], 0);
-        let mut head = 0;
-        while head < nodes.len() {
-            let (a, image) = nodes[head];
-            let d = depth[head];
-            head += 1;
-            if d == m {
-                continue;
-            }
-            for &c in network.incident(a) {
-                let contact = &network.contacts[c];
-                // Contact (p, q, s) joins (p, t) to (q, t + s) for every image t.
-                let next = if contact.p == a {
-                    (contact.q, add(image, contact.shift, 1))
-                } else {
-                    (contact.p, add(image, contact.shift, -1))
-                };
-                index.entry(next).or_insert_with(|| {
-                    nodes.push(next);
-                    depth.push(d + 1);
-                    nodes.len() - 1
-                });
-            }
-        }
-        let inner = depth.iter().take_while(|&&d| d < m).count();
-        let mut edges = Vec::new();
-        for (i, &(a, image)) in nodes.iter().enumerate() {
-            for &c in network.incident(a) {
-                let contact = &network.contacts[c];
-                // Enumerate each contact instance from its p end only, so it is counted once.
-                if contact.p != a {
-                    continue;
-                }
-                if let Some(&j) = index.get(&(contact.q, add(image, contact.shift, 1)))
-                    && (i < inner || j < inner)
-                {
-                    edges.push((c, i, j));
-                }
-            }
-        }
+impl ShellBuilder {
+    /// Scratch for shells of a network with `particles` particles.
+    pub fn new(particles: usize) -> Self {
         Self {
+            epoch: vec![0; particles],
+            first: vec![0; particles],
+            next_image: Vec::new(),
+            current: 0,
+        }
+    }
+
+    /// The node index of `(particle, image)` in the shell being built, if it is there.
+    fn find(&self, nodes: &[Node], (p, image): Node) -> Option<usize> {
+        if self.epoch[p] != self.current {
+            return None;
+        }
+        let mut k = self.first[p];
+        while k != u32::MAX {
+            if nodes[k as usize].1 == image {
+                return Some(k as usize);
+            }
+            k = self.next_image[k as usize];
+        }
+        None
+    }
+
+    /// Builds the shell of order `m ≥ 1` around network particle `centre` by breadth-first search, into
+    /// `shell` (its vectors reused).
+    pub fn build_into(&mut self, graph: &ShellGraph, centre: usize, m: usize, shell: &mut Shell) {
+        self.current = self.current.wrapping_add(1);
+        if self.current == 0 {
+            // The epoch counter wrapped: every stale entry could look current, so clear them once.
+            self.epoch.fill(0);
+            self.current = 1;
+        }
+        let Shell {
             nodes,
             depth,
             inner,
             edges,
+        } = shell;
+        nodes.clear();
+        depth.clear();
+        edges.clear();
+        self.next_image.clear();
+        let push = |b: &mut Self, nodes: &mut Vec<Node>, node: Node| {
+            let k = nodes.len() as u32;
+            let p = node.0;
+            let head = if b.epoch[p] == b.current {
+                b.first[p]
+            } else {
+                u32::MAX
+            };
+            b.epoch[p] = b.current;
+            b.first[p] = k;
+            b.next_image.push(head);
+            nodes.push(node);
+        };
+        push(self, nodes, (centre, [0, 0, 0]));
+        depth.push(0);
+        let mut head = 0;
+        while head < nodes.len() {
+            let i = head;
+            let (a, image) = nodes[i];
+            let d = depth[i];
+            head += 1;
+            if d == m {
+                continue;
+            }
+            for h in graph.half_edges(a) {
+                // Contact (p, q, s) joins (p, t) to (q, t + s) for every image t.
+                let next = (
+                    h.other as usize,
+                    add(image, h.shift, if h.forward { 1 } else { -1 }),
+                );
+                let j = match self.find(nodes, next) {
+                    Some(j) => j,
+                    None => {
+                        push(self, nodes, next);
+                        depth.push(d + 1);
+                        nodes.len() - 1
+                    }
+                };
+                // Each contact instance once: an inner–inner one from its p end, an inner–outer one from
+                // its inner end (outer nodes are never expanded).
+                if h.forward {
+                    edges.push((h.contact as usize, i, j));
+                } else if depth[j] == m {
+                    edges.push((h.contact as usize, j, i));
+                }
+            }
         }
+        *inner = depth.iter().take_while(|&&d| d < m).count();
+    }
+}
+
+impl Shell {
+    /// Builds the shell of order `m ≥ 1` around network particle `centre` by breadth-first search.
+    pub fn build(network: &Network, centre: usize, m: usize) -> Self {
+        let mut shell = Self::default();
+        ShellBuilder::new(network.len()).build_into(
+            &ShellGraph::new(network),
+            centre,
+            m,
+            &mut shell,
+        );
+        shell
     }
 }
 
