@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::sparse::SymbolicSparseColMatRef;
 use faer::sparse::linalg::amd;
 use faer::{Mat, Par, Side};
@@ -46,6 +47,29 @@ pub struct ShellStats {
     /// Zero modes found, summed over those shells.
     pub zero_modes: usize,
     pub seconds: f64,
+    /// Largest, over the shells solved by Cholesky, of `1 / p_min`, where `p_min` is the smallest scalar
+    /// pivot of the Cholesky factorisation of the block-Jacobi-scaled shell matrix `C⁻¹ A C⁻ᵀ` (`C_k`
+    /// the Cholesky factor of the 6 × 6 diagonal block k, so the scaled diagonal blocks are identities).
+    /// Every pivot of a positive definite matrix lies in `[λ_min, λ_max]` and here `λ_max ≥ 1`, so this is
+    /// a guaranteed *lower* bound on each shell's 2-norm condition number, obtained for free from the
+    /// factorisation; `condition_checks` says how far below the exact value it falls.
+    #[serde(default)]
+    pub condition_max: f64,
+    /// The exact scaled condition number (dense eigenvalues) beside the pivot bound, on a deterministic
+    /// sample: about 4 shells evenly spaced over the centres, those with at most 1,200 unknowns.
+    #[serde(default)]
+    pub condition_checks: Vec<ConditionCheck>,
+}
+
+/// One shell's condition checked exactly.
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+pub struct ConditionCheck {
+    pub centre: usize,
+    pub unknowns: usize,
+    /// The pivot bound of `ShellStats::condition_max` for this shell (none if solved by pseudo-inverse).
+    pub pivot_bound: Option<f64>,
+    /// `λ_max / λ_min` of the scaled matrix (none if singular).
+    pub exact: Option<f64>,
 }
 
 /// One contact's element blocks `[K_pp, K_pq, K_qq]` (Eq. 14) and loads `(F_p, F_q)` (Eq. 22),
@@ -62,6 +86,9 @@ struct CentreSolution {
     centre: Matrix6<f64>,
     inner: usize,
     zero_modes: Option<usize>,
+    /// The pivot bound on the scaled condition number (NaN for a pseudo-inverse shell).
+    condition: f64,
+    check: Option<ConditionCheck>,
 }
 
 /// Per-thread memory of the shell solves, reused from shell to shell so that a solve allocates nothing
@@ -90,14 +117,16 @@ fn solve_shell(
     law: &ContactLaw,
     centre: usize,
     m: usize,
+    sampled: bool,
     work: &mut Workspace,
 ) -> CentreSolution {
     work.builder
         .build_into(work.graph, centre, m, &mut work.shell);
     let shell = &work.shell;
     let nd = law.dofs();
-    let (centre_field, zero_modes) = match work.factor.solve_centre(shell, elements, nd) {
-        Some(x) => (x, None),
+    let (centre_field, zero_modes, condition) = match work.factor.solve_centre(shell, elements, nd)
+    {
+        Some((x, condition)) => (x, None, condition),
         None => {
             // The factorisation met a pivot too small to trust (see `BlockFactor::solve_centre`): the
             // eigen-decomposition path drops the zero modes explicitly.
@@ -109,14 +138,54 @@ fn solve_shell(
                     c[(r, col)] = x[(r, col)];
                 }
             }
-            (c, Some(zeros))
+            (c, Some(zeros), f64::NAN)
         }
     };
+    let check = (sampled && shell.inner * nd <= CONDITION_CHECK_LIMIT).then(|| {
+        let (a, _) = assemble_dense(shell, elements, nd);
+        ConditionCheck {
+            centre,
+            unknowns: a.nrows(),
+            pivot_bound: (!condition.is_nan()).then_some(condition),
+            exact: scaled_condition(&a, nd),
+        }
+    });
     CentreSolution {
         centre: centre_field,
         inner: shell.inner,
         zero_modes,
+        condition,
+        check,
     }
+}
+
+/// Shells checked by dense eigenvalues per order, spread evenly over the centres.
+const CONDITION_CHECKS: usize = 4;
+
+/// Largest shell (unknowns) checked by dense eigenvalues: ≈ 20 ms at m = 4 (560); one of m = 6 (2,300)
+/// would cost as much as thousands of shell solves.
+const CONDITION_CHECK_LIMIT: usize = 1200;
+
+/// The exact 2-norm condition number `λ_max / λ_min` of the block-Jacobi-scaled matrix `C⁻¹ A C⁻ᵀ`
+/// (`C_k` the Cholesky factor of the `nd × nd` diagonal block k), from all its eigenvalues; `None`
+/// when a diagonal block or the matrix is singular.
+fn scaled_condition(a: &Mat<f64>, nd: usize) -> Option<f64> {
+    let n = a.nrows();
+    let blocks = n / nd;
+    let mut c_inv = Mat::<f64>::zeros(n, n);
+    for k in 0..blocks {
+        let block = a.submatrix(k * nd, k * nd, nd, nd).to_owned();
+        let llt = block.llt(Side::Lower).ok()?;
+        let mut inv = Mat::<f64>::identity(nd, nd);
+        solve_lower_triangular_in_place(llt.L(), inv.as_mut(), Par::Seq);
+        c_inv.submatrix_mut(k * nd, k * nd, nd, nd).copy_from(&inv);
+    }
+    let scaled = &c_inv * a * c_inv.transpose();
+    let values = scaled.self_adjoint_eigenvalues(Side::Lower).ok()?;
+    let (lo, hi) = values.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
+        (lo.min(v), hi.max(v))
+    });
+    (lo > 0.0).then(|| hi / lo)
 }
 
 /// A block (6 × 6 per node) sparse Cholesky factorisation `A = L Lᵀ` of a shell's system, in a
@@ -145,6 +214,8 @@ struct BlockFactor {
     diag: Vec<Matrix6<f64>>,
     lower: Vec<Matrix6<f64>>,
     rhs: Vec<Matrix6<f64>>,
+    /// Diagonal of the Cholesky factor of each unreduced diagonal block (the block-Jacobi scaling).
+    scale: Vec<[f64; 6]>,
     amd_perm: Vec<usize>,
     amd_perm_inv: Vec<usize>,
     /// AMD's workspace and the byte size it was made for.
@@ -377,7 +448,8 @@ impl BlockFactor {
         }
     }
 
-    /// The centre's fluctuation (6 dofs × 6 probes), or `None` when a pivot falls below
+    /// The centre's fluctuation (6 dofs × 6 probes) and the shell's condition bound (see
+    /// `ShellStats::condition_max`), or `None` when a pivot falls below
     /// `PIVOT_TOLERANCE` of the largest diagonal entry: Cholesky succeeds on a singular PSD matrix whenever
     /// rounding keeps its pivots positive, and a pivot that small would turn rounding noise into a large
     /// spurious displacement.
@@ -386,7 +458,7 @@ impl BlockFactor {
         shell: &Shell,
         elements: &[CachedElement],
         nd: usize,
-    ) -> Option<Matrix6<f64>> {
+    ) -> Option<(Matrix6<f64>, f64)> {
         self.order(shell);
         self.symbolic(shell);
         // The numeric work is a few thousand 6 × 6 block products per shell: compiled for the processor's
@@ -402,7 +474,7 @@ impl BlockFactor {
     /// Right-looking block Cholesky with the forward substitution alongside, then the centre's block of
     /// the back substitution (the centre is last, so that block needs nothing else).
     #[inline(always)]
-    fn factor_forward(&mut self) -> Option<Matrix6<f64>> {
+    fn factor_forward(&mut self) -> Option<(Matrix6<f64>, f64)> {
         let n = self.diag.len();
         let max_diag = self
             .diag
@@ -410,10 +482,21 @@ impl BlockFactor {
             .flat_map(|d| (0..6).map(move |r| d[(r, r)]))
             .fold(0.0, f64::max);
         let tolerance = PIVOT_TOLERANCE * max_diag;
+        // With C_k the Cholesky factor of the unreduced block A_kk, C⁻¹ L is the Cholesky factor of the
+        // block-Jacobi-scaled matrix C⁻¹ A C⁻ᵀ, so its pivots are (L_kk[r, r] / C_k[r, r])².
+        self.scale.clear();
+        for d in &self.diag {
+            let c = Cholesky::new(*d)?.unpack();
+            self.scale.push(std::array::from_fn(|r| c[(r, r)]));
+        }
+        let mut min_scaled_pivot = f64::INFINITY;
         for k in 0..n {
             let l = Cholesky::new(self.diag[k])?.unpack();
             if (0..6).any(|r| l[(r, r)].powi(2) <= tolerance) {
                 return None;
+            }
+            for r in 0..6 {
+                min_scaled_pivot = min_scaled_pivot.min((l[(r, r)] / self.scale[k][r]).powi(2));
             }
             let l_inv_t = l.solve_lower_triangular(&Matrix6::identity())?.transpose();
             self.diag[k] = l;
@@ -444,9 +527,10 @@ impl BlockFactor {
             }
         }
         let c = n - 1;
-        self.diag[c]
+        let x = self.diag[c]
             .transpose()
-            .solve_upper_triangular(&self.rhs[c])
+            .solve_upper_triangular(&self.rhs[c])?;
+        Some((x, 1.0 / min_scaled_pivot))
     }
 }
 
@@ -460,7 +544,7 @@ struct Numeric<'a> {
 }
 
 impl pulp::WithSimd for Numeric<'_> {
-    type Output = Option<Matrix6<f64>>;
+    type Output = Option<(Matrix6<f64>, f64)>;
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
@@ -697,13 +781,15 @@ pub fn solve_centres(
     // order keeps those contacts' cached elements in the processor caches from one shell to the next,
     // whatever order the particles come in.
     let offset = centres.start;
+    let stride = centres.len().div_ceil(CONDITION_CHECKS).max(1);
+    let sampled = |p: usize| (p - offset).is_multiple_of(stride);
     let visit = morton_order(network, centres);
     let mut solutions: Vec<(usize, CentreSolution)> = visit
         .into_par_iter()
         .map_init(
             || Workspace::new(&graph),
             |work, p| {
-                let s = solve_shell(&cached, law, p, m, work);
+                let s = solve_shell(&cached, law, p, m, sampled(p), work);
                 bar.inc(1);
                 (p, s)
             },
@@ -728,10 +814,82 @@ pub fn solve_centres(
         singular_shells: singular.len(),
         zero_modes: singular.iter().sum(),
         seconds: start.elapsed().as_secs_f64(),
+        condition_max: solutions
+            .iter()
+            .map(|s| s.condition)
+            .filter(|c| !c.is_nan())
+            .fold(0.0, f64::max),
+        condition_checks: solutions.iter().filter_map(|s| s.check.clone()).collect(),
     };
     LafSolution {
         m,
         field: solutions.into_iter().map(|s| s.centre).collect(),
         stats,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::linalg::solvers::Solve;
+
+    /// A two-node shell with `A = [[1, c], [c, 1]] ⊗ P`: block-Jacobi scaling turns it into
+    /// `[[I, cI], [cI, I]]`, with eigenvalues `1 ± c` whatever the SPD block `P`, so `κ = (1 + c)/(1 − c)`;
+    /// eliminating node 1 first leaves the scaled pivots 1 and `1 − c²` at the centre.
+    fn two_node_shell(c: f64) -> (Shell, Vec<CachedElement>) {
+        let g = Matrix6::from_fn(|i, j| {
+            ((i * 7 + j * 3) % 5) as f64 - 2.0 + if i == j { 1.0 } else { 0.0 }
+        });
+        let p = g * g.transpose() + Matrix6::identity() * 0.5;
+        let shell = Shell {
+            nodes: vec![(0, [0; 3]), (1, [0; 3])],
+            depth: vec![0, 1],
+            inner: 2,
+            edges: vec![(0, 0, 1)],
+        };
+        let load = Matrix6::from_fn(|i, j| (i + 2 * j) as f64);
+        let element = CachedElement {
+            blocks: [p, p * c, p],
+            load: (load, -load * 0.5),
+        };
+        (shell, vec![element])
+    }
+
+    #[test]
+    fn condition_of_a_matrix_with_known_spectrum() {
+        let c = 0.8;
+        let (shell, elements) = two_node_shell(c);
+        let (a, b) = assemble_dense(&shell, &elements, 6);
+        let exact = scaled_condition(&a, 6).unwrap();
+        assert!(
+            (exact / ((1.0 + c) / (1.0 - c)) - 1.0).abs() < 1e-10,
+            "{exact}"
+        );
+        let (x, bound) = BlockFactor::default()
+            .solve_centre(&shell, &elements, 6)
+            .unwrap();
+        assert!((bound * (1.0 - c * c) - 1.0).abs() < 1e-10, "{bound}");
+        assert!(bound <= exact);
+        // The centre's block of the dense solution.
+        let dense = a.llt(Side::Lower).unwrap().solve(&b);
+        for r in 0..6 {
+            for col in 0..6 {
+                let scale = dense[(r, col)].abs().max(1.0);
+                assert!((x[(r, col)] - dense[(r, col)]).abs() < 1e-10 * scale);
+            }
+        }
+    }
+
+    #[test]
+    fn a_singular_shell_is_refused_by_the_block_factor() {
+        // c = 1: A = [[1, 1], [1, 1]] ⊗ P has a 6-dimensional null space.
+        let (shell, elements) = two_node_shell(1.0);
+        assert!(
+            BlockFactor::default()
+                .solve_centre(&shell, &elements, 6)
+                .is_none()
+        );
+        let (a, _) = assemble_dense(&shell, &elements, 6);
+        assert!(scaled_condition(&a, 6).is_none_or(|k| k > 1e12));
     }
 }

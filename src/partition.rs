@@ -211,6 +211,11 @@ pub fn merge(
             singular_shells: parts.iter().map(|p| p.singular_shells).sum(),
             zero_modes: parts.iter().map(|p| p.zero_modes).sum(),
             seconds: parts.iter().map(|p| p.seconds).sum(),
+            condition_max: parts.iter().map(|p| p.condition_max).fold(0.0, f64::max),
+            condition_checks: parts
+                .iter()
+                .flat_map(|p| p.condition_checks.iter().cloned())
+                .collect(),
         };
         estimates.extend(predict::rows("laf", Some(m), &pair, factor, merged.seconds));
         stats.push(merged);

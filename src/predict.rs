@@ -320,8 +320,8 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
     if !prediction.shells.is_empty() {
         let _ = write!(
             out,
-            "{:>2} {:>10} {:>6} {:>6} {:>9} {:>10}",
-            "m", "inner mean", "min", "max", "singular", "zero modes"
+            "{:>2} {:>10} {:>6} {:>6} {:>9} {:>10} {:>9}",
+            "m", "inner mean", "min", "max", "singular", "zero modes", "cond ≥"
         );
         if with_time {
             let _ = write!(out, " {:>9}", "seconds");
@@ -330,8 +330,14 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
         for s in &prediction.shells {
             let _ = write!(
                 out,
-                "{:>2} {:>10.2} {:>6} {:>6} {:>9} {:>10}",
-                s.m, s.inner_mean, s.inner_min, s.inner_max, s.singular_shells, s.zero_modes
+                "{:>2} {:>10.2} {:>6} {:>6} {:>9} {:>10} {:>9.1e}",
+                s.m,
+                s.inner_mean,
+                s.inner_min,
+                s.inner_max,
+                s.singular_shells,
+                s.zero_modes,
+                s.condition_max
             );
             if with_time {
                 let _ = write!(out, " {:>9.3}", s.seconds);
