@@ -81,11 +81,12 @@ fn measure<T>(f: impl FnOnce() -> T) -> (T, f64, f64, f64) {
     )
 }
 
-/// Runs uniform, exact and LAF for each shell order on a network and measures each.
+/// Runs uniform, exact (if `with_exact`) and LAF for each shell order on a network and measures each.
 pub fn run(
     network: &Network,
     kt_kn: f64,
     shells: &[usize],
+    with_exact: bool,
     progress: bool,
 ) -> Result<Vec<BenchRow>, crate::error::PredictError> {
     let law = ContactLaw::with_ratio(kt_kn);
@@ -114,31 +115,36 @@ pub fn run(
         dev_g: None,
     });
 
-    let (solution, wall, cpu, rss) = measure(|| {
-        let elements = contact::elements(network, &law);
-        exact::solve(network, &elements, &ExactOptions::default()).map(|s| {
-            let pair = field::evaluate(&elements, Some(&s.field), network.volume);
-            (s.iterations, s.residual, pair)
-        })
-    });
-    let (iterations, residual, pair) = solution?;
-    let x = moduli(&pair.stress);
-    rows.push(BenchRow {
-        estimator: "exact".into(),
-        particles: n,
-        m: None,
-        wall_seconds: wall,
-        cpu_seconds: cpu,
-        peak_rss_mib: rss,
-        work: format!("{iterations} CG it."),
-        residual: Some(residual),
-        k: x.k,
-        g: x.g,
-        dev_k: Some(0.0),
-        dev_g: Some(0.0),
-    });
-    rows[0].dev_k = Some(u.k / x.k - 1.0);
-    rows[0].dev_g = Some(u.g / x.g - 1.0);
+    // Deviations are relative to the exact moduli when they were computed.
+    let mut exact_moduli: Option<Moduli> = None;
+    if with_exact {
+        let (solution, wall, cpu, rss) = measure(|| {
+            let elements = contact::elements(network, &law);
+            exact::solve(network, &elements, &ExactOptions::default()).map(|s| {
+                let pair = field::evaluate(&elements, Some(&s.field), network.volume);
+                (s.iterations, s.residual, pair)
+            })
+        });
+        let (iterations, residual, pair) = solution?;
+        let x = moduli(&pair.stress);
+        rows.push(BenchRow {
+            estimator: "exact".into(),
+            particles: n,
+            m: None,
+            wall_seconds: wall,
+            cpu_seconds: cpu,
+            peak_rss_mib: rss,
+            work: format!("{iterations} CG it."),
+            residual: Some(residual),
+            k: x.k,
+            g: x.g,
+            dev_k: Some(0.0),
+            dev_g: Some(0.0),
+        });
+        rows[0].dev_k = Some(u.k / x.k - 1.0);
+        rows[0].dev_g = Some(u.g / x.g - 1.0);
+        exact_moduli = Some(x);
+    }
 
     for &m in shells {
         let ((stats, pair), wall, cpu, rss) = measure(|| {
@@ -159,8 +165,8 @@ pub fn run(
             residual: None,
             k: l.k,
             g: l.g,
-            dev_k: Some(l.k / x.k - 1.0),
-            dev_g: Some(l.g / x.g - 1.0),
+            dev_k: exact_moduli.as_ref().map(|x| l.k / x.k - 1.0),
+            dev_g: exact_moduli.as_ref().map(|x| l.g / x.g - 1.0),
         });
     }
     Ok(rows)

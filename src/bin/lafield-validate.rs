@@ -48,9 +48,13 @@ enum Command {
         kt_kn: f64,
         #[arg(long, default_value = "1..4")]
         shells: String,
-        /// Replicate the cell n×n×n first (a larger N with the same local structure).
-        #[arg(long, default_value_t = 1)]
-        replicate: usize,
+        /// Replicate the cell first (a larger N with the same local structure): `n` for n×n×n, or
+        /// `a,b,c`.
+        #[arg(long, default_value = "1")]
+        replicate: String,
+        /// Skip the exact global solution (then no deviations are shown).
+        #[arg(long)]
+        no_exact: bool,
         #[arg(long)]
         json: bool,
     },
@@ -270,14 +274,17 @@ fn main() -> Result<()> {
             kt_kn,
             shells,
             replicate,
+            no_exact,
             json,
         } => {
             let mut a = read(&assembly)?;
-            if replicate > 1 {
-                a = lafield::transform::replicate(&a, [replicate; 3]);
+            let copies = parse_replicate(&replicate)?;
+            if copies != [1; 3] {
+                a = lafield::transform::replicate(&a, copies);
             }
             let net = Network::from_assembly(&a);
-            let rows = lafield::bench::run(&net, kt_kn, &parse_shells(&shells)?, !json)?;
+            let shells = parse_shells(&shells)?;
+            let rows = lafield::bench::run(&net, kt_kn, &shells, !no_exact, !json)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
@@ -344,6 +351,24 @@ fn stats(dir: &Path, as_json: bool) -> Result<()> {
         print!("{}", report::statistics_table(&s));
     }
     Ok(())
+}
+
+/// `n` (n×n×n copies) or `a,b,c`, each at least 1.
+fn parse_replicate(text: &str) -> Result<[usize; 3]> {
+    let parts: Vec<usize> = text
+        .split(',')
+        .map(|t| t.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow::anyhow!("--replicate {text:?}: {e}"))?;
+    let copies = match parts[..] {
+        [n] => [n; 3],
+        [a, b, c] => [a, b, c],
+        _ => anyhow::bail!("--replicate {text:?}: give n or a,b,c"),
+    };
+    if copies.contains(&0) {
+        anyhow::bail!("--replicate {text:?}: every count must be at least 1");
+    }
+    Ok(copies)
 }
 
 fn parse_shells(text: &str) -> Result<Vec<usize>> {
