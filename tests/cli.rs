@@ -119,7 +119,7 @@ fn bad_input_is_a_clear_error_not_a_panic() {
 }
 
 #[test]
-fn report_runs_on_a_fixture_directory_and_shows_recorded_truths() {
+fn report_runs_a_scene_file_and_shows_recorded_truths() {
     let root = tempfile::tempdir().unwrap();
     let fixtures = root.path().join("fixtures");
     for name in ["fcc-2", "yade-p14e-3-2000"] {
@@ -139,26 +139,33 @@ fn report_runs_on_a_fixture_directory_and_shows_recorded_truths() {
             }
         }
     }
+    let scene = root.path().join("scene.toml");
+    std::fs::write(
+        &scene,
+        "dem = \"recorded\"\n[[assembly]]\nname = \"fcc\"\npath = \"fixtures/fcc-2\"\n\
+         [[assembly]]\nname = \"y14\"\npath = \"fixtures/yade-p14e-3-2000\"\n\
+         [[run]]\nassemblies = [\"fcc\", \"y14\"]\nkt_kn = [0.8]\nshells = [1]\n\
+         estimators = [\"uniform\", \"exact\", \"laf\"]\ntruths = [\"exact\"]\n\
+         [[run]]\nassemblies = [\"y14\"]\nkt_kn = [0.8]\nestimators = [\"exact\"]\n\
+         truths = [\"yade-frozen\", \"liggghts\"]\n",
+    )
+    .unwrap();
     let out = root.path().join("out");
     let status = bin()
-        .args(["report", "--shells", "1", "--fixtures"])
-        .arg(&fixtures)
+        .args(["report", "--scene"])
+        .arg(&scene)
         .arg("--out")
         .arg(&out)
         .status()
         .unwrap();
     assert!(status.success());
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    assert!(md.contains("## fcc-2") && md.contains("## yade-p14e-3-2000"));
-    // The YADE fixture carries recorded frozen probes at kt/kn = 0.8: the report shows them.
-    assert!(
-        md.contains("DEM truths recorded at kt/kn = 0.8") && md.contains("yade frozen"),
-        "{md}"
-    );
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("predictions.json")).unwrap())
-            .unwrap();
-    assert_eq!(json.as_array().unwrap().len(), 2);
+    assert!(md.contains("### fcc (Z = 12.000)") && md.contains("### y14 (Z = 6.154)"), "{md}");
+    // The YADE fixture carries recorded frozen and LIGGGHTS probes at kt/kn = 0.8: the report uses them.
+    assert!(md.contains("dK vs yade-frozen") && md.contains("| y14 | 0.8 | liggghts | recorded | liggghts LIGGGHTS-PUBLIC 3.8.0"), "{md}");
+    let csv = std::fs::read_to_string(out.join("deviations.csv")).unwrap();
+    // fcc: 2 uniform rows + 2 exact + 2 laf against 1 truth; y14: 6 rows against 3 truths.
+    assert_eq!(csv.lines().count(), 1 + 6 + 6 * 3, "{csv}");
 }
 
 #[test]
