@@ -160,9 +160,16 @@ fn report_runs_a_scene_file_and_shows_recorded_truths() {
         .unwrap();
     assert!(status.success());
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    assert!(md.contains("### fcc (Z = 12.000)") && md.contains("### y14 (Z = 6.154)"), "{md}");
+    assert!(
+        md.contains("### fcc (Z = 12.000)") && md.contains("### y14 (Z = 6.154)"),
+        "{md}"
+    );
     // The YADE fixture carries recorded frozen and LIGGGHTS probes at kt/kn = 0.8: the report uses them.
-    assert!(md.contains("dK vs yade-frozen") && md.contains("| y14 | 0.8 | liggghts | recorded | liggghts LIGGGHTS-PUBLIC 3.8.0"), "{md}");
+    assert!(
+        md.contains("dK vs yade-frozen")
+            && md.contains("| y14 | 0.8 | liggghts | recorded | liggghts LIGGGHTS-PUBLIC 3.8.0"),
+        "{md}"
+    );
     let csv = std::fs::read_to_string(out.join("deviations.csv")).unwrap();
     // fcc: 2 uniform rows + 2 exact + 2 laf against 1 truth; y14: 6 rows against 3 truths.
     assert_eq!(csv.lines().count(), 1 + 6 + 6 * 3, "{csv}");

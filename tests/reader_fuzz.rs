@@ -1,5 +1,5 @@
-//! Property tests of the assembly reader: arbitrary, mostly-broken files never panic, and every error
-//! names the file it is about (and, for CSV content, a line).
+//! Property tests of the readers: arbitrary, mostly-broken assembly files and scenes never panic, and
+//! every error names the file it is about (and, for CSV content and scenes, a line).
 
 use std::fs;
 
@@ -69,6 +69,80 @@ proptest! {
                     let after = msg.split(".csv:").nth(1).unwrap();
                     prop_assert!(after.chars().next().is_some_and(|c| c.is_ascii_digit()), "no line in {}", msg);
                 }
+            }
+        }
+    }
+}
+
+/// The default scene, mutated line by line: deleted, duplicated, or with one token replaced.
+fn mutated_scene() -> impl Strategy<Value = String> {
+    let lines: Vec<String> = lafield::scene::DEFAULT_SCENE
+        .lines()
+        .map(str::to_string)
+        .collect();
+    let n = lines.len();
+    let edit = prop_oneof![
+        (0..n).prop_map(|i| (i, 0usize, String::new())),
+        (0..n).prop_map(|i| (i, 1, String::new())),
+        (
+            0..n,
+            prop_oneof![
+                Just("\"nope\"".to_string()),
+                Just("-1".to_string()),
+                Just("[".to_string()),
+                Just("1e400".to_string()),
+                Just("\"laf\"".to_string()),
+                Just("{ x = 1 }".to_string()),
+                Just("]".to_string()),
+                Just("nan".to_string()),
+            ]
+        )
+            .prop_map(|(i, t)| (i, 2, t)),
+    ];
+    prop::collection::vec(edit, 1..4).prop_map(move |edits| {
+        let mut l = lines.clone();
+        for (i, kind, token) in edits {
+            let i = i.min(l.len().saturating_sub(1));
+            match kind {
+                0 => {
+                    l.remove(i);
+                }
+                1 => {
+                    let x = l[i].clone();
+                    l.insert(i, x);
+                }
+                _ => {
+                    // Replace the value after the first `=`, or the whole line.
+                    l[i] = match l[i].split_once('=') {
+                        Some((k, _)) => format!("{k}= {token}"),
+                        None => token,
+                    };
+                }
+            }
+            if l.is_empty() {
+                l.push(String::new());
+            }
+        }
+        l.join("\n")
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    #[test]
+    fn scene_parser_never_panics_and_names_file_and_line(text in mutated_scene()) {
+        let base = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+        match lafield::scene::Scene::parse(&text, std::path::Path::new("fuzz.toml"), &base) {
+            Ok(s) => {
+                // Whatever was accepted is a plan over declared assemblies with sane parameters.
+                prop_assert!(s.jobs.iter().all(|j| j.assembly < s.assemblies.len() && j.kt_kn >= 0.0 && j.kt_kn.is_finite()));
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                prop_assert!(msg.starts_with("fuzz.toml:"), "{}", msg);
+                // A whole-scene problem (no assembly, no run) has line 0; any other names a real line.
+                prop_assert!(e.line <= text.lines().count() + 1, "line {} of {}", e.line, msg);
             }
         }
     }

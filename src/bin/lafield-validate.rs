@@ -71,7 +71,7 @@ enum Command {
     },
     /// Runs a scene (default: the bundled one on the bundled fixtures) and writes its report.
     Report {
-        /// Scene file (TOML); without it, scenes/default.toml (bundled into the binary).
+        /// Scene file (TOML); without it, scenes/default.toml (from disk, else the bundled copy).
         #[arg(long)]
         scene: Option<PathBuf>,
         #[arg(long, default_value = "reports/default")]
@@ -331,6 +331,11 @@ fn main() -> Result<()> {
         } => {
             let scene = match &scene {
                 Some(path) => Scene::read(path)?,
+                // The file on disk when run from the repository (a user may have edited it), else the
+                // copy bundled into the binary, with the same relative paths.
+                None if Path::new("scenes/default.toml").is_file() => {
+                    Scene::read(Path::new("scenes/default.toml"))?
+                }
                 None => Scene::bundled_default(Path::new("."))?,
             };
             let command = std::env::args().collect::<Vec<_>>().join(" ");
