@@ -185,8 +185,9 @@ fn push_extra(out: &mut String, extra: &ExtraColumns, row: usize) {
     out.push('\n');
 }
 
+/// Each file is replaced atomically, so even an in-place `write` never leaves a half-written file.
 fn write_file(path: &Path, text: &str) -> Result<(), AssemblyError> {
-    fs::write(path, text).map_err(|source| AssemblyError::Write {
+    crate::atomic::write_atomic(path, text.as_bytes()).map_err(|source| AssemblyError::Write {
         path: path.to_path_buf(),
         source,
     })
@@ -479,37 +480,16 @@ fn read_contacts(
 }
 
 impl Assembly {
-    /// Writes into a temporary sibling directory, then renames it over `dir`: a reader sees the old
-    /// assembly or the new one, never a half-written one.
+    /// Writes into a temporary sibling directory, then swaps it with `dir` (`atomic::replace_dir`): a
+    /// reader sees the old assembly or the new one, never a half-written one.
     pub fn write_atomic(&self, dir: &Path) -> Result<(), AssemblyError> {
-        let name = dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "assembly".into());
-        let parent = dir
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        fs::create_dir_all(parent).map_err(|source| AssemblyError::Write {
-            path: parent.to_path_buf(),
-            source,
-        })?;
-        let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&tmp);
-        self.write(&tmp)?;
-        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-        let had_old = dir.exists();
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| AssemblyError::Write { path, source }
-        };
-        if had_old {
-            fs::rename(dir, &old).map_err(io(dir))?;
-        }
-        fs::rename(&tmp, dir).map_err(io(dir))?;
-        if had_old {
-            fs::remove_dir_all(&old).map_err(io(&old))?;
-        }
-        Ok(())
+        crate::atomic::replace_dir(
+            dir,
+            |tmp| self.write(tmp),
+            |path, source| AssemblyError::Write {
+                path: path.to_path_buf(),
+                source,
+            },
+        )
     }
 }

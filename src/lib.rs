@@ -5,6 +5,7 @@
 //! `l = X_q + H·s − X_p`, tension positive, moduli reported as `K R̄/kn`, `G R̄/kn`.
 
 pub mod assembly;
+pub mod atomic;
 pub mod bench;
 pub mod contact;
 pub mod dem;

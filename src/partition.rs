@@ -106,16 +106,13 @@ pub fn compute(
     }
 }
 
-/// Writes a slice through a temporary file and a rename.
+/// Writes a slice atomically (`atomic::write_atomic`): a killed run leaves the old file or the new one.
 pub fn write(slice: &Slice, path: &Path) -> Result<(), PartitionError> {
     let text = serde_json::to_string(slice).expect("JSON values serialise");
-    let tmp = path.with_extension("tmp");
-    let io = |source| PartitionError::Io {
+    crate::atomic::write_atomic(path, text.as_bytes()).map_err(|source| PartitionError::Io {
         path: path.display().to_string(),
         source,
-    };
-    fs::write(&tmp, text).map_err(io)?;
-    fs::rename(&tmp, path).map_err(io)
+    })
 }
 
 /// Reads a slice.

@@ -327,7 +327,7 @@ pub fn recorded(dir: &Path) -> Result<Vec<ProbeResult>, DemError> {
     Ok(paths.iter().filter_map(|p| read_cache(p, &sha)).collect())
 }
 
-/// Writes a cache entry through a temporary file and a rename.
+/// Writes a cache entry atomically (`atomic::write_atomic`).
 pub fn write_cache(path: &Path, assembly_sha: &str, result: &ProbeResult) -> Result<(), DemError> {
     let entry = CacheEntry {
         assembly_sha256: assembly_sha.to_string(),
@@ -335,17 +335,10 @@ pub fn write_cache(path: &Path, assembly_sha: &str, result: &ProbeResult) -> Res
         checksum: checksum(assembly_sha, result),
     };
     let text = serde_json::to_string_pretty(&entry).expect("JSON values serialise") + "\n";
-    let dir = path.parent().expect("cache path has a parent");
+    let dir = path.parent().unwrap_or(Path::new("."));
     fs::create_dir_all(dir).map_err(io_error(dir))?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(io_error(dir))?;
-    tmp.write_all(text.as_bytes()).map_err(io_error(path))?;
-    // A temporary file is private (0600); a recorded result is data to share like the assembly itself.
-    use std::os::unix::fs::PermissionsExt;
-    fs::set_permissions(tmp.path(), fs::Permissions::from_mode(0o644)).map_err(io_error(path))?;
-    tmp.persist(path).map_err(|e| DemError::Io {
-        path: path.to_path_buf(),
-        source: e.error,
-    })?;
+    // Atomic: a killed probe leaves no entry or a complete one, and the checksum catches anything else.
+    crate::atomic::write_atomic(path, text.as_bytes()).map_err(io_error(path))?;
     Ok(())
 }
 
