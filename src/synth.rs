@@ -188,10 +188,56 @@ impl CellGrid {
     }
 }
 
+/// Radius distribution of a jammed packing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Sizes {
+    /// The paper's: radii 1.025 and 0.975, equal numbers (alternating).
+    Bidisperse,
+    /// Radii between `r_min` and `ratio · r_min` with a number density in `ln R` proportional to
+    /// `R^−exponent` (0: log-uniform, each factor of size equally populated by number; 3: each factor of
+    /// size holds the same solid volume), scaled so that the number mean is exactly 1. The drawn extremes
+    /// are pinned to `r_min` and `ratio · r_min`, so the ratio is exact.
+    PowerLaw { ratio: f64, exponent: f64 },
+}
+
+impl Sizes {
+    /// The radii of `n` particles (deterministic in `seed`).
+    pub fn radii(self, n: usize, seed: u64) -> Vec<f64> {
+        match self {
+            Sizes::Bidisperse => (0..n)
+                .map(|i| if i % 2 == 0 { 1.025 } else { 0.975 })
+                .collect(),
+            Sizes::PowerLaw { ratio, exponent } => {
+                // A separate stream from the positions', so that the sizes do not depend on n's use there.
+                let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_5123);
+                let span = ratio.ln();
+                let mut u: Vec<f64> = (0..n).map(|_| rng.random::<f64>()).collect();
+                // Pin the extremes to the stated ratio (n ≥ 2 is checked by the caller).
+                u[0] = 0.0;
+                u[n - 1] = 1.0;
+                // Inverse CDF of the density ∝ e^(−a t) on t = ln(R/r_min) ∈ [0, span].
+                let a = exponent;
+                let t = |x: f64| {
+                    if a.abs() < 1e-12 {
+                        x * span
+                    } else {
+                        -(1.0 - x * (1.0 - (-a * span).exp())).ln() / a
+                    }
+                };
+                let raw: Vec<f64> = u.iter().map(|&x| t(x).exp()).collect();
+                let mean = raw.iter().sum::<f64>() / n as f64;
+                raw.into_iter().map(|r| r / mean).collect()
+            }
+        }
+    }
+}
+
 /// Parameters of a random jammed packing.
 #[derive(Clone, Copy, Debug)]
 pub struct JammedParams {
     pub particles: usize,
+    /// Radius distribution.
+    pub sizes: Sizes,
     /// Target solid fraction (above jamming, ≈ 0.64, for a load-bearing network).
     pub solid_fraction: f64,
     pub seed: u64,
@@ -207,8 +253,9 @@ pub struct JammedReport {
     pub max_force_ratio: f64,
 }
 
-/// A random packing of bidisperse soft spheres (radii 1.025 and 0.975, equal numbers) in a periodic cube,
-/// relaxed to a minimum of the harmonic overlap energy by FIRE (Bitzek et al. 2006).
+/// A random packing of soft spheres (`params.sizes`: the paper's bidisperse radii, or log-uniform
+/// polydisperse ones) in a periodic cube, relaxed to a minimum of the harmonic overlap energy by FIRE
+/// (Bitzek et al. 2006). Every sphere has unit mass and unit contact stiffness: only the minimum matters.
 pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthError> {
     let n = params.particles;
     if n < 2 || !(params.solid_fraction > 0.0 && params.solid_fraction < 1.0) {
@@ -217,21 +264,36 @@ pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthEr
             params.solid_fraction
         )));
     }
-    let radii: Vec<f64> = (0..n)
-        .map(|i| if i % 2 == 0 { 1.025 } else { 0.975 })
-        .collect();
+    if let Sizes::PowerLaw { ratio, exponent } = params.sizes
+        && !(ratio.is_finite() && (1.0..=100.0).contains(&ratio) && exponent.abs() <= 10.0)
+    {
+        return Err(SynthError::BadParameter(format!(
+            "radius ratio {ratio} must be in [1, 100] and the size exponent {exponent} in [-10, 10]"
+        )));
+    }
+    let radii = params.sizes.radii(n, params.seed);
+    let rmax = radii.iter().copied().fold(0.0, f64::max);
     let solid: f64 = radii
         .iter()
         .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
         .sum();
     let length = (solid / params.solid_fraction).cbrt();
+    // The minimum-image contact search needs a cell wider than twice the widest contact: refuse before
+    // the minimisation rather than after it.
+    if length <= 4.0 * rmax {
+        return Err(SynthError::CellTooSmall {
+            length,
+            reach: 2.0 * rmax,
+        });
+    }
     let mut rng = StdRng::seed_from_u64(params.seed);
     let mut x: Vec<Vector3<f64>> = (0..n)
         .map(|_| Vector3::new(rng.random(), rng.random(), rng.random()) * length)
         .collect();
     let mut v = vec![Vector3::zeros(); n];
     let forces = |x: &[Vector3<f64>]| -> (Vec<Vector3<f64>>, f64, usize) {
-        let grid = CellGrid::new(x, length, 2.05);
+        // Reach of the widest pair, with a margin so that the bins never miss a touching pair.
+        let grid = CellGrid::new(x, length, 2.0 * rmax * 1.025);
         let mut f = vec![Vector3::zeros(); n];
         let mut total = 0.0;
         let mut count = 0;
@@ -379,6 +441,7 @@ mod tests {
     fn jammed_packing_is_load_bearing() {
         let (a, report) = jammed(&JammedParams {
             particles: 128,
+            sizes: Sizes::Bidisperse,
             solid_fraction: 0.66,
             seed: 3,
             force_tolerance: 1e-6,
@@ -390,5 +453,22 @@ mod tests {
         assert!(net.len() > 100);
         // Frictionless jammed spheres are at least isostatic (Z ≥ 6) once rattlers are out.
         assert!(net.coordination() >= 6.0, "Z = {}", net.coordination());
+    }
+
+    #[test]
+    fn log_uniform_radii_have_the_stated_ratio_and_mean() {
+        let r = Sizes::PowerLaw {
+            ratio: 10.0,
+            exponent: 0.0,
+        }
+        .radii(1000, 4);
+        let (lo, hi) = r
+            .iter()
+            .fold((f64::MAX, 0.0_f64), |(a, b), &x| (a.min(x), b.max(x)));
+        assert!((hi / lo - 10.0).abs() < 1e-12);
+        assert!((r.iter().sum::<f64>() / 1000.0 - 1.0).abs() < 1e-12);
+        // Half the radii lie below the geometric midpoint √10 · r_min (ln R uniform), within sampling noise.
+        let below = r.iter().filter(|&&x| x < lo * 10f64.sqrt()).count();
+        assert!((400..600).contains(&below), "{below}");
     }
 }

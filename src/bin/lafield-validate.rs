@@ -250,6 +250,13 @@ struct SynthArgs {
     /// Jammed: largest number of FIRE steps (a benchmark network need not be fully relaxed).
     #[arg(long, default_value_t = 2_000_000)]
     max_steps: usize,
+    /// Jammed: polydisperse radii from r to RATIO·r (number mean 1) instead of the bidisperse 1.025/0.975.
+    #[arg(long)]
+    radius_ratio: Option<f64>,
+    /// Jammed, with --radius-ratio: number density in ln R proportional to R^-A (0: log-uniform; 3: equal
+    /// solid volume per factor of size).
+    #[arg(long, default_value_t = 3.0)]
+    size_exponent: f64,
     /// Jammed: thin the contacts at random down to this coordination number.
     #[arg(long)]
     thin_z: Option<f64>,
@@ -489,8 +496,16 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
             )
         }
         Kind::Jammed => {
+            let sizes = match args.radius_ratio {
+                Some(ratio) => synth::Sizes::PowerLaw {
+                    ratio,
+                    exponent: args.size_exponent,
+                },
+                None => synth::Sizes::Bidisperse,
+            };
             let params = JammedParams {
                 particles: args.particles,
+                sizes,
                 solid_fraction: args.phi,
                 seed: args.seed,
                 force_tolerance: args.force_tolerance,
@@ -503,7 +518,12 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
             }
             (
                 a,
-                json!({"method": "FIRE minimisation of harmonic soft spheres, radii 1.025/0.975",
+                json!({"method": match sizes {
+                           synth::Sizes::Bidisperse =>
+                               "FIRE minimisation of harmonic soft spheres, radii 1.025/0.975".to_string(),
+                           synth::Sizes::PowerLaw { ratio, exponent } => format!(
+                               "FIRE minimisation of harmonic soft spheres, radii from r to {ratio} r, number density in ln R ∝ R^-{exponent}, number mean 1"),
+                       },
                        "particles": args.particles, "solid_fraction": args.phi, "seed": args.seed,
                        "steps": r.steps, "max_force_over_mean_overlap": r.max_force_ratio,
                        "z_before_thinning": z_full, "thinned_to_z": args.thin_z}),
