@@ -209,7 +209,12 @@ pub fn merge(
             zero_modes: parts.iter().map(|p| p.zero_modes).sum(),
             seconds: parts.iter().map(|p| p.seconds).sum(),
         };
-        estimates.extend(predict::rows("laf", Some(m), &pair, factor, merged.seconds));
+        let mut rows = predict::rows("laf", Some(m), &pair, factor, merged.seconds);
+        // The same flag as one run's (`predict::laf_warning`), so that a merge is identical to it.
+        for e in &mut rows {
+            e.warning = predict::laf_warning(network, first.kt_kn);
+        }
+        estimates.extend(rows);
         stats.push(merged);
     }
     Ok((estimates, stats))

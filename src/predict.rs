@@ -71,6 +71,29 @@ pub struct Estimate {
     /// Dimensionless Mandel stiffness `M · R̄ / kn` (absent for the analytical form).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stiffness: Option<[[f64; 6]; 6]>,
+    /// Why this row's numbers mean nothing, if they do not (`laf_warning`); tables mark such rows `!`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
+}
+
+/// Coordination below which a frozen network of a law is generically floppy (Maxwell count, periodic):
+/// frictionless (kt = 0) spheres have 3 free dofs each and 1 constraint per contact, so `Z_iso = 6`;
+/// with tangential stiffness, 6 dofs and 3 constraints, so `Z_iso = 4`.
+pub fn isostatic_coordination(kt_kn: f64) -> f64 {
+    if kt_kn == 0.0 { 6.0 } else { 4.0 }
+}
+
+/// A warning for the LAF rows of a floppy network (Z below `isostatic_coordination`): the exact moduli
+/// vanish, but the shells, each pinned by its outer particles, are rigid with nearly singular matrices,
+/// and their moduli are meaningless (measured: thousands of times the uniform ones at kt = 0, Z = 4.5).
+pub fn laf_warning(network: &Network, kt_kn: f64) -> Option<String> {
+    let z = network.coordination();
+    let z_iso = isostatic_coordination(kt_kn);
+    (z < z_iso).then(|| {
+        format!(
+            "meaningless: Z = {z:.3} < {z_iso} (isostatic at kt/kn = {kt_kn}): the network is floppy, its exact moduli vanish, and its LAF shells are nearly singular"
+        )
+    })
 }
 
 /// How the exact solve went.
@@ -142,6 +165,7 @@ fn row(
         stiffness: Some(std::array::from_fn(|i| {
             std::array::from_fn(|j| scaled[(i, j)])
         })),
+        warning: None,
     }
 }
 
@@ -186,6 +210,7 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
             dev_g: None,
             seconds,
             stiffness: None,
+            warning: None,
         });
     }
 
@@ -232,17 +257,19 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
     }
 
     let mut shells = Vec::new();
+    let warning = laf_warning(network, options.kt_kn);
     for &m in &options.shells {
         let start = Instant::now();
         let solution = laf::solve(network, &elements, &law, m, options.progress);
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
-        estimates.extend(rows(
-            "laf",
-            Some(m),
-            &pair,
-            factor,
-            start.elapsed().as_secs_f64(),
-        ));
+        let mut laf = rows("laf", Some(m), &pair, factor, start.elapsed().as_secs_f64());
+        let flag = warning
+            .clone()
+            .or_else(|| above_uniform(&estimates, &laf[1]));
+        for e in &mut laf {
+            e.warning.clone_from(&flag);
+        }
+        estimates.extend(laf);
         shells.push(solution.stats);
     }
 
@@ -271,6 +298,23 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
     })
 }
 
+/// A warning if an energy-based LAF row exceeds the uniform-strain (Voigt) bound on K or G: the exact
+/// modulus never does (U' = 0 is admissible), so the LAF field is then worse than no fluctuation at all,
+/// the mark of nearly singular shells (measured: 2,600 × exact at kt/kn = 1e-3 on jammed-z4.5-500).
+fn above_uniform(estimates: &[Estimate], energy: &Estimate) -> Option<String> {
+    let uniform = estimates
+        .iter()
+        .find(|e| e.method == "uniform" && e.basis == "energy")?;
+    // 1e-9 relative: rounding of two sums over the same contacts, far below any genuine excess.
+    let above = |laf: f64, bound: f64| laf > bound * (1.0 + 1e-9);
+    (above(energy.k, uniform.k) || above(energy.g, uniform.g)).then(|| {
+        format!(
+            "meaningless: the energy-based LAF (K {:.4e}, G {:.4e}) exceeds the uniform-strain bound (K {:.4e}, G {:.4e}): its shells are nearly singular",
+            energy.k, energy.g, uniform.k, uniform.g
+        )
+    })
+}
+
 /// The human table of a prediction; `with_time` off gives a reproducible table (for snapshots).
 pub fn table(prediction: &Prediction, with_time: bool) -> String {
     let mut out = String::new();
@@ -288,10 +332,12 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
     for e in &prediction.estimates {
         let _ = write!(
             out,
-            "{:<20} {:>2} {:<6} {:>10.6} {:>10.6} {:>10.6} {:>10.6} {:>9} {:>9}",
+            // A flagged row keeps its numbers (they are data), marked `!` and explained below the table.
+            "{:<20} {:>2} {:<6}{}{:>10.6} {:>10.6} {:>10.6} {:>10.6} {:>9} {:>9}",
             e.method,
             e.m.map_or("-".to_string(), |m| m.to_string()),
             e.basis,
+            if e.warning.is_some() { '!' } else { ' ' },
             e.k,
             e.g,
             e.k_iso,
@@ -303,6 +349,14 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
             let _ = write!(out, " {:>9.3}", e.seconds);
         }
         out.push('\n');
+    }
+    let mut warned = std::collections::BTreeSet::new();
+    for e in &prediction.estimates {
+        if let Some(w) = &e.warning
+            && warned.insert((e.method, w))
+        {
+            let _ = writeln!(out, "! {}: {w}", e.method);
+        }
     }
     // Iterations and residual digits are solver details, not results: only the timed table shows them.
     if let Some(x) = prediction.exact.as_ref().filter(|_| with_time) {
