@@ -20,6 +20,7 @@ pub mod predict;
 pub mod prestress;
 pub mod report;
 pub mod shell;
+pub mod stability;
 pub mod synth;
 pub mod transform;
 pub mod uniform;

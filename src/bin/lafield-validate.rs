@@ -64,6 +64,15 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The extreme-value table: every estimator at the extremes, each row checked against a bound,
+    /// invariance or limit (exit status 1 if any row fails).
+    Stability {
+        /// Directory holding the bundled fixtures.
+        #[arg(long, default_value = "fixtures")]
+        fixtures: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     /// Runs the predictor on every bundled fixture and writes a Markdown and JSON report.
     Report {
         /// Directory holding one assembly directory per fixture.
@@ -321,6 +330,21 @@ fn main() -> Result<()> {
                     exact: None,
                 };
                 print!("{}", predict::table(&p, true));
+            }
+            Ok(())
+        }
+        Command::Stability { fixtures, json } => {
+            let t = lafield::stability::run(&fixtures)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&t)?);
+            } else {
+                print!("{}", lafield::stability::table(&t));
+            }
+            if !t.pass() {
+                bail!(
+                    "{} stability rows failed",
+                    t.rows.iter().filter(|r| !r.pass).count()
+                );
             }
             Ok(())
         }
