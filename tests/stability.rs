@@ -26,7 +26,7 @@ fn every_row_of_the_stability_table_passes() {
         );
     }
     // The floppy network's LAF rows are flagged, the rigid network's are not.
-    let laf = |case: &str| {
+    let laf = |case: &'static str| {
         t.rows
             .iter()
             .filter(move |r| r.case.starts_with(case) && r.estimator.starts_with("laf"))
