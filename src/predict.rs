@@ -263,11 +263,14 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
         let solution = laf::solve(network, &elements, &law, m, options.progress);
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
         let mut laf = rows("laf", Some(m), &pair, factor, start.elapsed().as_secs_f64());
-        let flag = warning
-            .clone()
-            .or_else(|| above_uniform(&estimates, &laf[1]));
+        let above = above_uniform(&estimates, &laf[1]);
         for e in &mut laf {
-            e.warning.clone_from(&flag);
+            e.warning.clone_from(&warning);
+        }
+        // Only the energy row: its field may still give a fair stress-based estimate (measured: m = 3
+        // stress-based G within 2 % of exact on jammed-z4.5-500 at kt/kn = 0.8, energy-based above Voigt).
+        if laf[1].warning.is_none() {
+            laf[1].warning = above;
         }
         estimates.extend(laf);
         shells.push(solution.stats);
@@ -309,7 +312,7 @@ fn above_uniform(estimates: &[Estimate], energy: &Estimate) -> Option<String> {
     let above = |laf: f64, bound: f64| laf > bound * (1.0 + 1e-9);
     (above(energy.k, uniform.k) || above(energy.g, uniform.g)).then(|| {
         format!(
-            "meaningless: the energy-based LAF (K {:.4e}, G {:.4e}) exceeds the uniform-strain bound (K {:.4e}, G {:.4e}): its shells are nearly singular",
+            "the energy-based LAF (K {:.4e}, G {:.4e}) exceeds the uniform-strain bound (K {:.4e}, G {:.4e}): no better than no fluctuation (nearly singular shells)",
             energy.k, energy.g, uniform.k, uniform.g
         )
     })

@@ -175,8 +175,7 @@ fn solve(
             Moduli::from_stiffness(&uniform),
         );
         if r.warning.is_none() && (l.k > u.k * (1.0 + 1e-9) || l.g > u.g * (1.0 + 1e-9)) {
-            r.warning =
-                Some("meaningless: the energy-based LAF exceeds the uniform-strain bound".into());
+            r.warning = Some("the energy-based LAF exceeds the uniform-strain bound".into());
         }
     }
     Ok(Solved {
