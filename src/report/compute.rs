@@ -29,6 +29,9 @@ pub struct Row {
     pub g: f64,
     pub k_iso: f64,
     pub g_iso: f64,
+    /// Why the numbers mean nothing, when they do not (floppy network, above the uniform bound).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
 }
 
 /// What one job gave and what it cost; also the cache entry's content.
@@ -257,6 +260,7 @@ fn compute_job(
             g: e.g,
             k_iso: e.k_iso,
             g_iso: e.g_iso,
+            warning: e.warning.clone(),
         })
         .collect();
     let detail = match job.kind {

@@ -200,9 +200,11 @@ pub fn deviation_table(results: &Results, a: usize, kt_kn: f64) -> String {
     out.push('\n');
     for r in rows_at(results, &info.name, kt_kn) {
         let basis = if r.method.starts_with("uniform") {
-            "-"
+            "-".to_string()
+        } else if r.warning.is_some() {
+            format!("{} !", r.basis)
         } else {
-            r.basis.as_str()
+            r.basis.clone()
         };
         let _ = write!(
             out,
@@ -222,6 +224,14 @@ pub fn deviation_table(results: &Results, a: usize, kt_kn: f64) -> String {
             );
         }
         out.push('\n');
+    }
+    let mut warnings: Vec<&str> = rows_at(results, &info.name, kt_kn)
+        .iter()
+        .filter_map(|r| r.warning.as_deref())
+        .collect();
+    warnings.dedup();
+    for w in warnings {
+        let _ = writeln!(out, "\n! {w}");
     }
     out
 }
@@ -397,7 +407,8 @@ fn deviations_section(scene: &Scene, results: &Results) -> String {
     let mut out = String::from(
         "## 5. Relative deviations from each truth\n\nFor every assembly, kt/kn and estimator: (estimate − truth) / \
          truth in %, K and G, stress- and energy-based. A \"-\" marks a truth that is zero to the solver's accuracy \
-         (a floppy network), where a relative deviation means nothing. All values in `deviations.csv`.\n\n",
+         (a floppy network), where a relative deviation means nothing; a \"!\" marks an estimate whose numbers \
+         mean nothing (reason below the table). All values in `deviations.csv`.\n\n",
     );
     for (a, info) in results.assemblies.iter().enumerate() {
         for kt in scene.ratios(a) {
