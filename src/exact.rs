@@ -21,6 +21,9 @@ pub struct ExactOptions {
     /// Target relative residual `‖b − K U'‖ / ‖b‖`, per probe.
     pub tolerance: f64,
     pub max_iterations: usize,
+    /// Solve by sparse LU instead of CG: for nearly floppy networks at tiny kt (κ ≳ 1e9), where CG
+    /// needs ~√κ iterations but a direct factorisation costs the same as at any kt.
+    pub direct: bool,
 }
 
 impl Default for ExactOptions {
@@ -28,6 +31,7 @@ impl Default for ExactOptions {
         Self {
             tolerance: 1e-10,
             max_iterations: 50_000,
+            direct: false,
         }
     }
 }
@@ -332,7 +336,7 @@ pub fn solve(
     elements: &[ContactElement],
     options: &ExactOptions,
 ) -> Result<ExactSolution, PredictError> {
-    if elements.iter().all(|e| e.wp == e.bp && e.wq == e.bq) {
+    if !options.direct && elements.iter().all(|e| e.wp == e.bp && e.wq == e.bq) {
         solve_cg(network, elements, options)
     } else {
         let general: Vec<GeneralElement> = elements.iter().map(GeneralElement::from).collect();

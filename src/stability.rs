@@ -137,6 +137,17 @@ fn solve(
     kn: f64,
     shells: &[usize],
 ) -> Result<Solved, StabilityError> {
+    solve_with(case, network, kt_kn, kn, shells, false)
+}
+
+fn solve_with(
+    case: &str,
+    network: &Network,
+    kt_kn: f64,
+    kn: f64,
+    shells: &[usize],
+    direct: bool,
+) -> Result<Solved, StabilityError> {
     let err = |source| StabilityError::Predict {
         case: case.to_string(),
         source,
@@ -150,6 +161,7 @@ fn solve(
     let uniform = field::evaluate(&elements, None, network.volume).energy * factor;
     let options = ExactOptions {
         tolerance: RESIDUAL,
+        direct,
         ..ExactOptions::default()
     };
     let solution = exact::solve(network, &elements, &options).map_err(err)?;
@@ -409,6 +421,58 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
             )],
         ));
     }
+
+    // 2b. The same floppy network at small kt > 0: rigid again, but only through the tangential springs, so
+    // the exact moduli vanish linearly with kt (the mechanisms are resisted by energy ∝ kt). CG needs
+    // ~√κ ∝ kt^(-1/2) iterations here; the sparse LU does not care. Expectations: each modulus below
+    // its kt = 1e-3 value times (1e-6/1e-3) × 2 and above 0 (linear decay, not a blow-up), and the kt = 1e-3
+    // moduli match CG's.
+    let mut small = Vec::new();
+    for kt in [1e-6, 1e-3] {
+        let case = format!("floppy z4.50 kt/kn={kt:e} (LU)");
+        let s = solve_with(&case, &loose, kt, 1.0, &[], true)?;
+        small.push((case, s));
+    }
+    let (lo, hi) = (&small[0].1, &small[1].1);
+    let (m_lo, m_hi) = (
+        Moduli::from_stiffness(&lo.exact),
+        Moduli::from_stiffness(&hi.exact),
+    );
+    let linear = |a: f64, b: f64| {
+        // 0 when 0 < a ≤ 2 · 1e-3 · b, else how far outside.
+        if a > 0.0 && a <= 2e-3 * b {
+            0.0
+        } else {
+            (a / (1e-3 * b)).abs()
+        }
+    };
+    rows.push(exact_row(
+        &small[0].0,
+        lo,
+        vec![
+            check(
+                "0 < K ≤ 2e-3 K(kt=1e-3) (linear in kt)",
+                linear(m_lo.k, m_hi.k),
+                0.0,
+            ),
+            check(
+                "0 < G ≤ 2e-3 G(kt=1e-3) (linear in kt)",
+                linear(m_lo.g, m_hi.g),
+                0.0,
+            ),
+        ],
+    ));
+    let cg = solve("floppy z4.50 kt/kn=1e-3 (CG)", &loose, 1e-3, 1.0, &[])?;
+    rows.push(exact_row(
+        &small[1].0,
+        hi,
+        vec![equal(
+            "LU = CG at kt/kn = 1e-3",
+            &hi.exact,
+            &cg.exact,
+            hi.exact.norm(),
+        )],
+    ));
 
     // 3. Near the frictional isostatic limit: contacts of the dense network removed at random to Z ≈ 4.2
     // (Z_iso = 4 with tangential stiffness).
