@@ -532,10 +532,16 @@ fn paper_section(scene: &Scene, results: &Results) -> String {
         range(vals)
     };
     let over_z = |basis: &str, g: bool| {
+        // The coordination figure's assemblies (the paper-like packings), else every one.
+        let chosen: Vec<usize> = match &scene.figures.coordination {
+            Some((_, _, c)) => c.clone(),
+            None => (0..results.assemblies.len()).collect(),
+        };
         let vals: Vec<f64> = results
             .assemblies
             .iter()
             .enumerate()
+            .filter(|(b, _)| chosen.contains(b))
             .filter_map(|(b, i)| {
                 let t = reference_truth(results, b, kt)?;
                 let s = uniform_scale(results, &i.name, kt);
@@ -554,7 +560,7 @@ fn paper_section(scene: &Scene, results: &Results) -> String {
         out,
         "\nRanges, m = 3 (paper: over Z, K 1–6 % and G 2–16 %; over kt/kn at Z = 5.52, K 1–2 % and G 3–6 %):\n\n\
          | sweep | K stress | K energy | G stress | G energy |\n|---|---|---|---|---|\n\
-         | over the assemblies at kt/kn = {kt} | {} | {} | {} | {} |\n\
+         | over the assemblies of Fig. 4 at kt/kn = {kt} | {} | {} | {} | {} |\n\
          | over kt/kn on `{}` | {} | {} | {} | {} |\n",
         over_z("stress", false),
         over_z("energy", false),
