@@ -101,7 +101,13 @@ fn fig3(results: &Results, a: usize, kt: f64) -> Result<String, FigureError> {
                 colour: 4 + i,
             });
         }
-        if let Some(t) = truths.first() {
+        // The paper measured against frozen-contact DEM: its deviations go on YADE's frozen truth when
+        // there is one.
+        let base = truths
+            .iter()
+            .find(|t| t.truth == Truth::YadeFrozen)
+            .or(truths.first());
+        if let Some(t) = base {
             let paper: Vec<(f64, f64)> = if g {
                 (1..=3)
                     .map(|m| (m as f64, t.g * (1.0 + PAPER_G_3D[m - 1] / 100.0)))

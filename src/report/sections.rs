@@ -274,7 +274,7 @@ fn shell_section(scene: &Scene, results: &Results, figure: Option<&str>) -> Stri
     let mut out = format!(
         "## 2. Effect of shell size (the paper's Fig. 3)\n\n`{}` (Z = {:.2}), kt/kn = {kt}: K and G against the \
          shell order m, stress- and energy-based, with the uniform-strain value and each truth. The crosses are the \
-         paper's deviations (Z = 5.52) applied to this assembly's first truth.\n\n",
+         paper's deviations (Z = 5.52) applied to this assembly's YADE frozen truth (else its first truth).\n\n",
         info.name, info.statistics.z
     );
     if let Some(f) = figure {
