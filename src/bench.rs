@@ -213,3 +213,91 @@ pub fn table(rows: &[BenchRow]) -> String {
     }
     out
 }
+
+fn children_cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes one `rusage` into the zeroed struct we own.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(usage.ru_utime) + t(usage.ru_stime)
+}
+
+/// Exact against a live YADE frozen probe of the same network, in one run: the exact solution under
+/// YADE's own contact convention (so both answer the same linear problem), then the probe on a private
+/// copy of the assembly (an empty cache, so YADE really runs). The probe's row carries its deviation
+/// from that exact solution; its CPU time is YADE's (a child process).
+pub fn against_yade(
+    dir: &std::path::Path,
+    kt_kn: f64,
+) -> Result<Vec<BenchRow>, crate::dem::DemError> {
+    use crate::dem::{self, Engine, Paths, ProbeRequest};
+    let io = |path: &std::path::Path| {
+        let path = path.to_path_buf();
+        move |source| dem::DemError::Io { path, source }
+    };
+    let copy = tempfile::tempdir().map_err(io(std::path::Path::new("/tmp")))?;
+    for f in ["particles.csv", "contacts.csv", "meta.json"] {
+        fs::copy(dir.join(f), copy.path().join(f)).map_err(io(&dir.join(f)))?;
+    }
+    let assembly = crate::assembly::Assembly::read(copy.path())?;
+    let network = Network::from_assembly(&assembly);
+    let yade = crate::dem::yade::Yade::default();
+    let mut options = serde_json::Map::new();
+    options.insert("avoid_granular_ratcheting".into(), serde_json::json!(true));
+    let request = ProbeRequest {
+        kt_kn,
+        strain: 1e-6,
+        paths: Paths::KG,
+        tolerance: 1e-8,
+        max_steps: 200_000,
+        central: true,
+        options,
+    };
+    let law = ContactLaw::with_ratio(kt_kn);
+    let factor = network.mean_radius() / law.kn;
+    let ((solution, pair), wall, cpu, rss) = measure(|| {
+        let elements = contact::elements_with(&network, &law, yade.convention(&request));
+        let s = exact::solve(&network, &elements, &ExactOptions::default());
+        let pair = s
+            .as_ref()
+            .ok()
+            .map(|s| field::evaluate(&elements, Some(&s.field), network.volume));
+        (s, pair)
+    });
+    let solution = solution.map_err(|e| dem::DemError::BadRequest(e.to_string()))?;
+    let x = Moduli::from_stiffness(&(pair.expect("solved").stress * factor));
+    let mut rows = vec![BenchRow {
+        estimator: "exact-yade".into(),
+        particles: network.len(),
+        m: None,
+        wall_seconds: wall,
+        cpu_seconds: cpu,
+        peak_rss_mib: rss,
+        work: "sparse LU".into(),
+        residual: Some(solution.residual),
+        k: x.k,
+        g: x.g,
+        dev_k: Some(0.0),
+        dev_g: Some(0.0),
+    }];
+    let child = children_cpu_seconds();
+    let start = Instant::now();
+    let (probe, _) = dem::probe(&yade, copy.path(), &request)?;
+    rows.push(BenchRow {
+        estimator: "yade-probe".into(),
+        particles: probe.particles,
+        m: None,
+        wall_seconds: start.elapsed().as_secs_f64(),
+        cpu_seconds: children_cpu_seconds() - child,
+        peak_rss_mib: f64::NAN,
+        work: format!("{} steps", probe.steps),
+        residual: Some(probe.residual),
+        k: probe.k,
+        g: probe.g,
+        dev_k: Some(probe.k / x.k - 1.0),
+        dev_g: Some(probe.g / x.g - 1.0),
+    });
+    Ok(rows)
+}

@@ -163,3 +163,21 @@ fn failures_are_clear_and_leave_nothing_behind() {
         .to_string();
     assert!(err.contains("apt-get install -y yade"), "{err}");
 }
+
+#[test]
+fn bench_measures_exact_against_a_live_yade_probe_in_one_run() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/yade-p7e-3-500");
+    let rows = lafield::bench::against_yade(&dir, 0.8).expect("exact and probe");
+    let (exact, probe) = (&rows[0], &rows[1]);
+    assert_eq!(
+        (exact.estimator.as_str(), probe.estimator.as_str()),
+        ("exact-yade", "yade-probe")
+    );
+    // Same linear problem (YADE's convention): the probe agrees to its relaxation tolerance.
+    assert!(
+        probe.dev_k.unwrap().abs() < 1e-4 && probe.dev_g.unwrap().abs() < 1e-4,
+        "{rows:?}"
+    );
+    // A live run (private copy, empty cache): it took YADE steps and time.
+    assert!(probe.work.ends_with("steps") && probe.wall_seconds > 0.0 && probe.cpu_seconds > 0.0);
+}

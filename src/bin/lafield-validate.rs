@@ -56,6 +56,10 @@ enum Command {
         /// Skip the exact global solution (then no deviations are shown).
         #[arg(long)]
         no_exact: bool,
+        /// Also run a live YADE frozen probe of the same network and the exact solution under YADE's
+        /// convention, and print their cost ratio.
+        #[arg(long)]
+        yade: bool,
         #[arg(long)]
         json: bool,
     },
@@ -291,6 +295,7 @@ fn main() -> Result<()> {
             shells,
             replicate,
             no_exact,
+            yade,
             json,
         } => {
             let mut a = read(&assembly)?;
@@ -300,11 +305,29 @@ fn main() -> Result<()> {
             }
             let net = Network::from_assembly(&a);
             let shells = parse_shells(&shells)?;
-            let rows = lafield::bench::run(&net, kt_kn, &shells, !no_exact, !json)?;
+            let mut rows = lafield::bench::run(&net, kt_kn, &shells, !no_exact, !json)?;
+            if yade {
+                if copies != [1; 3] {
+                    bail!("--yade probes the assembly as stored: drop --replicate");
+                }
+                rows.extend(lafield::bench::against_yade(&assembly, kt_kn)?);
+            }
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
                 print!("{}", lafield::bench::table(&rows));
+                let wall = |name: &str| {
+                    rows.iter()
+                        .find(|r| r.estimator == name)
+                        .map(|r| r.wall_seconds)
+                };
+                if let (Some(e), Some(y)) = (wall("exact"), wall("yade-probe")) {
+                    println!(
+                        "YADE frozen probe / exact (paper convention): {:.0}× in wall time; / exact (YADE's convention): {:.0}×",
+                        y / e,
+                        y / wall("exact-yade").unwrap_or(f64::NAN)
+                    );
+                }
             }
             Ok(())
         }
