@@ -82,6 +82,9 @@ pub enum DemPolicy {
     /// Recorded where present, a live run where not (the engine must then be installed).
     #[default]
     Auto,
+    /// Every DEM truth measured afresh now, on a private copy of the assembly (the recorded results
+    /// beside it are left as they are); the engines must be installed.
+    Live,
 }
 
 /// How an assembly that does not exist yet is made.

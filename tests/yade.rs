@@ -181,3 +181,35 @@ fn bench_measures_exact_against_a_live_yade_probe_in_one_run() {
     // A live run (private copy, empty cache): it took YADE steps and time.
     assert!(probe.work.ends_with("steps") && probe.wall_seconds > 0.0 && probe.cpu_seconds > 0.0);
 }
+
+#[test]
+fn a_live_scene_runs_yade_now_and_leaves_the_recorded_probes_alone() {
+    use lafield::report::{RunOptions, compute};
+    use lafield::scene::{Scene, Truth};
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let text = "dem = \"live\"\n[[assembly]]\nname = \"y\"\npath = \"yade-p7e-3-500\"\n\
+                [[run]]\nassemblies = [\"y\"]\nkt_kn = [0.8]\nestimators = [\"exact\"]\n\
+                truths = [\"exact\", \"yade-frozen\"]\n";
+    let scene = Scene::parse(text, Path::new("live.toml"), &fixtures).unwrap();
+    let before = fixtures.join("yade-p7e-3-500/probes").exists();
+    let results = compute::run(
+        &scene,
+        &RunOptions {
+            cache: None,
+            progress: false,
+        },
+    )
+    .unwrap();
+    let t = results.truth(0, 0.8, Truth::YadeFrozen).unwrap();
+    assert_eq!(t.source, "live");
+    assert!(t.producer.starts_with("yade"));
+    // Exact under YADE's convention answers the probe's problem (1e-4: the relaxation tolerance).
+    let a = Assembly::read(&fixtures.join("yade-p7e-3-500")).unwrap();
+    let mut options = lafield::predict::PredictOptions::new(0.8, Vec::new());
+    options.convention = Convention::Yade;
+    let p =
+        lafield::predict::predict(&lafield::network::Network::from_assembly(&a), &options).unwrap();
+    let e = p.get("exact", None, "stress").unwrap();
+    assert!((t.k / e.k - 1.0).abs() < 1e-4 && (t.g / e.g - 1.0).abs() < 1e-4);
+    assert_eq!(fixtures.join("yade-p7e-3-500/probes").exists(), before);
+}

@@ -346,6 +346,10 @@ fn preflight(scene: &Scene) -> Result<HashMap<(usize, u64, Truth), ProbeResult>,
                     .cmp(&(y.request != want))
                     .then(x.strain.total_cmp(&y.strain))
             });
+            if scene.dem == DemPolicy::Live {
+                check(engine)?;
+                continue;
+            }
             if let Some(r) = found.first() {
                 recorded.insert((a, t.kt_kn.to_bits(), t.truth), (*r).clone());
                 continue;
@@ -505,9 +509,29 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
                     );
                 }
                 let request = live_request(scene, t.truth, t.kt_kn);
-                let (r, cached) =
-                    dem::probe(engine.as_ref(), &info.path, &request).map_err(ReportError::Dem)?;
-                (r, if cached { "recorded" } else { "live" })
+                if scene.dem == DemPolicy::Live {
+                    // A private copy has an empty cache: the engine really runs, and the recorded
+                    // results beside the assembly stay as they are.
+                    let copy = tempfile::tempdir().map_err(|source| ReportError::Io {
+                        path: PathBuf::from("/tmp"),
+                        source,
+                    })?;
+                    for f in ["particles.csv", "contacts.csv", "meta.json"] {
+                        fs::copy(info.path.join(f), copy.path().join(f)).map_err(|source| {
+                            ReportError::Io {
+                                path: info.path.join(f),
+                                source,
+                            }
+                        })?;
+                    }
+                    let (r, _) = dem::probe(engine.as_ref(), copy.path(), &request)
+                        .map_err(ReportError::Dem)?;
+                    (r, "live")
+                } else {
+                    let (r, cached) = dem::probe(engine.as_ref(), &info.path, &request)
+                        .map_err(ReportError::Dem)?;
+                    (r, if cached { "recorded" } else { "live" })
+                }
             }
         };
         let producer = format!("{} {}", result.engine, result.engine_version);
