@@ -232,29 +232,12 @@ pub fn against_yade(
     dir: &std::path::Path,
     kt_kn: f64,
 ) -> Result<Vec<BenchRow>, crate::dem::DemError> {
-    use crate::dem::{self, Engine, Paths, ProbeRequest};
-    let io = |path: &std::path::Path| {
-        let path = path.to_path_buf();
-        move |source| dem::DemError::Io { path, source }
-    };
-    let copy = tempfile::tempdir().map_err(io(std::path::Path::new("/tmp")))?;
-    for f in ["particles.csv", "contacts.csv", "meta.json"] {
-        fs::copy(dir.join(f), copy.path().join(f)).map_err(io(&dir.join(f)))?;
-    }
+    use crate::dem::{self, Engine, ProbeRequest};
+    let copy = dem::private_copy(dir)?;
     let assembly = crate::assembly::Assembly::read(copy.path())?;
     let network = Network::from_assembly(&assembly);
     let yade = crate::dem::yade::Yade::default();
-    let mut options = serde_json::Map::new();
-    options.insert("avoid_granular_ratcheting".into(), serde_json::json!(true));
-    let request = ProbeRequest {
-        kt_kn,
-        strain: 1e-6,
-        paths: Paths::KG,
-        tolerance: 1e-8,
-        max_steps: 200_000,
-        central: true,
-        options,
-    };
+    let request = ProbeRequest::defaults("yade", kt_kn, 1e-6);
     let law = ContactLaw::with_ratio(kt_kn);
     let factor = network.mean_radius() / law.kn;
     let ((solution, pair), wall, cpu, rss) = measure(|| {

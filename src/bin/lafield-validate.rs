@@ -676,11 +676,13 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
             ..Liggghts::default()
         }),
     };
-    let mut options = serde_json::Map::new();
+    let mut request = ProbeRequest::defaults(engine.name(), args.kt_kn, args.strain);
     if let EngineName::Yade = args.engine {
-        options.insert("avoid_granular_ratcheting".into(), json!(!args.no_agr));
+        request
+            .options
+            .insert("avoid_granular_ratcheting".into(), json!(!args.no_agr));
         if args.prestress {
-            options.insert("mode".into(), json!("prestress"));
+            request.options.insert("mode".into(), json!("prestress"));
         }
     } else if args.prestress {
         bail!(
@@ -694,26 +696,15 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         let value: f64 = value
             .parse()
             .with_context(|| format!("--set `{item}`: `{value}` is not a number"))?;
-        options.insert(name.to_string(), json!(value));
+        request.options.insert(name.to_string(), json!(value));
     }
-    let request = ProbeRequest {
-        kt_kn: args.kt_kn,
-        strain: args.strain,
-        paths: match args.paths {
-            PathsArg::Kg => Paths::KG,
-            PathsArg::Full => Paths::Full,
-        },
-        tolerance: args.tolerance.unwrap_or(match args.engine {
-            EngineName::Yade => 1e-8,
-            EngineName::Liggghts => 1e-11,
-        }),
-        max_steps: args.max_steps.unwrap_or(match args.engine {
-            EngineName::Yade => 200_000,
-            EngineName::Liggghts => 2_000_000,
-        }),
-        central: !args.one_sided,
-        options,
+    request.paths = match args.paths {
+        PathsArg::Kg => Paths::KG,
+        PathsArg::Full => Paths::Full,
     };
+    request.tolerance = args.tolerance.unwrap_or(request.tolerance);
+    request.max_steps = args.max_steps.unwrap_or(request.max_steps);
+    request.central = !args.one_sided;
     let (result, cached) = dem::probe(engine.as_ref(), &args.assembly, &request)
         .with_context(|| format!("probing {} with {}", args.assembly.display(), engine.name()))?;
     let comparison = dem::compare_with_exact(&args.assembly, &result, engine.convention(&request))?;

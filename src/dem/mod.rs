@@ -108,6 +108,31 @@ pub struct ProbeRequest {
     pub options: serde_json::Map<String, serde_json::Value>,
 }
 
+impl ProbeRequest {
+    /// An engine's default probe of the two diagonal paths (central differences): YADE relaxes to a
+    /// residual of 1e-8 within 200,000 steps with its default `avoidGranularRatcheting`; LIGGGHTS to 1e-11
+    /// within 2,000,000 (DEM-NOTES).
+    pub fn defaults(engine: &str, kt_kn: f64, strain: f64) -> Self {
+        let yade = engine == "yade";
+        let mut options = serde_json::Map::new();
+        if yade {
+            options.insert(
+                "avoid_granular_ratcheting".into(),
+                serde_json::Value::Bool(true),
+            );
+        }
+        Self {
+            kt_kn,
+            strain,
+            paths: Paths::KG,
+            tolerance: if yade { 1e-8 } else { 1e-11 },
+            max_steps: if yade { 200_000 } else { 2_000_000 },
+            central: true,
+            options,
+        }
+    }
+}
+
 /// A measured stress for one imposed strain.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PathResult {
@@ -270,30 +295,18 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// A cache entry: the result, what it was computed from, and a checksum over both.
+/// A cache entry: the result, what it was computed from, and a checksum over both. The result is kept
+/// as the JSON value that was written, so the checksum covers exactly the stored text's content, whatever
+/// fields `ProbeResult` has gained since (a field added with a default must not make old entries "corrupt").
 #[derive(Serialize, Deserialize)]
 struct CacheEntry {
     assembly_sha256: String,
-    result: ProbeResult,
+    result: serde_json::Value,
     checksum: String,
 }
 
-fn checksum(assembly: &str, result: &ProbeResult) -> String {
+fn checksum(assembly: &str, result: &serde_json::Value) -> String {
     let text = serde_json::to_string(&(assembly, result)).expect("JSON values serialise");
-    hex(&Sha256::digest(text.as_bytes()))
-}
-
-/// The checksum entries written before `ProbeResult::reference` existed carry: the same, without
-/// that key (their content is otherwise what `checksum` covers).
-fn legacy_checksum(assembly: &str, result: &ProbeResult) -> String {
-    if result.reference.is_some() {
-        return String::new();
-    }
-    let mut value = serde_json::to_value(result).expect("JSON values serialise");
-    if let Some(map) = value.as_object_mut() {
-        map.remove("reference");
-    }
-    let text = serde_json::to_string(&(assembly, value)).expect("JSON values serialise");
     hex(&Sha256::digest(text.as_bytes()))
 }
 
@@ -308,15 +321,12 @@ pub fn cache_path(dir: &Path, engine: &str, assembly_sha: &str, request: &ProbeR
 /// A cached result, if present and intact (a corrupt entry is reported and ignored).
 pub fn read_cache(path: &Path, assembly_sha: &str) -> Option<ProbeResult> {
     let text = fs::read_to_string(path).ok()?;
-    match serde_json::from_str::<CacheEntry>(&text) {
-        Ok(e)
-            if e.assembly_sha256 == assembly_sha
-                && (e.checksum == checksum(&e.assembly_sha256, &e.result)
-                    || e.checksum == legacy_checksum(&e.assembly_sha256, &e.result)) =>
-        {
-            Some(e.result)
-        }
-        _ => {
+    let intact = serde_json::from_str::<CacheEntry>(&text).ok().filter(|e| {
+        e.assembly_sha256 == assembly_sha && e.checksum == checksum(&e.assembly_sha256, &e.result)
+    });
+    match intact.and_then(|e| serde_json::from_value::<ProbeResult>(e.result).ok()) {
+        Some(result) => Some(result),
+        None => {
             eprintln!(
                 "warning: {}: corrupt or stale cache entry, ignored",
                 path.display()
@@ -344,10 +354,11 @@ pub fn recorded(dir: &Path) -> Result<Vec<ProbeResult>, DemError> {
 
 /// Writes a cache entry atomically (`atomic::write_atomic`).
 pub fn write_cache(path: &Path, assembly_sha: &str, result: &ProbeResult) -> Result<(), DemError> {
+    let result = serde_json::to_value(result).expect("JSON values serialise");
     let entry = CacheEntry {
         assembly_sha256: assembly_sha.to_string(),
-        result: result.clone(),
-        checksum: checksum(assembly_sha, result),
+        checksum: checksum(assembly_sha, &result),
+        result,
     };
     let text = serde_json::to_string_pretty(&entry).expect("JSON values serialise") + "\n";
     let dir = path.parent().unwrap_or(Path::new("."));
@@ -355,6 +366,16 @@ pub fn write_cache(path: &Path, assembly_sha: &str, result: &ProbeResult) -> Res
     // Atomic: a killed probe leaves no entry or a complete one, and the checksum catches anything else.
     crate::atomic::write_atomic(path, text.as_bytes()).map_err(io_error(path))?;
     Ok(())
+}
+
+/// A private copy of an assembly's three files in a temporary directory: probing it runs the engine for
+/// real (its cache is empty) and leaves the results recorded beside the original untouched.
+pub fn private_copy(dir: &Path) -> Result<tempfile::TempDir, DemError> {
+    let copy = tempfile::tempdir().map_err(io_error(Path::new("/tmp")))?;
+    for f in ["particles.csv", "contacts.csv", "meta.json"] {
+        fs::copy(dir.join(f), copy.path().join(f)).map_err(io_error(&dir.join(f)))?;
+    }
+    Ok(copy)
 }
 
 /// Probes an assembly directory's network with an engine, through the cache.

@@ -128,34 +128,25 @@ impl Results {
 
 /// The probe request a live run of `truth` makes, with the scene's settings.
 fn live_request(scene: &Scene, truth: Truth, kt_kn: f64) -> ProbeRequest {
-    let mut options = serde_json::Map::new();
-    let yade = truth.engine() == Some("yade");
+    let engine = truth.engine().expect("a DEM truth");
+    let yade = engine == "yade";
+    let (strain, tolerance) = if yade {
+        (scene.probe.yade_strain, scene.probe.yade_tolerance)
+    } else {
+        (scene.probe.liggghts_strain, scene.probe.liggghts_tolerance)
+    };
+    let mut request = ProbeRequest::defaults(engine, kt_kn, strain);
+    request.tolerance = tolerance;
     if yade {
-        options.insert(
+        request.options.insert(
             "avoid_granular_ratcheting".into(),
             json!(truth != Truth::YadeNoAgr),
         );
         if truth == Truth::YadePrestressed {
-            options.insert("mode".into(), json!("prestress"));
+            request.options.insert("mode".into(), json!("prestress"));
         }
     }
-    ProbeRequest {
-        kt_kn,
-        strain: if yade {
-            scene.probe.yade_strain
-        } else {
-            scene.probe.liggghts_strain
-        },
-        paths: Paths::KG,
-        tolerance: if yade {
-            scene.probe.yade_tolerance
-        } else {
-            scene.probe.liggghts_tolerance
-        },
-        max_steps: if yade { 200_000 } else { 2_000_000 },
-        central: true,
-        options,
-    }
+    request
 }
 
 /// Whether a recorded probe measured `truth` at `kt_kn` (the strain and tolerance may differ: the
@@ -510,20 +501,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
                 }
                 let request = live_request(scene, t.truth, t.kt_kn);
                 if scene.dem == DemPolicy::Live {
-                    // A private copy has an empty cache: the engine really runs, and the recorded
-                    // results beside the assembly stay as they are.
-                    let copy = tempfile::tempdir().map_err(|source| ReportError::Io {
-                        path: PathBuf::from("/tmp"),
-                        source,
-                    })?;
-                    for f in ["particles.csv", "contacts.csv", "meta.json"] {
-                        fs::copy(info.path.join(f), copy.path().join(f)).map_err(|source| {
-                            ReportError::Io {
-                                path: info.path.join(f),
-                                source,
-                            }
-                        })?;
-                    }
+                    let copy = dem::private_copy(&info.path).map_err(ReportError::Dem)?;
                     let (r, _) = dem::probe(engine.as_ref(), copy.path(), &request)
                         .map_err(ReportError::Dem)?;
                     (r, "live")

@@ -4,7 +4,7 @@ use crate::figures::{self, FigureError, Legend, Panel, Series, Style};
 use crate::scene::{Scene, Truth};
 
 use super::compute::{AssemblyInfo, Results, TruthRecord};
-use super::sections::{PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation};
+use super::sections::{PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation, truths_of};
 
 const WIDTH: u32 = 1100;
 const HEIGHT: u32 = 440;
@@ -32,14 +32,17 @@ pub fn common_order(scene: &Scene, results: &Results, a: usize) -> Option<usize>
     })
 }
 
-fn truths_at(results: &Results, a: usize, kt: f64) -> Vec<&TruthRecord> {
-    let mut t: Vec<&TruthRecord> = results
-        .truths
+/// The LAF shell orders computed at kt/kn (on one assembly, or on any), ascending.
+fn laf_orders(results: &Results, assembly: Option<&str>, kt: f64) -> Vec<usize> {
+    let mut orders: Vec<usize> = results
+        .jobs
         .iter()
-        .filter(|t| t.assembly == a && t.kt_kn == kt)
+        .filter(|j| j.kt_kn == kt && assembly.is_none_or(|a| j.assembly == a))
+        .filter_map(|j| j.rows.first().and_then(|r| r.m))
         .collect();
-    t.sort_by_key(|t| t.truth);
-    t
+    orders.sort_unstable();
+    orders.dedup();
+    orders
 }
 
 fn modulus(g: bool) -> (&'static str, fn(f64, f64) -> f64) {
@@ -52,21 +55,14 @@ fn modulus(g: bool) -> (&'static str, fn(f64, f64) -> f64) {
 
 fn fig3(results: &Results, a: usize, kt: f64) -> Result<String, FigureError> {
     let info = &results.assemblies[a];
-    let mut orders: Vec<usize> = results
-        .jobs
-        .iter()
-        .filter(|j| j.assembly == info.name && j.kt_kn == kt)
-        .filter_map(|j| j.rows.first().and_then(|r| r.m))
-        .collect();
-    orders.sort_unstable();
-    orders.dedup();
+    let orders = laf_orders(results, Some(&info.name), kt);
     let span = |v: f64| {
         vec![
             (*orders.first().unwrap_or(&1) as f64, v),
             (*orders.last().unwrap_or(&1) as f64, v),
         ]
     };
-    let truths = truths_at(results, a, kt);
+    let truths = truths_of(results, a, kt);
     let panels = [false, true].map(|g| {
         let (label, pick) = modulus(g);
         let mut series = Vec::new();
@@ -152,14 +148,7 @@ fn fig4(results: &Results, kt: f64, truth: Truth, chosen: &[usize]) -> Result<St
         .filter(|(a, _)| chosen.contains(a))
         .filter_map(|(a, i)| results.truth(a, kt, truth).map(|t| (a, i, t)))
         .collect();
-    let mut orders: Vec<usize> = results
-        .jobs
-        .iter()
-        .filter(|j| j.kt_kn == kt)
-        .filter_map(|j| j.rows.first().and_then(|r| r.m))
-        .collect();
-    orders.sort_unstable();
-    orders.dedup();
+    let orders = laf_orders(results, None, kt);
     let panels = [false, true].map(|g| {
         let (label, pick) = modulus(g);
         let mut series = Vec::new();
@@ -353,7 +342,7 @@ fn speed(results: &Results, a: usize, kt: f64, truth: Truth) -> Result<String, F
             }
         }
         let mut colour = 4;
-        for d in truths_at(results, a, kt)
+        for d in truths_of(results, a, kt)
             .into_iter()
             .filter(|d| d.truth.engine().is_some() && d.truth != truth)
         {

@@ -24,6 +24,15 @@ pub fn deviation(value: f64, truth: f64, scale: f64) -> Option<f64> {
     (truth.abs() > 1e-9 * scale.abs().max(f64::MIN_POSITIVE)).then(|| value / truth - 1.0)
 }
 
+/// The deviation of a row's G (`g`) or K from a truth's, relative to the uniform scale `(K, G)`.
+fn row_deviation(r: &Row, t: &TruthRecord, scale: (f64, f64), g: bool) -> Option<f64> {
+    if g {
+        deviation(r.g, t.g, scale.1)
+    } else {
+        deviation(r.k, t.k, scale.0)
+    }
+}
+
 fn pct(d: Option<f64>) -> String {
     // Below the printed precision the sign is rounding noise: print it unsigned, the same everywhere.
     d.map_or("-".into(), |d| {
@@ -69,7 +78,8 @@ fn uniform_scale(results: &Results, assembly: &str, kt_kn: f64) -> (f64, f64) {
         .map_or((1.0, 1.0), |r| (r.k, r.g))
 }
 
-fn truths_of(results: &Results, a: usize, kt_kn: f64) -> Vec<&TruthRecord> {
+/// The truths of an assembly at kt/kn, in the fixed order of `Truth`.
+pub fn truths_of(results: &Results, a: usize, kt_kn: f64) -> Vec<&TruthRecord> {
     let mut t: Vec<&TruthRecord> = results
         .truths
         .iter()
@@ -198,7 +208,8 @@ pub fn deviation_table(results: &Results, a: usize, kt_kn: f64) -> String {
         out.push_str("---|---|");
     }
     out.push('\n');
-    for r in rows_at(results, &info.name, kt_kn) {
+    let rows = rows_at(results, &info.name, kt_kn);
+    for r in &rows {
         let basis = if r.method.starts_with("uniform") {
             "-".to_string()
         } else if r.warning.is_some() {
@@ -225,10 +236,7 @@ pub fn deviation_table(results: &Results, a: usize, kt_kn: f64) -> String {
         }
         out.push('\n');
     }
-    let mut warnings: Vec<&str> = rows_at(results, &info.name, kt_kn)
-        .iter()
-        .filter_map(|r| r.warning.as_deref())
-        .collect();
+    let mut warnings: Vec<&str> = rows.iter().filter_map(|r| r.warning.as_deref()).collect();
     warnings.dedup();
     for w in warnings {
         let _ = writeln!(out, "\n! {w}");
@@ -466,13 +474,7 @@ fn paper_section(scene: &Scene, results: &Results) -> String {
     let d = |m: usize, basis: &str, g: bool| {
         results
             .row(&info.name, kt, "laf", Some(m), basis)
-            .and_then(|r| {
-                if g {
-                    deviation(r.g, t.g, scale.1)
-                } else {
-                    deviation(r.k, t.k, scale.0)
-                }
-            })
+            .and_then(|r| row_deviation(r, t, scale, g))
             .map(|x| 100.0 * x)
     };
     let mut out = format!(
@@ -513,49 +515,28 @@ fn paper_section(scene: &Scene, results: &Results) -> String {
             "-".into()
         }
     };
-    let over_kt = |basis: &str, g: bool| {
-        let vals: Vec<f64> = scene
-            .ratios(a)
-            .into_iter()
-            .filter_map(|k| {
-                let t = reference_truth(results, a, k)?;
-                let s = uniform_scale(results, &info.name, k);
-                let r = results.row(&info.name, k, "laf", Some(3), basis)?;
-                if g {
-                    deviation(r.g, t.g, s.1)
-                } else {
-                    deviation(r.k, t.k, s.0)
-                }
-            })
-            .map(|x| 100.0 * x)
-            .collect();
-        range(vals)
-    };
-    let over_z = |basis: &str, g: bool| {
-        // The coordination figure's assemblies (the paper-like packings), else every one.
-        let chosen: Vec<usize> = match &scene.figures.coordination {
-            Some((_, _, c)) => c.clone(),
-            None => (0..results.assemblies.len()).collect(),
-        };
-        let vals: Vec<f64> = results
-            .assemblies
+    // m = 3 deviations from the reference truth over (assembly, kt/kn) pairs, as a range.
+    let m3_range = |pairs: &[(usize, f64)], basis: &str, g: bool| {
+        let vals: Vec<f64> = pairs
             .iter()
-            .enumerate()
-            .filter(|(b, _)| chosen.contains(b))
-            .filter_map(|(b, i)| {
-                let t = reference_truth(results, b, kt)?;
-                let s = uniform_scale(results, &i.name, kt);
-                let r = results.row(&i.name, kt, "laf", Some(3), basis)?;
-                if g {
-                    deviation(r.g, t.g, s.1)
-                } else {
-                    deviation(r.k, t.k, s.0)
-                }
+            .filter_map(|&(b, k)| {
+                let name = &results.assemblies[b].name;
+                let t = reference_truth(results, b, k)?;
+                let r = results.row(name, k, "laf", Some(3), basis)?;
+                row_deviation(r, t, uniform_scale(results, name, k), g)
             })
             .map(|x| 100.0 * x)
             .collect();
         range(vals)
     };
+    let along_kt: Vec<(usize, f64)> = scene.ratios(a).into_iter().map(|k| (a, k)).collect();
+    // The coordination figure's assemblies (the paper-like packings), else every one.
+    let along_z: Vec<(usize, f64)> = match &scene.figures.coordination {
+        Some((_, _, c)) => c.iter().map(|&b| (b, kt)).collect(),
+        None => (0..results.assemblies.len()).map(|b| (b, kt)).collect(),
+    };
+    let over_kt = |basis: &str, g: bool| m3_range(&along_kt, basis, g);
+    let over_z = |basis: &str, g: bool| m3_range(&along_z, basis, g);
     let _ = writeln!(
         out,
         "\nRanges, m = 3 (paper: over Z, K 1–6 % and G 2–16 %; over kt/kn at Z = 5.52, K 1–2 % and G 3–6 %):\n\n\
@@ -645,15 +626,7 @@ fn speed_section(scene: &Scene, results: &Results, figure: Option<&str>) -> Stri
     {
         let find = |basis: &str| j.rows.iter().find(|r| r.basis == basis);
         let (s, e) = (find("stress"), find("energy"));
-        let d = |r: Option<&Row>, g: bool| {
-            pct(r.and_then(|r| {
-                if g {
-                    deviation(r.g, t.g, scale.1)
-                } else {
-                    deviation(r.k, t.k, scale.0)
-                }
-            }))
-        };
+        let d = |r: Option<&Row>, g: bool| pct(r.and_then(|r| row_deviation(r, t, scale, g)));
         if j.kind == "exact" {
             exact_wall = Some(j.wall_seconds);
         }
