@@ -3,13 +3,10 @@
 
 use std::time::Instant;
 
-use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
-use faer::sparse::SymbolicSparseColMatRef;
-use faer::sparse::linalg::amd;
 use faer::{Mat, Par, Side};
 use indicatif::{ProgressBar, ProgressStyle};
-use nalgebra::{Cholesky, Matrix6};
+use nalgebra::Matrix6;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -17,14 +14,12 @@ use crate::contact::{ContactElement, ContactLaw};
 use crate::field::Field;
 use crate::network::Network;
 use crate::shell::{Shell, ShellBuilder, ShellGraph};
+use crate::shell_factor::{BlockFactor, CompactElement, Element};
 
 /// Relative eigenvalue threshold below which a shell mode counts as a zero (floppy) mode: far above the
 /// ~1e-15 λ_max at which rounding leaves exact zero modes, far below the ~1e-9 λ_max of the softest genuine
 /// modes of the stiffness ratios the harness supports (kt/kn ≥ 1e-9).
 pub const ZERO_MODE_TOLERANCE: f64 = 1e-11;
-
-/// Smallest Cholesky pivot, relative to the largest diagonal entry, trusted as a regular shell.
-const PIVOT_TOLERANCE: f64 = 1e-10;
 
 /// The local adjustment field of one shell order and what it cost.
 #[derive(Clone, Debug)]
@@ -72,15 +67,6 @@ pub struct ConditionCheck {
     pub exact: Option<f64>,
 }
 
-/// One contact's element blocks `[K_pp, K_pq, K_qq]` (Eq. 14) and loads `(F_p, F_q)` (Eq. 22),
-/// computed once per contact instead of once per shell that contains it (≈ 2 · inner of them).
-/// `K_qp = K_pqᵀ` is not stored: the symmetric conventions LAF accepts have `W = B`, and every shell
-/// reads ≈ 7 · inner of these from memory, so their size is the assembly's cost.
-struct CachedElement {
-    blocks: [Matrix6<f64>; 3],
-    load: (Matrix6<f64>, Matrix6<f64>),
-}
-
 /// What one shell solve returns: the centre's fluctuation and the zero modes it found.
 struct CentreSolution {
     centre: Matrix6<f64>,
@@ -112,8 +98,8 @@ impl<'g> Workspace<'g> {
 }
 
 /// Solves the shell of order `m` around `centre` and returns the centre's 6 × probe fluctuation.
-fn solve_shell(
-    elements: &[CachedElement],
+fn solve_shell<E: Element>(
+    elements: &[E],
     law: &ContactLaw,
     centre: usize,
     m: usize,
@@ -188,444 +174,16 @@ fn scaled_condition(a: &Mat<f64>, nd: usize) -> Option<f64> {
     (lo > 0.0).then(|| hi / lo)
 }
 
-/// A block (6 × 6 per node) sparse Cholesky factorisation `A = L Lᵀ` of a shell's system, in a
-/// fill-reducing node order with the centre eliminated last.
-///
-/// Only the centre's unknowns are wanted, so the forward elimination suffices: with the centre last,
-/// `x_c = L_ccᵀ⁻¹ y_c` where `L y = b`, and no back substitution through the rest of the shell is needed.
-/// Working on 6 × 6 blocks of the node graph (≈ 100 nodes at m = 4) instead of scalar dofs keeps the
-/// symbolic work (ordering, structure) 36 times smaller than the numeric one.
-#[derive(Default)]
-struct BlockFactor {
-    /// Elimination position → shell node, and its inverse.
-    order: Vec<usize>,
-    position: Vec<usize>,
-    /// Node graph of the inner nodes (both triangles, no diagonal), compressed by column, for AMD.
-    graph_ptr: Vec<usize>,
-    graph: Vec<usize>,
-    /// Column structure of `L` by elimination position: rows `rows[ptr[k]..ptr[k + 1]]`, ascending, all > k.
-    ptr: Vec<usize>,
-    rows: Vec<usize>,
-    /// Symbolic scratch: elimination-tree children lists and a marker.
-    child_head: Vec<usize>,
-    sibling: Vec<usize>,
-    mark: Vec<usize>,
-    /// Numeric values: diagonal blocks (then `L_kk`), sub-diagonal blocks, right-hand sides (then `y`).
-    diag: Vec<Matrix6<f64>>,
-    lower: Vec<Matrix6<f64>>,
-    rhs: Vec<Matrix6<f64>>,
-    /// Diagonal of the Cholesky factor of each unreduced diagonal block (the block-Jacobi scaling).
-    scale: Vec<[f64; 6]>,
-    amd_perm: Vec<usize>,
-    amd_perm_inv: Vec<usize>,
-    /// AMD's workspace and the byte size it was made for.
-    amd_stack: Option<(usize, MemBuffer)>,
-}
-
-const NONE: usize = usize::MAX;
-
-impl BlockFactor {
-    /// Orders the inner nodes: approximate minimum degree on the node graph, then the centre (node 0)
-    /// moved last. Moving one node last only removes fill among the others and adds at most one block
-    /// row, so the order keeps AMD's quality.
-    fn order(&mut self, shell: &Shell) {
-        let n = shell.inner;
-        self.order.clear();
-        self.position.clear();
-        self.position.resize(n, NONE);
-        // Tiny shells (m ≤ 2) are near-cliques around the centre: ordering them costs more than it saves.
-        if n <= 16 {
-            self.order.extend((1..n).rev());
-            self.order.push(0);
-        } else {
-            self.build_graph(shell);
-            let nnz = self.graph.len();
-            let req = amd::order_scratch::<usize>(n, nnz);
-            let bytes = req.unaligned_bytes_required();
-            if self
-                .amd_stack
-                .as_ref()
-                .is_none_or(|(have, _)| *have < bytes)
-            {
-                self.amd_stack = Some((bytes, MemBuffer::new(req)));
-            }
-            let (_, stack) = self.amd_stack.as_mut().expect("allocated above");
-            self.amd_perm.resize(n, 0);
-            self.amd_perm_inv.resize(n, 0);
-            let symbolic =
-                SymbolicSparseColMatRef::new_checked(n, n, &self.graph_ptr, None, &self.graph);
-            let ok = amd::order(
-                &mut self.amd_perm,
-                &mut self.amd_perm_inv,
-                symbolic,
-                amd::Control::default(),
-                MemStack::new(stack),
-            )
-            .is_ok();
-            if ok {
-                self.order
-                    .extend(self.amd_perm.iter().copied().filter(|&v| v != 0));
-            } else {
-                self.order.extend((1..n).rev());
-            }
-            self.order.push(0);
-        }
-        for (k, &v) in self.order.iter().enumerate() {
-            self.position[v] = k;
-        }
-    }
-
-    /// The inner nodes' adjacency, both triangles, sorted and without duplicates (as AMD requires).
-    fn build_graph(&mut self, shell: &Shell) {
-        let n = shell.inner;
-        self.graph_ptr.clear();
-        self.graph_ptr.resize(n + 1, 0);
-        for &(_, i, j) in &shell.edges {
-            if i < n && j < n {
-                self.graph_ptr[i + 1] += 1;
-                self.graph_ptr[j + 1] += 1;
-            }
-        }
-        for k in 0..n {
-            self.graph_ptr[k + 1] += self.graph_ptr[k];
-        }
-        self.graph.clear();
-        self.graph.resize(self.graph_ptr[n], 0);
-        self.mark.clear();
-        self.mark.extend_from_slice(&self.graph_ptr[..n]);
-        for &(_, i, j) in &shell.edges {
-            if i < n && j < n {
-                self.graph[self.mark[i]] = j;
-                self.mark[i] += 1;
-                self.graph[self.mark[j]] = i;
-                self.mark[j] += 1;
-            }
-        }
-        // Sort and deduplicate each column in place, compacting the storage.
-        let mut write = 0;
-        let mut start = 0;
-        for k in 0..n {
-            let end = self.graph_ptr[k + 1];
-            self.graph[start..end].sort_unstable();
-            let col_start = write;
-            for r in start..end {
-                let v = self.graph[r];
-                if write == col_start || self.graph[write - 1] != v {
-                    self.graph[write] = v;
-                    write += 1;
-                }
-            }
-            self.graph_ptr[k] = col_start;
-            start = end;
-        }
-        self.graph_ptr[n] = write;
-        self.graph.truncate(write);
-    }
-
-    /// The structure of `L` in elimination order: the rows of column k are its later neighbours plus the
-    /// rows of its elimination-tree children (the fill), found in one pass.
-    fn symbolic(&mut self, shell: &Shell) {
-        let n = shell.inner;
-        self.child_head.clear();
-        self.child_head.resize(n, NONE);
-        self.sibling.clear();
-        self.sibling.resize(n, NONE);
-        self.mark.clear();
-        self.mark.resize(n, NONE);
-        self.ptr.clear();
-        self.rows.clear();
-        self.ptr.push(0);
-        // Later neighbours of each position, from the shell's edges (duplicates removed by the marker).
-        self.graph_ptr.clear();
-        self.graph_ptr.resize(n + 1, 0);
-        for &(_, i, j) in &shell.edges {
-            if i < n && j < n {
-                let (a, b) = (self.position[i], self.position[j]);
-                self.graph_ptr[a.min(b) + 1] += 1;
-            }
-        }
-        for k in 0..n {
-            self.graph_ptr[k + 1] += self.graph_ptr[k];
-        }
-        self.graph.clear();
-        self.graph.resize(self.graph_ptr[n], 0);
-        self.amd_perm.clear();
-        self.amd_perm.extend_from_slice(&self.graph_ptr[..n]);
-        for &(_, i, j) in &shell.edges {
-            if i < n && j < n {
-                let (a, b) = (self.position[i], self.position[j]);
-                let (lo, hi) = (a.min(b), a.max(b));
-                self.graph[self.amd_perm[lo]] = hi;
-                self.amd_perm[lo] += 1;
-            }
-        }
-        for k in 0..n {
-            let start = self.rows.len();
-            self.mark[k] = k;
-            for &r in &self.graph[self.graph_ptr[k]..self.graph_ptr[k + 1]] {
-                if self.mark[r] != k {
-                    self.mark[r] = k;
-                    self.rows.push(r);
-                }
-            }
-            let mut c = self.child_head[k];
-            while c != NONE {
-                for t in self.ptr[c]..self.ptr[c + 1] {
-                    let r = self.rows[t];
-                    if self.mark[r] != k {
-                        self.mark[r] = k;
-                        self.rows.push(r);
-                    }
-                }
-                c = self.sibling[c];
-            }
-            self.rows[start..].sort_unstable();
-            self.ptr.push(self.rows.len());
-            // The elimination-tree parent is the first row below the diagonal.
-            if let Some(&parent) = self.rows.get(start) {
-                self.sibling[k] = self.child_head[parent];
-                self.child_head[parent] = k;
-            }
-        }
-    }
-
-    /// Scatters the shell's element blocks and loads into the factor's storage (rows > columns only).
-    #[inline(always)]
-    fn assemble(&mut self, shell: &Shell, elements: &[CachedElement], nd: usize) {
-        let n = shell.inner;
-        self.diag.clear();
-        self.diag.resize(n, Matrix6::zeros());
-        self.rhs.clear();
-        self.rhs.resize(n, Matrix6::zeros());
-        self.lower.clear();
-        self.lower.resize(self.rows.len(), Matrix6::zeros());
-        let slot = |row: usize, col: usize| {
-            let c = &self.rows[self.ptr[col]..self.ptr[col + 1]];
-            self.ptr[col] + c.binary_search(&row).expect("edge in the structure")
-        };
-        for &(c, i, j) in &shell.edges {
-            let e = &elements[c];
-            let [kpp, kpq, kqq] = &e.blocks;
-            let (fp, fq) = &e.load;
-            let (i_in, j_in) = (i < n, j < n);
-            if i_in {
-                let a = self.position[i];
-                add(&mut self.diag[a], kpp);
-                add(&mut self.rhs[a], fp);
-            }
-            if j_in {
-                let b = self.position[j];
-                add(&mut self.diag[b], kqq);
-                add(&mut self.rhs[b], fq);
-            }
-            if i_in && j_in {
-                let (a, b) = (self.position[i], self.position[j]);
-                // Block (i, j) is K_pq and block (j, i) is K_qp = K_pqᵀ: keep the one below the diagonal.
-                if a > b {
-                    let s = slot(a, b);
-                    add(&mut self.lower[s], kpq);
-                } else {
-                    let s = slot(b, a);
-                    add_transposed(&mut self.lower[s], kpq);
-                }
-            }
-        }
-        if nd == 3 {
-            // kt = 0: the rotations carry no stiffness and no load (nᵀN = 0). An identity on their
-            // diagonal decouples them with zero solution, exactly as dropping them would.
-            let keep = |m: &mut Matrix6<f64>| {
-                m.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
-                m.fixed_view_mut::<3, 3>(0, 3).fill(0.0);
-            };
-            for d in self.diag.iter_mut() {
-                keep(d);
-                d.fixed_view_mut::<3, 3>(3, 3).fill_with_identity();
-            }
-            self.lower.iter_mut().for_each(keep);
-            for b in self.rhs.iter_mut() {
-                b.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
-            }
-        }
-    }
-
-    /// The centre's fluctuation (6 dofs × 6 probes) and the shell's condition bound (see
-    /// `ShellStats::condition_max`), or `None` when a pivot falls below
-    /// `PIVOT_TOLERANCE` of the largest diagonal entry: Cholesky succeeds on a singular PSD matrix whenever
-    /// rounding keeps its pivots positive, and a pivot that small would turn rounding noise into a large
-    /// spurious displacement.
-    fn solve_centre(
-        &mut self,
-        shell: &Shell,
-        elements: &[CachedElement],
-        nd: usize,
-    ) -> Option<(Matrix6<f64>, f64)> {
-        self.order(shell);
-        self.symbolic(shell);
-        // The numeric work is a few thousand 6 × 6 block products per shell: compiled for the processor's
-        // widest vector unit at run time (the default target has only SSE2), it runs ≈ 3× faster.
-        pulp::Arch::new().dispatch(Numeric {
-            factor: self,
-            shell,
-            elements,
-            nd,
-        })
-    }
-
-    /// Right-looking block Cholesky with the forward substitution alongside, then the centre's block of
-    /// the back substitution (the centre is last, so that block needs nothing else).
-    #[inline(always)]
-    fn factor_forward(&mut self) -> Option<(Matrix6<f64>, f64)> {
-        let n = self.diag.len();
-        let max_diag = self
-            .diag
-            .iter()
-            .flat_map(|d| (0..6).map(move |r| d[(r, r)]))
-            .fold(0.0, f64::max);
-        let tolerance = PIVOT_TOLERANCE * max_diag;
-        // With C_k the Cholesky factor of the unreduced block A_kk, C⁻¹ L is the Cholesky factor of the
-        // block-Jacobi-scaled matrix C⁻¹ A C⁻ᵀ, so its pivots are (L_kk[r, r] / C_k[r, r])².
-        self.scale.clear();
-        for d in &self.diag {
-            let c = Cholesky::new(*d)?.unpack();
-            self.scale.push(std::array::from_fn(|r| c[(r, r)]));
-        }
-        let mut min_scaled_pivot = f64::INFINITY;
-        for k in 0..n {
-            let l = Cholesky::new(self.diag[k])?.unpack();
-            if (0..6).any(|r| l[(r, r)].powi(2) <= tolerance) {
-                return None;
-            }
-            for r in 0..6 {
-                min_scaled_pivot = min_scaled_pivot.min((l[(r, r)] / self.scale[k][r]).powi(2));
-            }
-            let l_inv_t = l.solve_lower_triangular(&Matrix6::identity())?.transpose();
-            self.diag[k] = l;
-            let (start, end) = (self.ptr[k], self.ptr[k + 1]);
-            // y_k = L_kk⁻¹ b_k, and b_i −= L_ik y_k below.
-            let y = l_inv_t.transpose() * self.rhs[k];
-            self.rhs[k] = y;
-            // Column k's blocks lie before every later column's, so one split gives both borrows.
-            let (head, tail) = self.lower.split_at_mut(end);
-            let column = &mut head[start..];
-            for l_ik in column.iter_mut() {
-                let a = *l_ik;
-                mul(l_ik, &a, &l_inv_t);
-            }
-            for (a, l_ik) in column.iter().enumerate() {
-                let i = self.rows[start + a];
-                sub_mul(&mut self.rhs[i], l_ik, &y);
-                sub_mul_transposed(&mut self.diag[i], l_ik, l_ik);
-                // Rows below i in column k are rows of column i too (the fill property): walk both.
-                let mut t = self.ptr[i];
-                let below = self.rows[start + a + 1..end].iter();
-                for (&r, l_rk) in below.zip(&column[a + 1..]) {
-                    while self.rows[t] != r {
-                        t += 1;
-                    }
-                    sub_mul_transposed(&mut tail[t - end], l_rk, l_ik);
-                }
-            }
-        }
-        let c = n - 1;
-        let x = self.diag[c]
-            .transpose()
-            .solve_upper_triangular(&self.rhs[c])?;
-        Some((x, 1.0 / min_scaled_pivot))
-    }
-}
-
-/// The numeric part of a shell solve, as a `pulp` operation: `with_simd` is instantiated and inlined
-/// once per instruction set, so the block kernels below are compiled for each.
-struct Numeric<'a> {
-    factor: &'a mut BlockFactor,
-    shell: &'a Shell,
-    elements: &'a [CachedElement],
-    nd: usize,
-}
-
-impl pulp::WithSimd for Numeric<'_> {
-    type Output = Option<(Matrix6<f64>, f64)>;
-
-    #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
-        self.factor.assemble(self.shell, self.elements, self.nd);
-        self.factor.factor_forward()
-    }
-}
-
-/// `c += a` for 6 × 6 blocks (inlined into the vectorised caller).
-#[inline(always)]
-fn add(c: &mut Matrix6<f64>, a: &Matrix6<f64>) {
-    let (c, a) = (&mut c.data.0, &a.data.0);
-    for j in 0..6 {
-        for i in 0..6 {
-            c[j][i] += a[j][i];
-        }
-    }
-}
-
-/// `c += aᵀ` for 6 × 6 blocks.
-#[inline(always)]
-fn add_transposed(c: &mut Matrix6<f64>, a: &Matrix6<f64>) {
-    let (c, a) = (&mut c.data.0, &a.data.0);
-    for j in 0..6 {
-        for i in 0..6 {
-            c[j][i] += a[i][j];
-        }
-    }
-}
-
-/// `c = a b` for 6 × 6 blocks (column-major: `x[j][i]` is entry (i, j)).
-#[inline(always)]
-fn mul(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
-    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
-    for j in 0..6 {
-        let mut col = [0.0; 6];
-        for k in 0..6 {
-            for i in 0..6 {
-                col[i] += a[k][i] * b[j][k];
-            }
-        }
-        c[j] = col;
-    }
-}
-
-/// `c −= a b` for 6 × 6 blocks.
-#[inline(always)]
-fn sub_mul(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
-    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
-    for j in 0..6 {
-        for k in 0..6 {
-            for i in 0..6 {
-                c[j][i] -= a[k][i] * b[j][k];
-            }
-        }
-    }
-}
-
-/// `c −= a bᵀ` for 6 × 6 blocks.
-#[inline(always)]
-fn sub_mul_transposed(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
-    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
-    for j in 0..6 {
-        for k in 0..6 {
-            for i in 0..6 {
-                c[j][i] -= a[k][i] * b[k][j];
-            }
-        }
-    }
-}
-
 /// Visits the element blocks of a shell's system (Eq. 22 restricted to the inner nodes): `block(i, j, K)`
 /// for every inner pair and `load(i, F)` for every inner node, outer nodes being prescribed zero.
-fn for_each_block(
+fn for_each_block<E: Element>(
     shell: &Shell,
-    elements: &[CachedElement],
+    elements: &[E],
     mut block: impl FnMut(usize, usize, &Matrix6<f64>),
     mut load: impl FnMut(usize, &Matrix6<f64>),
 ) {
     for &(c, i, j) in &shell.edges {
-        let e = &elements[c];
+        let e = elements[c].blocks();
         let [kpp, kpq, kqq] = &e.blocks;
         let (fp, fq) = &e.load;
         let (i_in, j_in) = (i < shell.inner, j < shell.inner);
@@ -645,7 +203,7 @@ fn for_each_block(
 }
 
 /// The shell's system as a dense matrix and its six right-hand sides (first `nd` dofs of each node).
-fn assemble_dense(shell: &Shell, elements: &[CachedElement], nd: usize) -> (Mat<f64>, Mat<f64>) {
+fn assemble_dense<E: Element>(shell: &Shell, elements: &[E], nd: usize) -> (Mat<f64>, Mat<f64>) {
     let n = shell.inner * nd;
     let mut a = Mat::<f64>::zeros(n, n);
     let mut b = Mat::<f64>::zeros(n, 6);
@@ -766,16 +324,7 @@ pub fn solve_centres(
     } else {
         ProgressBar::hidden()
     };
-    let cached: Vec<CachedElement> = elements
-        .par_iter()
-        .map(|e| {
-            let [kpp, kpq, _, kqq] = e.blocks();
-            CachedElement {
-                blocks: [kpp, kpq, kqq],
-                load: e.mean_forces(),
-            }
-        })
-        .collect();
+    let cached: Vec<CompactElement> = elements.par_iter().map(CompactElement::new).collect();
     let graph = ShellGraph::new(network);
     // Neighbouring centres share most of their shells' contacts: visiting centres in space-filling-curve
     // order keeps those contacts' cached elements in the processor caches from one shell to the next,
@@ -831,12 +380,13 @@ pub fn solve_centres(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::shell_factor::ElementBlocks;
     use faer::linalg::solvers::Solve;
 
     /// A two-node shell with `A = [[1, c], [c, 1]] ⊗ P`: block-Jacobi scaling turns it into
     /// `[[I, cI], [cI, I]]`, with eigenvalues `1 ± c` whatever the SPD block `P`, so `κ = (1 + c)/(1 − c)`;
     /// eliminating node 1 first leaves the scaled pivots 1 and `1 − c²` at the centre.
-    fn two_node_shell(c: f64) -> (Shell, Vec<CachedElement>) {
+    fn two_node_shell(c: f64) -> (Shell, Vec<ElementBlocks>) {
         let g = Matrix6::from_fn(|i, j| {
             ((i * 7 + j * 3) % 5) as f64 - 2.0 + if i == j { 1.0 } else { 0.0 }
         });
@@ -848,7 +398,7 @@ mod tests {
             edges: vec![(0, 0, 1)],
         };
         let load = Matrix6::from_fn(|i, j| (i + 2 * j) as f64);
-        let element = CachedElement {
+        let element = ElementBlocks {
             blocks: [p, p * c, p],
             load: (load, -load * 0.5),
         };
@@ -876,6 +426,56 @@ mod tests {
             for col in 0..6 {
                 let scale = dense[(r, col)].abs().max(1.0);
                 assert!((x[(r, col)] - dense[(r, col)]).abs() < 1e-10 * scale);
+            }
+        }
+    }
+
+    /// The block factorisation, in either ordering, against a dense Cholesky solve of the same shell.
+    #[test]
+    fn block_factor_matches_the_dense_solve() {
+        // kt = 0 on a network above isostaticity (Z = 7.2 > 6), where its shells are regular.
+        for (fixture, kt_kn) in [("yade-p7e-3-500", 0.8), ("jammed-poly10-600", 0.0)] {
+            let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("fixtures")
+                .join(fixture);
+            let network = Network::from_assembly(&crate::assembly::Assembly::read(&dir).unwrap());
+            let law = ContactLaw::with_ratio(kt_kn);
+            let nd = law.dofs();
+            let elements: Vec<CompactElement> = crate::contact::elements(&network, &law)
+                .iter()
+                .map(CompactElement::new)
+                .collect();
+            let graph = ShellGraph::new(&network);
+            let mut builder = ShellBuilder::new(graph.len());
+            let mut shell = Shell::default();
+            let mut factor = BlockFactor::default();
+            for centre in (0..network.len()).step_by(53) {
+                for m in [1, 2, 3, 4] {
+                    builder.build_into(&graph, centre, m, &mut shell);
+                    let (a, b) = assemble_dense(&shell, &elements, nd);
+                    let dense = a.llt(Side::Lower).unwrap().solve(&b);
+                    let scale = (0..nd)
+                        .flat_map(|r| (0..6).map(move |c| (r, c)))
+                        .map(|(r, c)| dense[(r, c)].abs())
+                        .fold(0.0, f64::max);
+                    for min_degree in [true, false] {
+                        let (x, _) = factor
+                            .solve_centre_ordered(&shell, &elements, nd, min_degree)
+                            .unwrap();
+                        for r in 0..6 {
+                            for c in 0..6 {
+                                // Rotations at kt = 0 are decoupled with zero solution.
+                                let want = if r < nd { dense[(r, c)] } else { 0.0 };
+                                // Shell condition numbers stay below 1e4 here: 1e-10 leaves a
+                                // margin of 1e2 over rounding of 1e-16 κ.
+                                assert!(
+                                    (x[(r, c)] - want).abs() <= 1e-10 * scale,
+                                    "centre {centre}, m = {m}, kt/kn = {kt_kn}"
+                                );
+                            }
+                        }
+                    }
+                }
             }
         }
     }

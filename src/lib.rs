@@ -22,6 +22,7 @@ pub mod prestress;
 pub mod report;
 pub mod scene;
 pub mod shell;
+mod shell_factor;
 pub mod stability;
 pub mod synth;
 pub mod transform;

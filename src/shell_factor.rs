@@ -1,0 +1,826 @@
+//! The block sparse Cholesky factorisation of one shell's system (Eq. 22 restricted to the shell),
+//! eliminating the centre last so that its fluctuation needs only the forward substitution.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::SymbolicSparseColMatRef;
+use faer::sparse::linalg::amd;
+use nalgebra::{Matrix3, Matrix3x6, Matrix6};
+
+use crate::contact::ContactElement;
+use crate::shell::Shell;
+
+/// Smallest Cholesky pivot, relative to the largest diagonal entry, trusted as a regular shell.
+pub(crate) const PIVOT_TOLERANCE: f64 = 1e-10;
+
+/// One contact's element blocks `[K_pp, K_pq, K_qq]` (Eq. 14) and loads `(F_p, F_q)` (Eq. 22).
+/// `K_qp = K_pqᵀ` is not kept: the symmetric conventions LAF accepts have `W = B`.
+#[derive(Clone)]
+pub(crate) struct ElementBlocks {
+    pub(crate) blocks: [Matrix6<f64>; 3],
+    pub(crate) load: (Matrix6<f64>, Matrix6<f64>),
+}
+
+/// One contact's blocks as their distinct 3 × 3 parts: with `B_p = [−I N_p]`, `B_q = [I N_q]`
+/// (Eq. 13), `S` symmetric (Eq. 7) and `T = S N`, the blocks are `K_pp = [S −T_p; −T_pᵀ N_pᵀT_p]`,
+/// `K_pq = [−S −T_q; T_pᵀ N_pᵀT_q]`, `K_qq = [S T_q; T_qᵀ N_qᵀT_q]` and the loads `F_p = [SΔ̄; −N_pᵀSΔ̄]`,
+/// `F_q = [−SΔ̄; −N_qᵀSΔ̄]`: 864 bytes instead of 1,440. Every shell reads ≈ 3.5 · inner contacts
+/// (≈ 1,100 at m = 6) from a table far larger than the caches, so its size is the assembly's cost.
+pub(crate) struct CompactElement {
+    s: Matrix3<f64>,
+    tp: Matrix3<f64>,
+    tq: Matrix3<f64>,
+    upp: Matrix3<f64>,
+    upq: Matrix3<f64>,
+    uqq: Matrix3<f64>,
+    s_mean: Matrix3x6<f64>,
+    lp: Matrix3x6<f64>,
+    lq: Matrix3x6<f64>,
+}
+
+impl CompactElement {
+    /// The compact form of a symmetric-convention element (`W = B`, translation parts `∓I`).
+    pub(crate) fn new(e: &ContactElement) -> Self {
+        debug_assert!(e.wp == e.bp && e.wq == e.bq);
+        debug_assert!(e.bp.fixed_view::<3, 3>(0, 0) == -Matrix3::identity());
+        debug_assert!(e.bq.fixed_view::<3, 3>(0, 0) == Matrix3::identity());
+        let np: Matrix3<f64> = e.bp.fixed_view::<3, 3>(0, 3).into_owned();
+        let nq: Matrix3<f64> = e.bq.fixed_view::<3, 3>(0, 3).into_owned();
+        let (tp, tq) = (e.s * np, e.s * nq);
+        let s_mean = e.s * e.mean;
+        Self {
+            s: e.s,
+            tp,
+            tq,
+            upp: np.transpose() * tp,
+            upq: np.transpose() * tq,
+            uqq: nq.transpose() * tq,
+            s_mean,
+            lp: -(np.transpose() * s_mean),
+            lq: -(nq.transpose() * s_mean),
+        }
+    }
+}
+
+/// A contact's contribution to a shell's system, however it is stored.
+pub(crate) trait Element: Sync {
+    /// The element's blocks and loads written out.
+    fn blocks(&self) -> ElementBlocks;
+}
+
+impl Element for ElementBlocks {
+    #[inline(always)]
+    fn blocks(&self) -> ElementBlocks {
+        self.clone()
+    }
+}
+
+impl Element for CompactElement {
+    #[inline(always)]
+    fn blocks(&self) -> ElementBlocks {
+        let block = |tl: &Matrix3<f64>, tr: &Matrix3<f64>, bl: &Matrix3<f64>, br: &Matrix3<f64>| {
+            let mut k = Matrix6::zeros();
+            k.fixed_view_mut::<3, 3>(0, 0).copy_from(tl);
+            k.fixed_view_mut::<3, 3>(0, 3).copy_from(tr);
+            k.fixed_view_mut::<3, 3>(3, 0).copy_from(bl);
+            k.fixed_view_mut::<3, 3>(3, 3).copy_from(br);
+            k
+        };
+        let (s, tp, tq) = (&self.s, &self.tp, &self.tq);
+        let load = |top: &Matrix3x6<f64>, bottom: &Matrix3x6<f64>| {
+            let mut f = Matrix6::zeros();
+            f.fixed_view_mut::<3, 6>(0, 0).copy_from(top);
+            f.fixed_view_mut::<3, 6>(3, 0).copy_from(bottom);
+            f
+        };
+        ElementBlocks {
+            blocks: [
+                block(s, &-tp, &-tp.transpose(), &self.upp),
+                block(&-s, &-tq, &tp.transpose(), &self.upq),
+                block(s, tq, &tq.transpose(), &self.uqq),
+            ],
+            load: (load(&self.s_mean, &self.lp), load(&-self.s_mean, &self.lq)),
+        }
+    }
+}
+
+/// A block (6 × 6 per node) sparse Cholesky factorisation `A = L Lᵀ` of a shell's system, in a
+/// fill-reducing node order with the centre eliminated last.
+///
+/// Only the centre's unknowns are wanted, so the forward elimination suffices: with the centre last,
+/// `x_c = L_ccᵀ⁻¹ y_c` where `L y = b`, and no back substitution through the rest of the shell is needed.
+/// Working on 6 × 6 blocks of the node graph (≈ 100 nodes at m = 4) instead of scalar dofs keeps the
+/// symbolic work (ordering, structure) 36 times smaller than the numeric one.
+///
+/// Shells of up to `MIN_DEGREE_WORDS` · 64 nodes are ordered by an exact minimum degree on bit sets,
+/// which also yields the structure of `L`: at m = 6 (≈ 320 nodes) it takes half the time of faer's AMD
+/// plus the symbolic pass for the same fill (±5 % in block products over the shells measured).
+/// Larger shells use AMD, whose quotient graph does not grow as the square of the shell.
+#[derive(Default)]
+pub(crate) struct BlockFactor {
+    /// Elimination position → shell node, and its inverse.
+    order: Vec<usize>,
+    position: Vec<usize>,
+    /// Node graph of the inner nodes (both triangles, no diagonal), compressed by column, for AMD.
+    graph_ptr: Vec<usize>,
+    graph: Vec<usize>,
+    /// Column structure of `L` by elimination position: rows `rows[ptr[k]..ptr[k + 1]]`, ascending, all > k.
+    ptr: Vec<usize>,
+    rows: Vec<usize>,
+    /// Symbolic scratch: elimination-tree children lists and a marker.
+    child_head: Vec<usize>,
+    sibling: Vec<usize>,
+    mark: Vec<usize>,
+    /// Numeric values: diagonal blocks (then `L_kk`), sub-diagonal blocks, right-hand sides (then `y`).
+    diag: Vec<Matrix6<f64>>,
+    lower: Vec<Matrix6<f64>>,
+    rhs: Vec<Matrix6<f64>>,
+    /// Diagonal of the Cholesky factor of each unreduced diagonal block (the block-Jacobi scaling).
+    scale: Vec<[f64; 6]>,
+    amd_perm: Vec<usize>,
+    amd_perm_inv: Vec<usize>,
+    /// AMD's workspace and the byte size it was made for.
+    amd_stack: Option<(usize, MemBuffer)>,
+    /// Minimum degree: the elimination graph's bit sets and the current degrees.
+    bits: Vec<u64>,
+    degree: Vec<usize>,
+    bucket_head: Vec<usize>,
+    bucket_next: Vec<usize>,
+    bucket_prev: Vec<usize>,
+}
+
+/// Largest shell (in 64-node words, so 1,024 nodes) ordered by the bit-set minimum degree.
+const MIN_DEGREE_WORDS: usize = 16;
+
+const NONE: usize = usize::MAX;
+
+impl BlockFactor {
+    /// Exact minimum degree on the node graph with the centre (node 0) held back to be last, the
+    /// elimination graph kept as one bit set per node; also yields the structure of `L` (a node's
+    /// neighbours when it is eliminated are its column's rows), so `symbolic` is not needed.
+    fn order_min_degree(&mut self, shell: &Shell) {
+        let n = shell.inner;
+        let words = n.div_ceil(64);
+        let bits = &mut self.bits;
+        bits.clear();
+        bits.resize(n * words, 0);
+        for &(_, i, j) in &shell.edges {
+            if i < n && j < n && i != j {
+                bits[i * words + j / 64] |= 1 << (j % 64);
+                bits[j * words + i / 64] |= 1 << (i % 64);
+            }
+        }
+        self.degree.clear();
+        self.degree.extend((0..n).map(|v| {
+            bits[v * words..(v + 1) * words]
+                .iter()
+                .map(|w| w.count_ones() as usize)
+                .sum::<usize>()
+        }));
+        self.order.clear();
+        self.position.clear();
+        self.position.resize(n, NONE);
+        // Column structure by node id until the positions are known.
+        self.ptr.clear();
+        self.rows.clear();
+        self.ptr.push(0);
+        let mut row_v = [0u64; MIN_DEGREE_WORDS];
+        // Nodes bucketed by degree in doubly linked lists, the centre left out.
+        let (head, next, prev) = (
+            &mut self.bucket_head,
+            &mut self.bucket_next,
+            &mut self.bucket_prev,
+        );
+        head.clear();
+        head.resize(n, NONE);
+        next.clear();
+        next.resize(n, NONE);
+        prev.clear();
+        prev.resize(n, NONE);
+        let insert =
+            |head: &mut [usize], next: &mut [usize], prev: &mut [usize], u: usize, d: usize| {
+                next[u] = head[d];
+                prev[u] = NONE;
+                if head[d] != NONE {
+                    prev[head[d]] = u;
+                }
+                head[d] = u;
+            };
+        let remove =
+            |head: &mut [usize], next: &mut [usize], prev: &mut [usize], u: usize, d: usize| {
+                if prev[u] == NONE {
+                    head[d] = next[u];
+                } else {
+                    next[prev[u]] = next[u];
+                }
+                if next[u] != NONE {
+                    prev[next[u]] = prev[u];
+                }
+            };
+        for u in 1..n {
+            insert(head, next, prev, u, self.degree[u]);
+        }
+        let mut min_d = 0;
+        for _ in 1..n {
+            while head[min_d] == NONE {
+                min_d += 1;
+            }
+            let v = head[min_d];
+            remove(head, next, prev, v, min_d);
+            self.position[v] = self.order.len();
+            self.order.push(v);
+            row_v[..words].copy_from_slice(&bits[v * words..(v + 1) * words]);
+            for (w, &word) in row_v[..words].iter().enumerate() {
+                let mut word = word;
+                while word != 0 {
+                    let u = w * 64 + word.trailing_zeros() as usize;
+                    word &= word - 1;
+                    self.rows.push(u);
+                    let row_u = &mut bits[u * words..(u + 1) * words];
+                    for (a, b) in row_u.iter_mut().zip(&row_v[..words]) {
+                        *a |= b;
+                    }
+                    row_u[u / 64] &= !(1 << (u % 64));
+                    row_u[v / 64] &= !(1 << (v % 64));
+                    let d = row_u.iter().map(|w| w.count_ones() as usize).sum();
+                    if u != 0 {
+                        remove(head, next, prev, u, self.degree[u]);
+                        insert(head, next, prev, u, d);
+                        min_d = min_d.min(d);
+                    }
+                    self.degree[u] = d;
+                }
+            }
+            self.ptr.push(self.rows.len());
+        }
+        self.position[0] = self.order.len();
+        self.order.push(0);
+        self.ptr.push(self.rows.len());
+        for k in 0..n {
+            let column = &mut self.rows[self.ptr[k]..self.ptr[k + 1]];
+            for r in column.iter_mut() {
+                *r = self.position[*r];
+            }
+            column.sort_unstable();
+        }
+    }
+
+    /// Orders the inner nodes for `symbolic`: approximate minimum degree on the node graph, then the
+    /// centre (node 0) moved last. Moving one node last only removes fill among the others and adds at most one block
+    /// row, so the order keeps AMD's quality.
+    fn order(&mut self, shell: &Shell) {
+        let n = shell.inner;
+        self.order.clear();
+        self.position.clear();
+        self.position.resize(n, NONE);
+        // Tiny shells (m ≤ 2) are near-cliques around the centre: ordering them costs more than it saves.
+        if n <= 16 {
+            self.order.extend((1..n).rev());
+            self.order.push(0);
+        } else {
+            self.build_graph(shell);
+            let nnz = self.graph.len();
+            let req = amd::order_scratch::<usize>(n, nnz);
+            let bytes = req.unaligned_bytes_required();
+            if self
+                .amd_stack
+                .as_ref()
+                .is_none_or(|(have, _)| *have < bytes)
+            {
+                self.amd_stack = Some((bytes, MemBuffer::new(req)));
+            }
+            let (_, stack) = self.amd_stack.as_mut().expect("allocated above");
+            self.amd_perm.resize(n, 0);
+            self.amd_perm_inv.resize(n, 0);
+            let symbolic =
+                SymbolicSparseColMatRef::new_checked(n, n, &self.graph_ptr, None, &self.graph);
+            let ok = amd::order(
+                &mut self.amd_perm,
+                &mut self.amd_perm_inv,
+                symbolic,
+                amd::Control::default(),
+                MemStack::new(stack),
+            )
+            .is_ok();
+            if ok {
+                self.order
+                    .extend(self.amd_perm.iter().copied().filter(|&v| v != 0));
+            } else {
+                self.order.extend((1..n).rev());
+            }
+            self.order.push(0);
+        }
+        for (k, &v) in self.order.iter().enumerate() {
+            self.position[v] = k;
+        }
+    }
+
+    /// The inner nodes' adjacency, both triangles, sorted and without duplicates (as AMD requires).
+    fn build_graph(&mut self, shell: &Shell) {
+        let n = shell.inner;
+        self.graph_ptr.clear();
+        self.graph_ptr.resize(n + 1, 0);
+        for &(_, i, j) in &shell.edges {
+            if i < n && j < n {
+                self.graph_ptr[i + 1] += 1;
+                self.graph_ptr[j + 1] += 1;
+            }
+        }
+        for k in 0..n {
+            self.graph_ptr[k + 1] += self.graph_ptr[k];
+        }
+        self.graph.clear();
+        self.graph.resize(self.graph_ptr[n], 0);
+        self.mark.clear();
+        self.mark.extend_from_slice(&self.graph_ptr[..n]);
+        for &(_, i, j) in &shell.edges {
+            if i < n && j < n {
+                self.graph[self.mark[i]] = j;
+                self.mark[i] += 1;
+                self.graph[self.mark[j]] = i;
+                self.mark[j] += 1;
+            }
+        }
+        // Sort and deduplicate each column in place, compacting the storage.
+        let mut write = 0;
+        let mut start = 0;
+        for k in 0..n {
+            let end = self.graph_ptr[k + 1];
+            self.graph[start..end].sort_unstable();
+            let col_start = write;
+            for r in start..end {
+                let v = self.graph[r];
+                if write == col_start || self.graph[write - 1] != v {
+                    self.graph[write] = v;
+                    write += 1;
+                }
+            }
+            self.graph_ptr[k] = col_start;
+            start = end;
+        }
+        self.graph_ptr[n] = write;
+        self.graph.truncate(write);
+    }
+
+    /// The structure of `L` in elimination order: the rows of column k are its later neighbours plus the
+    /// rows of its elimination-tree children (the fill), found in one pass.
+    fn symbolic(&mut self, shell: &Shell) {
+        let n = shell.inner;
+        self.child_head.clear();
+        self.child_head.resize(n, NONE);
+        self.sibling.clear();
+        self.sibling.resize(n, NONE);
+        self.mark.clear();
+        self.mark.resize(n, NONE);
+        self.ptr.clear();
+        self.rows.clear();
+        self.ptr.push(0);
+        // Later neighbours of each position, from the shell's edges (duplicates removed by the marker).
+        self.graph_ptr.clear();
+        self.graph_ptr.resize(n + 1, 0);
+        for &(_, i, j) in &shell.edges {
+            if i < n && j < n {
+                let (a, b) = (self.position[i], self.position[j]);
+                self.graph_ptr[a.min(b) + 1] += 1;
+            }
+        }
+        for k in 0..n {
+            self.graph_ptr[k + 1] += self.graph_ptr[k];
+        }
+        self.graph.clear();
+        self.graph.resize(self.graph_ptr[n], 0);
+        self.amd_perm.clear();
+        self.amd_perm.extend_from_slice(&self.graph_ptr[..n]);
+        for &(_, i, j) in &shell.edges {
+            if i < n && j < n {
+                let (a, b) = (self.position[i], self.position[j]);
+                let (lo, hi) = (a.min(b), a.max(b));
+                self.graph[self.amd_perm[lo]] = hi;
+                self.amd_perm[lo] += 1;
+            }
+        }
+        for k in 0..n {
+            let start = self.rows.len();
+            self.mark[k] = k;
+            for &r in &self.graph[self.graph_ptr[k]..self.graph_ptr[k + 1]] {
+                if self.mark[r] != k {
+                    self.mark[r] = k;
+                    self.rows.push(r);
+                }
+            }
+            let mut c = self.child_head[k];
+            while c != NONE {
+                for t in self.ptr[c]..self.ptr[c + 1] {
+                    let r = self.rows[t];
+                    if self.mark[r] != k {
+                        self.mark[r] = k;
+                        self.rows.push(r);
+                    }
+                }
+                c = self.sibling[c];
+            }
+            self.rows[start..].sort_unstable();
+            self.ptr.push(self.rows.len());
+            // The elimination-tree parent is the first row below the diagonal.
+            if let Some(&parent) = self.rows.get(start) {
+                self.sibling[k] = self.child_head[parent];
+                self.child_head[parent] = k;
+            }
+        }
+    }
+
+    /// Scatters the shell's element blocks and loads into the factor's storage (rows > columns only).
+    #[inline(always)]
+    fn assemble<E: Element>(&mut self, shell: &Shell, elements: &[E], nd: usize) {
+        let n = shell.inner;
+        self.diag.clear();
+        self.diag.resize(n, Matrix6::zeros());
+        self.rhs.clear();
+        self.rhs.resize(n, Matrix6::zeros());
+        self.lower.clear();
+        self.lower.resize(self.rows.len(), Matrix6::zeros());
+        let slot = |row: usize, col: usize| {
+            let c = &self.rows[self.ptr[col]..self.ptr[col + 1]];
+            self.ptr[col] + c.binary_search(&row).expect("edge in the structure")
+        };
+        for &(c, i, j) in &shell.edges {
+            let e = elements[c].blocks();
+            let [kpp, kpq, kqq] = &e.blocks;
+            let (fp, fq) = &e.load;
+            let (i_in, j_in) = (i < n, j < n);
+            if i_in {
+                let a = self.position[i];
+                add(&mut self.diag[a], kpp);
+                add(&mut self.rhs[a], fp);
+            }
+            if j_in {
+                let b = self.position[j];
+                add(&mut self.diag[b], kqq);
+                add(&mut self.rhs[b], fq);
+            }
+            if i_in && j_in {
+                let (a, b) = (self.position[i], self.position[j]);
+                // Block (i, j) is K_pq and block (j, i) is K_qp = K_pqᵀ: keep the one below the diagonal.
+                if a > b {
+                    let s = slot(a, b);
+                    add(&mut self.lower[s], kpq);
+                } else {
+                    let s = slot(b, a);
+                    add_transposed(&mut self.lower[s], kpq);
+                }
+            }
+        }
+        if nd == 3 {
+            // kt = 0: the rotations carry no stiffness and no load (nᵀN = 0). An identity on their
+            // diagonal decouples them with zero solution, exactly as dropping them would.
+            let keep = |m: &mut Matrix6<f64>| {
+                m.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
+                m.fixed_view_mut::<3, 3>(0, 3).fill(0.0);
+            };
+            for d in self.diag.iter_mut() {
+                keep(d);
+                d.fixed_view_mut::<3, 3>(3, 3).fill_with_identity();
+            }
+            self.lower.iter_mut().for_each(keep);
+            for b in self.rhs.iter_mut() {
+                b.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
+            }
+        }
+    }
+
+    /// The centre's fluctuation (6 dofs × 6 probes) and the shell's condition bound (see
+    /// `ShellStats::condition_max`), or `None` when a pivot falls below
+    /// `PIVOT_TOLERANCE` of the largest diagonal entry: Cholesky succeeds on a singular PSD matrix whenever
+    /// rounding keeps its pivots positive, and a pivot that small would turn rounding noise into a large
+    /// spurious displacement.
+    pub(crate) fn solve_centre<E: Element>(
+        &mut self,
+        shell: &Shell,
+        elements: &[E],
+        nd: usize,
+    ) -> Option<(Matrix6<f64>, f64)> {
+        let min_degree = shell.inner > 16 && shell.inner.div_ceil(64) <= MIN_DEGREE_WORDS;
+        self.solve_centre_ordered(shell, elements, nd, min_degree)
+    }
+
+    /// `solve_centre` with the ordering chosen: bit-set minimum degree, or AMD then the symbolic pass.
+    pub(crate) fn solve_centre_ordered<E: Element>(
+        &mut self,
+        shell: &Shell,
+        elements: &[E],
+        nd: usize,
+        min_degree: bool,
+    ) -> Option<(Matrix6<f64>, f64)> {
+        if min_degree {
+            self.order_min_degree(shell);
+        } else {
+            self.order(shell);
+            self.symbolic(shell);
+        }
+        // The numeric work is a few thousand 6 × 6 block products per shell: compiled for the processor's
+        // widest vector unit at run time (the default target has only SSE2), it runs ≈ 3× faster.
+        pulp::Arch::new().dispatch(Numeric {
+            factor: self,
+            shell,
+            elements,
+            nd,
+        })
+    }
+
+    /// Right-looking block Cholesky with the forward substitution alongside, then the centre's block of
+    /// the back substitution (the centre is last, so that block needs nothing else).
+    #[inline(always)]
+    fn factor_forward(&mut self) -> Option<(Matrix6<f64>, f64)> {
+        let n = self.diag.len();
+        let max_diag = self
+            .diag
+            .iter()
+            .flat_map(|d| (0..6).map(move |r| d[(r, r)]))
+            .fold(0.0, f64::max);
+        let tolerance = PIVOT_TOLERANCE * max_diag;
+        // With C_k the Cholesky factor of the unreduced block A_kk, C⁻¹ L is the Cholesky factor of the
+        // block-Jacobi-scaled matrix C⁻¹ A C⁻ᵀ, so its pivots are (L_kk[r, r] / C_k[r, r])².
+        self.scale.clear();
+        for d in &self.diag {
+            let c = cholesky6(d)?;
+            self.scale.push(std::array::from_fn(|r| c[(r, r)]));
+        }
+        let mut min_scaled_pivot = f64::INFINITY;
+        for k in 0..n {
+            let l = cholesky6(&self.diag[k])?;
+            if (0..6).any(|r| l[(r, r)].powi(2) <= tolerance) {
+                return None;
+            }
+            for r in 0..6 {
+                min_scaled_pivot = min_scaled_pivot.min((l[(r, r)] / self.scale[k][r]).powi(2));
+            }
+            let l_inv = inverse_lower6(&l);
+            let l_inv_t = l_inv.transpose();
+            self.diag[k] = l;
+            let (start, end) = (self.ptr[k], self.ptr[k + 1]);
+            // y_k = L_kk⁻¹ b_k, and b_i −= L_ik y_k below.
+            let mut y = Matrix6::zeros();
+            mul(&mut y, &l_inv, &self.rhs[k]);
+            self.rhs[k] = y;
+            // Column k's blocks lie before every later column's, so one split gives both borrows.
+            let (head, tail) = self.lower.split_at_mut(end);
+            let column = &mut head[start..];
+            for l_ik in column.iter_mut() {
+                let a = *l_ik;
+                mul_upper(l_ik, &a, &l_inv_t);
+            }
+            for (a, l_ik) in column.iter().enumerate() {
+                let i = self.rows[start + a];
+                sub_mul(&mut self.rhs[i], l_ik, &y);
+                sub_mul_transposed(&mut self.diag[i], l_ik, l_ik);
+                // Rows below i in column k are rows of column i too (the fill property): walk both.
+                let mut t = self.ptr[i];
+                let below = self.rows[start + a + 1..end].iter();
+                for (&r, l_rk) in below.zip(&column[a + 1..]) {
+                    while self.rows[t] != r {
+                        t += 1;
+                    }
+                    sub_mul_transposed(&mut tail[t - end], l_rk, l_ik);
+                }
+            }
+        }
+        let c = n - 1;
+        let x = self.diag[c]
+            .transpose()
+            .solve_upper_triangular(&self.rhs[c])?;
+        Some((x, 1.0 / min_scaled_pivot))
+    }
+}
+
+/// The numeric part of a shell solve, as a `pulp` operation: `with_simd` is instantiated and inlined
+/// once per instruction set, so the block kernels below are compiled for each.
+struct Numeric<'a, E> {
+    factor: &'a mut BlockFactor,
+    shell: &'a Shell,
+    elements: &'a [E],
+    nd: usize,
+}
+
+impl<E: Element> pulp::WithSimd for Numeric<'_, E> {
+    type Output = Option<(Matrix6<f64>, f64)>;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        self.factor.assemble(self.shell, self.elements, self.nd);
+        self.factor.factor_forward()
+    }
+}
+
+/// The lower Cholesky factor of a symmetric 6 × 6 block (its lower triangle is read), or `None` if a
+/// pivot is not positive.
+#[inline(always)]
+fn cholesky6(a: &Matrix6<f64>) -> Option<Matrix6<f64>> {
+    let a = &a.data.0;
+    let mut l = [[0.0f64; 6]; 6];
+    for j in 0..6 {
+        let (done, rest) = l.split_at_mut(j);
+        let mut d = a[j][j];
+        for column in done.iter() {
+            d = (-column[j]).mul_add(column[j], d);
+        }
+        // Also refuses NaN.
+        if d.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+            return None;
+        }
+        let d = d.sqrt();
+        let inv = 1.0 / d;
+        let lj = &mut rest[0];
+        lj[j] = d;
+        for i in j + 1..6 {
+            let mut v = a[j][i];
+            for column in done.iter() {
+                v = (-column[i]).mul_add(column[j], v);
+            }
+            lj[i] = v * inv;
+        }
+    }
+    Some(Matrix6::from_data(nalgebra::ArrayStorage(l)))
+}
+
+/// The inverse of a lower triangular 6 × 6 block with positive diagonal (itself lower triangular).
+#[inline(always)]
+fn inverse_lower6(l: &Matrix6<f64>) -> Matrix6<f64> {
+    let l = &l.data.0;
+    let mut x = [[0.0f64; 6]; 6];
+    // Column j of L⁻¹ by forward substitution of e_j.
+    for j in 0..6 {
+        x[j][j] = 1.0 / l[j][j];
+        for i in j + 1..6 {
+            let mut v = 0.0;
+            for k in j..i {
+                v = l[k][i].mul_add(x[j][k], v);
+            }
+            x[j][i] = -v / l[i][i];
+        }
+    }
+    Matrix6::from_data(nalgebra::ArrayStorage(x))
+}
+
+/// `c += a` for 6 × 6 blocks (inlined into the vectorised caller).
+#[inline(always)]
+fn add(c: &mut Matrix6<f64>, a: &Matrix6<f64>) {
+    let (c, a) = (&mut c.data.0, &a.data.0);
+    for j in 0..6 {
+        for i in 0..6 {
+            c[j][i] += a[j][i];
+        }
+    }
+}
+
+/// `c += aᵀ` for 6 × 6 blocks.
+#[inline(always)]
+fn add_transposed(c: &mut Matrix6<f64>, a: &Matrix6<f64>) {
+    let (c, a) = (&mut c.data.0, &a.data.0);
+    for j in 0..6 {
+        for i in 0..6 {
+            c[j][i] += a[i][j];
+        }
+    }
+}
+
+/// `c = a b` for 6 × 6 blocks (column-major: `x[j][i]` is entry (i, j)).
+#[inline(always)]
+fn mul(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
+    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
+    for j in 0..6 {
+        let mut col = [0.0; 6];
+        for k in 0..6 {
+            for i in 0..6 {
+                col[i] = a[k][i].mul_add(b[j][k], col[i]);
+            }
+        }
+        c[j] = col;
+    }
+}
+
+/// `c = a u` for 6 × 6 blocks with `u` upper triangular (its zeros are skipped).
+#[inline(always)]
+fn mul_upper(c: &mut Matrix6<f64>, a: &Matrix6<f64>, u: &Matrix6<f64>) {
+    let (c, a, u) = (&mut c.data.0, &a.data.0, &u.data.0);
+    for j in 0..6 {
+        let mut col = [0.0; 6];
+        for k in 0..=j {
+            for i in 0..6 {
+                col[i] = a[k][i].mul_add(u[j][k], col[i]);
+            }
+        }
+        c[j] = col;
+    }
+}
+
+/// `c −= a b` for 6 × 6 blocks.
+#[inline(always)]
+fn sub_mul(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
+    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
+    for j in 0..6 {
+        for k in 0..6 {
+            for i in 0..6 {
+                c[j][i] = (-a[k][i]).mul_add(b[j][k], c[j][i]);
+            }
+        }
+    }
+}
+
+/// `c −= a bᵀ` for 6 × 6 blocks.
+#[inline(always)]
+fn sub_mul_transposed(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
+    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
+    for j in 0..6 {
+        for k in 0..6 {
+            for i in 0..6 {
+                c[j][i] = (-a[k][i]).mul_add(b[k][j], c[j][i]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use super::*;
+    use crate::assembly::Assembly;
+    use crate::contact::{ContactLaw, Convention, elements_with};
+    use crate::network::Network;
+    use crate::shell::{ShellBuilder, ShellGraph};
+
+    fn fixture(name: &str) -> Network {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("fixtures")
+            .join(name);
+        Network::from_assembly(&Assembly::read(&dir).expect("fixture"))
+    }
+
+    fn relative_gap(a: &Matrix6<f64>, b: &Matrix6<f64>) -> f64 {
+        (a - b).norm() / a.norm().max(b.norm()).max(f64::MIN_POSITIVE)
+    }
+
+    #[test]
+    fn compact_elements_rebuild_the_contact_blocks() {
+        let network = fixture("jammed-poly10-600");
+        let law = ContactLaw::with_ratio(0.8);
+        for convention in [Convention::Paper, Convention::MidOverlap] {
+            for e in elements_with(&network, &law, convention).iter().step_by(37) {
+                let [kpp, kpq, _, kqq] = e.blocks();
+                let (fp, fq) = e.mean_forces();
+                let c = CompactElement::new(e).blocks();
+                // Both sides are a few products of O(1) numbers: rounding only.
+                for (x, y) in [(kpp, c.blocks[0]), (kpq, c.blocks[1]), (kqq, c.blocks[2])] {
+                    assert!(relative_gap(&x, &y) < 1e-14, "{convention:?}");
+                }
+                assert!(relative_gap(&fp, &c.load.0) < 1e-14);
+                assert!(relative_gap(&fq, &c.load.1) < 1e-14);
+            }
+        }
+    }
+
+    #[test]
+    fn block_cholesky_kernels() {
+        let g = Matrix6::from_fn(|i, j| ((i * 5 + j * 7) % 11) as f64 / 11.0 - 0.4);
+        let a = g * g.transpose() + Matrix6::identity() * 0.3;
+        let l = cholesky6(&a).expect("SPD");
+        assert!(l.upper_triangle() == Matrix6::from_diagonal(&l.diagonal()));
+        assert!(relative_gap(&(l * l.transpose()), &a) < 1e-15 * 36.0);
+        assert!(relative_gap(&(inverse_lower6(&l) * l), &Matrix6::identity()) < 1e-14);
+        let mut c = Matrix6::zeros();
+        let u = inverse_lower6(&l).transpose();
+        mul_upper(&mut c, &g, &u);
+        assert!(relative_gap(&c, &(g * u)) < 1e-15 * 36.0);
+        let mut indefinite = a;
+        indefinite[(4, 4)] = -1.0;
+        assert!(cholesky6(&indefinite).is_none());
+        indefinite[(4, 4)] = f64::NAN;
+        assert!(cholesky6(&indefinite).is_none());
+    }
+
+    /// The bit-set minimum degree returns the structure of `L` for its own order; the elimination-tree
+    /// symbolic factorisation of that order is the independent reference.
+    #[test]
+    fn minimum_degree_structure_is_the_elimination_structure() {
+        let network = fixture("yade-p7e-3-500");
+        let graph = ShellGraph::new(&network);
+        let mut builder = ShellBuilder::new(graph.len());
+        let mut shell = Shell::default();
+        let mut factor = BlockFactor::default();
+        for centre in (0..network.len()).step_by(41) {
+            for m in [2, 3, 4, 5] {
+                builder.build_into(&graph, centre, m, &mut shell);
+                let n = shell.inner;
+                factor.order_min_degree(&shell);
+                let (ptr, rows) = (factor.ptr.clone(), factor.rows.clone());
+                assert_eq!(factor.order.len(), n);
+                assert_eq!(factor.order[n - 1], 0, "the centre last");
+                let mut seen = factor.order.clone();
+                seen.sort_unstable();
+                assert!(seen.iter().copied().eq(0..n), "a permutation");
+                factor.symbolic(&shell);
+                assert_eq!(ptr, factor.ptr, "centre {centre}, m = {m}");
+                assert_eq!(rows, factor.rows, "centre {centre}, m = {m}");
+            }
+        }
+    }
+}
