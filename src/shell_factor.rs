@@ -65,6 +65,30 @@ impl CompactElement {
 pub(crate) trait Element: Sync {
     /// The element's blocks and loads written out.
     fn blocks(&self) -> ElementBlocks;
+
+    /// Adds the diagonal block and the load of end p (`q_end` false) or q into `k` and `f`.
+    #[inline(always)]
+    fn add_end(&self, q_end: bool, k: &mut Matrix6<f64>, f: &mut Matrix6<f64>) {
+        let e = self.blocks();
+        let (block, load) = if q_end {
+            (&e.blocks[2], &e.load.1)
+        } else {
+            (&e.blocks[0], &e.load.0)
+        };
+        add(k, block);
+        add(f, load);
+    }
+
+    /// Adds `K_pq` (or `K_pqᵀ = K_qp` when `transposed`) into `k`.
+    #[inline(always)]
+    fn add_coupling(&self, transposed: bool, k: &mut Matrix6<f64>) {
+        let e = self.blocks();
+        if transposed {
+            add_transposed(k, &e.blocks[1]);
+        } else {
+            add(k, &e.blocks[1]);
+        }
+    }
 }
 
 impl Element for ElementBlocks {
@@ -75,30 +99,69 @@ impl Element for ElementBlocks {
 }
 
 impl Element for CompactElement {
-    #[inline(always)]
     fn blocks(&self) -> ElementBlocks {
-        let block = |tl: &Matrix3<f64>, tr: &Matrix3<f64>, bl: &Matrix3<f64>, br: &Matrix3<f64>| {
-            let mut k = Matrix6::zeros();
-            k.fixed_view_mut::<3, 3>(0, 0).copy_from(tl);
-            k.fixed_view_mut::<3, 3>(0, 3).copy_from(tr);
-            k.fixed_view_mut::<3, 3>(3, 0).copy_from(bl);
-            k.fixed_view_mut::<3, 3>(3, 3).copy_from(br);
-            k
+        let mut e = ElementBlocks {
+            blocks: [Matrix6::zeros(); 3],
+            load: (Matrix6::zeros(), Matrix6::zeros()),
         };
-        let (s, tp, tq) = (&self.s, &self.tp, &self.tq);
-        let load = |top: &Matrix3x6<f64>, bottom: &Matrix3x6<f64>| {
-            let mut f = Matrix6::zeros();
-            f.fixed_view_mut::<3, 6>(0, 0).copy_from(top);
-            f.fixed_view_mut::<3, 6>(3, 0).copy_from(bottom);
-            f
-        };
-        ElementBlocks {
-            blocks: [
-                block(s, &-tp, &-tp.transpose(), &self.upp),
-                block(&-s, &-tq, &tp.transpose(), &self.upq),
-                block(s, tq, &tq.transpose(), &self.uqq),
-            ],
-            load: (load(&self.s_mean, &self.lp), load(&-self.s_mean, &self.lq)),
+        let [kpp, kpq, kqq] = &mut e.blocks;
+        self.add_end(false, kpp, &mut e.load.0);
+        self.add_end(true, kqq, &mut e.load.1);
+        self.add_coupling(false, kpq);
+        e
+    }
+
+    /// Straight from the 3 × 3 parts into the factor's blocks: writing the 6 × 6 blocks out first
+    /// would cost a second pass over 1,440 bytes per contact.
+    #[inline(always)]
+    fn add_end(&self, q_end: bool, k: &mut Matrix6<f64>, f: &mut Matrix6<f64>) {
+        if q_end {
+            add_quadrants(k, self.s, self.tq, self.tq.transpose(), self.uqq);
+            add_halves(f, -self.s_mean, self.lq);
+        } else {
+            add_quadrants(k, self.s, -self.tp, -self.tp.transpose(), self.upp);
+            add_halves(f, self.s_mean, self.lp);
+        }
+    }
+
+    #[inline(always)]
+    fn add_coupling(&self, transposed: bool, k: &mut Matrix6<f64>) {
+        if transposed {
+            add_quadrants(k, -self.s, self.tp, -self.tq.transpose(), self.upq.transpose());
+        } else {
+            add_quadrants(k, -self.s, -self.tq, self.tp.transpose(), self.upq);
+        }
+    }
+}
+
+/// `k += [tl tr; bl br]` for a 6 × 6 block of 3 × 3 quadrants.
+#[inline(always)]
+fn add_quadrants(
+    k: &mut Matrix6<f64>,
+    tl: Matrix3<f64>,
+    tr: Matrix3<f64>,
+    bl: Matrix3<f64>,
+    br: Matrix3<f64>,
+) {
+    let k = &mut k.data.0;
+    for j in 0..3 {
+        for i in 0..3 {
+            k[j][i] += tl.data.0[j][i];
+            k[j][i + 3] += bl.data.0[j][i];
+            k[j + 3][i] += tr.data.0[j][i];
+            k[j + 3][i + 3] += br.data.0[j][i];
+        }
+    }
+}
+
+/// `f += [top; bottom]` for a 6 × 6 block of 3 × 6 halves.
+#[inline(always)]
+fn add_halves(f: &mut Matrix6<f64>, top: Matrix3x6<f64>, bottom: Matrix3x6<f64>) {
+    let f = &mut f.data.0;
+    for j in 0..6 {
+        for i in 0..3 {
+            f[j][i] += top.data.0[j][i];
+            f[j][i + 3] += bottom.data.0[j][i];
         }
     }
 }
@@ -158,8 +221,25 @@ impl BlockFactor {
     /// elimination graph kept as one bit set per node; also yields the structure of `L` (a node's
     /// neighbours when it is eliminated are its column's rows), so `symbolic` is not needed.
     fn order_min_degree(&mut self, shell: &Shell) {
+        // The word count as a constant lets every bit-set loop unroll; a few sizes cover the shells.
+        match shell.inner.div_ceil(64) {
+            0..=1 => self.order_min_degree_in::<1>(shell),
+            2 => self.order_min_degree_in::<2>(shell),
+            3 => self.order_min_degree_in::<3>(shell),
+            4 => self.order_min_degree_in::<4>(shell),
+            5 => self.order_min_degree_in::<5>(shell),
+            6 => self.order_min_degree_in::<6>(shell),
+            7..=8 => self.order_min_degree_in::<8>(shell),
+            9..=12 => self.order_min_degree_in::<12>(shell),
+            _ => self.order_min_degree_in::<MIN_DEGREE_WORDS>(shell),
+        }
+    }
+
+    /// `order_min_degree` with bit sets of `W` ≥ ⌈inner / 64⌉ words.
+    fn order_min_degree_in<const W: usize>(&mut self, shell: &Shell) {
         let n = shell.inner;
-        let words = n.div_ceil(64);
+        let words = W;
+        debug_assert!(n.div_ceil(64) <= W);
         let bits = &mut self.bits;
         bits.clear();
         bits.resize(n * words, 0);
@@ -183,7 +263,7 @@ impl BlockFactor {
         self.ptr.clear();
         self.rows.clear();
         self.ptr.push(0);
-        let mut row_v = [0u64; MIN_DEGREE_WORDS];
+        let mut row_v = [0u64; W];
         // Nodes bucketed by degree in doubly linked lists, the centre left out.
         let (head, next, prev) = (
             &mut self.bucket_head,
@@ -443,29 +523,25 @@ impl BlockFactor {
             self.ptr[col] + c.binary_search(&row).expect("edge in the structure")
         };
         for &(c, i, j) in &shell.edges {
-            let e = elements[c].blocks();
-            let [kpp, kpq, kqq] = &e.blocks;
-            let (fp, fq) = &e.load;
+            let e = &elements[c];
             let (i_in, j_in) = (i < n, j < n);
             if i_in {
                 let a = self.position[i];
-                add(&mut self.diag[a], kpp);
-                add(&mut self.rhs[a], fp);
+                e.add_end(false, &mut self.diag[a], &mut self.rhs[a]);
             }
             if j_in {
                 let b = self.position[j];
-                add(&mut self.diag[b], kqq);
-                add(&mut self.rhs[b], fq);
+                e.add_end(true, &mut self.diag[b], &mut self.rhs[b]);
             }
             if i_in && j_in {
                 let (a, b) = (self.position[i], self.position[j]);
                 // Block (i, j) is K_pq and block (j, i) is K_qp = K_pqᵀ: keep the one below the diagonal.
                 if a > b {
                     let s = slot(a, b);
-                    add(&mut self.lower[s], kpq);
+                    e.add_coupling(false, &mut self.lower[s]);
                 } else {
                     let s = slot(b, a);
-                    add_transposed(&mut self.lower[s], kpq);
+                    e.add_coupling(true, &mut self.lower[s]);
                 }
             }
         }
