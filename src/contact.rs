@@ -152,6 +152,20 @@ impl ContactElement {
         }
     }
 
+    /// The rotation parts `(R_p, R_q)` of `B_p = [−I R_p]` and `B_q = [I R_q]` (Eq. 13), or `None` when
+    /// the translation parts are not exactly `∓I` (YADE's convention).
+    pub fn rotation_parts(&self) -> Option<(Matrix3<f64>, Matrix3<f64>)> {
+        let eye = Matrix3::identity();
+        (self.bp.fixed_view::<3, 3>(0, 0) == -eye && self.bq.fixed_view::<3, 3>(0, 0) == eye).then(
+            || {
+                (
+                    self.bp.fixed_view::<3, 3>(0, 3).into_owned(),
+                    self.bq.fixed_view::<3, 3>(0, 3).into_owned(),
+                )
+            },
+        )
+    }
+
     /// Element blocks `(W_pᵀ S B_p, W_pᵀ S B_q, W_qᵀ S B_p, W_qᵀ S B_q)` of `B_Fᵀ S B_Δ` (Eq. 14).
     pub fn blocks(&self) -> [Matrix6<f64>; 4] {
         let sbp = self.s * self.bp;

@@ -184,22 +184,15 @@ fn contact_force(m: &[[f64; 9]; 3], xp: &[f64], xq: &[f64], f: &mut [f64; 18]) {
 impl ContactOperator {
     /// `None` when some contact's translation blocks are not exactly `∓I`. Particle `i` is `rank[i]` here.
     fn new(n: usize, elements: &[ContactElement], rank: &[usize]) -> Option<Self> {
-        let eye = Matrix3::identity();
         let mut ends = Vec::with_capacity(elements.len());
         let mut mats = Vec::with_capacity(elements.len());
         // Contacts in the order of their first end, so that the force pass sweeps x almost in order.
         let mut order: Vec<usize> = (0..elements.len()).collect();
         order.sort_by_key(|&c| rank[elements[c].p].min(rank[elements[c].q]));
         for e in order.iter().map(|&c| &elements[c]) {
-            if e.bp.fixed_view::<3, 3>(0, 0) != -eye || e.bq.fixed_view::<3, 3>(0, 0) != eye {
-                return None;
-            }
+            let (rp, rq) = e.rotation_parts()?;
             ends.push((rank[e.p], rank[e.q]));
-            mats.push([
-                row_major(&e.s),
-                row_major(&e.bp.fixed_view::<3, 3>(0, 3).into_owned()),
-                row_major(&e.bq.fixed_view::<3, 3>(0, 3).into_owned()),
-            ]);
+            mats.push([row_major(&e.s), row_major(&rp), row_major(&rq)]);
         }
         let mut start = vec![0usize; n + 1];
         for &(p, q) in &ends {

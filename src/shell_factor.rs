@@ -38,13 +38,13 @@ pub(crate) struct CompactElement {
 }
 
 impl CompactElement {
-    /// The compact form of a symmetric-convention element (`W = B`, translation parts `∓I`).
+    /// The compact form of a symmetric-convention element (`W = B`, translation parts `∓I`): the
+    /// only ones LAF is run with (`predict` refuses YADE's convention for shells).
     pub(crate) fn new(e: &ContactElement) -> Self {
         debug_assert!(e.wp == e.bp && e.wq == e.bq);
-        debug_assert!(e.bp.fixed_view::<3, 3>(0, 0) == -Matrix3::identity());
-        debug_assert!(e.bq.fixed_view::<3, 3>(0, 0) == Matrix3::identity());
-        let np: Matrix3<f64> = e.bp.fixed_view::<3, 3>(0, 3).into_owned();
-        let nq: Matrix3<f64> = e.bq.fixed_view::<3, 3>(0, 3).into_owned();
+        let (np, nq) = e
+            .rotation_parts()
+            .expect("shells are solved under a symmetric convention");
         let (tp, tq) = (e.s * np, e.s * nq);
         let s_mean = e.s * e.mean;
         Self {
@@ -127,7 +127,13 @@ impl Element for CompactElement {
     #[inline(always)]
     fn add_coupling(&self, transposed: bool, k: &mut Matrix6<f64>) {
         if transposed {
-            add_quadrants(k, -self.s, self.tp, -self.tq.transpose(), self.upq.transpose());
+            add_quadrants(
+                k,
+                -self.s,
+                self.tp,
+                -self.tq.transpose(),
+                self.upq.transpose(),
+            );
         } else {
             add_quadrants(k, -self.s, -self.tq, self.tp.transpose(), self.upq);
         }
@@ -157,11 +163,11 @@ fn add_quadrants(
 /// `f += [top; bottom]` for a 6 × 6 block of 3 × 6 halves.
 #[inline(always)]
 fn add_halves(f: &mut Matrix6<f64>, top: Matrix3x6<f64>, bottom: Matrix3x6<f64>) {
-    let f = &mut f.data.0;
-    for j in 0..6 {
+    let columns = top.data.0.iter().zip(&bottom.data.0);
+    for (column, (t, b)) in f.data.0.iter_mut().zip(columns) {
         for i in 0..3 {
-            f[j][i] += top.data.0[j][i];
-            f[j][i + 3] += bottom.data.0[j][i];
+            column[i] += t[i];
+            column[i + 3] += b[i];
         }
     }
 }
@@ -176,7 +182,8 @@ fn add_halves(f: &mut Matrix6<f64>, top: Matrix3x6<f64>, bottom: Matrix3x6<f64>)
 ///
 /// Shells of up to `MIN_DEGREE_WORDS` · 64 nodes are ordered by an exact minimum degree on bit sets,
 /// which also yields the structure of `L`: at m = 6 (≈ 320 nodes) it takes half the time of faer's AMD
-/// plus the symbolic pass for the same fill (±5 % in block products over the shells measured).
+/// plus the symbolic pass, for 4 % more block products (88.2 against 84.6 million over the 1,963 shells
+/// of `yade-p7e-3-2000`).
 /// Larger shells use AMD, whose quotient graph does not grow as the square of the shell.
 #[derive(Default)]
 pub(crate) struct BlockFactor {
