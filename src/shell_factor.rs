@@ -599,20 +599,44 @@ impl BlockFactor {
             self.order(shell);
             self.symbolic(shell);
         }
-        // The numeric work is a few thousand 6 × 6 block products per shell: compiled for the processor's
-        // widest vector unit at run time (the default target has only SSE2), it runs ≈ 3× faster.
-        pulp::Arch::new().dispatch(Numeric {
-            factor: self,
-            shell,
-            elements,
-            nd,
-        })
+        // The numeric work is tens of thousands of 6 × 6 block products per shell: compiled for AVX2
+        // and FMA when the processor has them (the default target has only SSE2), it runs ≈ 3× faster.
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the processor has both features, checked just above.
+            return unsafe { self.numeric_avx2(shell, elements, nd) };
+        }
+        self.numeric::<false, E>(shell, elements, nd)
+    }
+
+    /// `numeric` compiled for AVX2 and FMA, with the hand-scheduled block update.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn numeric_avx2<E: Element>(
+        &mut self,
+        shell: &Shell,
+        elements: &[E],
+        nd: usize,
+    ) -> Option<(Matrix6<f64>, f64)> {
+        self.numeric::<true, E>(shell, elements, nd)
+    }
+
+    /// Assembly, factorisation and the centre's solution; `AVX2` only where those features are on.
+    #[inline(always)]
+    fn numeric<const AVX2: bool, E: Element>(
+        &mut self,
+        shell: &Shell,
+        elements: &[E],
+        nd: usize,
+    ) -> Option<(Matrix6<f64>, f64)> {
+        self.assemble(shell, elements, nd);
+        self.factor_forward::<AVX2>()
     }
 
     /// Right-looking block Cholesky with the forward substitution alongside, then the centre's block of
     /// the back substitution (the centre is last, so that block needs nothing else).
     #[inline(always)]
-    fn factor_forward(&mut self) -> Option<(Matrix6<f64>, f64)> {
+    fn factor_forward<const AVX2: bool>(&mut self) -> Option<(Matrix6<f64>, f64)> {
         let n = self.diag.len();
         let max_diag = self
             .diag
@@ -654,7 +678,7 @@ impl BlockFactor {
             for (a, l_ik) in column.iter().enumerate() {
                 let i = self.rows[start + a];
                 sub_mul(&mut self.rhs[i], l_ik, &y);
-                sub_mul_transposed(&mut self.diag[i], l_ik, l_ik);
+                update::<AVX2>(&mut self.diag[i], l_ik, l_ik);
                 // Rows below i in column k are rows of column i too (the fill property): walk both.
                 let mut t = self.ptr[i];
                 let below = self.rows[start + a + 1..end].iter();
@@ -662,7 +686,7 @@ impl BlockFactor {
                     while self.rows[t] != r {
                         t += 1;
                     }
-                    sub_mul_transposed(&mut tail[t - end], l_rk, l_ik);
+                    update::<AVX2>(&mut tail[t - end], l_rk, l_ik);
                 }
             }
         }
@@ -674,22 +698,66 @@ impl BlockFactor {
     }
 }
 
-/// The numeric part of a shell solve, as a `pulp` operation: `with_simd` is instantiated and inlined
-/// once per instruction set, so the block kernels below are compiled for each.
-struct Numeric<'a, E> {
-    factor: &'a mut BlockFactor,
-    shell: &'a Shell,
-    elements: &'a [E],
-    nd: usize,
+/// `c −= a bᵀ`, the block update that is most of a shell's work, by the AVX2 kernel when `AVX2`.
+#[inline(always)]
+fn update<const AVX2: bool>(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: `AVX2` is true only in code reached through `numeric_avx2`, which runs on processors
+        // with AVX2 and FMA.
+        unsafe { sub_mul_transposed_avx2(c, a, b) };
+        return;
+    }
+    sub_mul_transposed(c, a, b);
 }
 
-impl<E: Element> pulp::WithSimd for Numeric<'_, E> {
-    type Output = Option<(Matrix6<f64>, f64)>;
-
-    #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
-        self.factor.assemble(self.shell, self.elements, self.nd);
-        self.factor.factor_forward()
+/// `c −= a bᵀ` for 6 × 6 blocks, scheduled by hand: the compiler splits each 6-row column into 4 + 2
+/// lanes and chains the products of a column; here the rows 4..6 of two columns share one 4-lane
+/// register and nine independent accumulators hide the multiply-add latency (≈ 35 against 27 GFLOP/s
+/// measured on one core). Each entry sees the same fused operations in the same order as
+/// `sub_mul_transposed`, so the results are identical bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn sub_mul_transposed_avx2(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
+    use std::arch::x86_64::{
+        __m256d, _mm_loadu_pd, _mm_storeu_pd, _mm256_blend_pd, _mm256_broadcast_sd,
+        _mm256_castpd256_pd128, _mm256_extractf128_pd, _mm256_fnmadd_pd, _mm256_loadu_pd,
+        _mm256_set_m128d, _mm256_setzero_pd, _mm256_storeu_pd,
+    };
+    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
+    // Columns are `[f64; 6]`: lanes 0..4 and 4..6 of each are in bounds.
+    let load4 = |v: &[f64; 6]| -> __m256d { unsafe { _mm256_loadu_pd(v.as_ptr()) } };
+    let load2 = |v: &[f64; 6]| unsafe { _mm_loadu_pd(v.as_ptr().add(4)) };
+    let mut low: [__m256d; 6] = [_mm256_setzero_pd(); 6];
+    for (acc, column) in low.iter_mut().zip(c.iter()) {
+        *acc = load4(column);
+    }
+    let mut high: [__m256d; 3] =
+        std::array::from_fn(|p| _mm256_set_m128d(load2(&c[2 * p + 1]), load2(&c[2 * p])));
+    for k in 0..6 {
+        let a_low = load4(&a[k]);
+        let a_high = _mm256_set_m128d(load2(&a[k]), load2(&a[k]));
+        for (p, pair) in high.iter_mut().enumerate() {
+            let (j0, j1) = (2 * p, 2 * p + 1);
+            let b0 = _mm256_broadcast_sd(&b[k][j0]);
+            let b1 = _mm256_broadcast_sd(&b[k][j1]);
+            low[j0] = _mm256_fnmadd_pd(a_low, b0, low[j0]);
+            low[j1] = _mm256_fnmadd_pd(a_low, b1, low[j1]);
+            *pair = _mm256_fnmadd_pd(a_high, _mm256_blend_pd::<0b1100>(b0, b1), *pair);
+        }
+    }
+    for (column, acc) in c.iter_mut().zip(&low) {
+        unsafe { _mm256_storeu_pd(column.as_mut_ptr(), *acc) };
+    }
+    for (p, acc) in high.iter().enumerate() {
+        unsafe {
+            _mm_storeu_pd(c[2 * p].as_mut_ptr().add(4), _mm256_castpd256_pd128(*acc));
+            _mm_storeu_pd(
+                c[2 * p + 1].as_mut_ptr().add(4),
+                _mm256_extractf128_pd::<1>(*acc),
+            );
+        }
     }
 }
 
