@@ -666,18 +666,18 @@ impl BlockFactor {
             let (start, end) = (self.ptr[k], self.ptr[k + 1]);
             // y_k = L_kk⁻¹ b_k, and b_i −= L_ik y_k below.
             let mut y = Matrix6::zeros();
-            mul(&mut y, &l_inv, &self.rhs[k]);
+            product::<AVX2>(&mut y, &l_inv, &self.rhs[k]);
             self.rhs[k] = y;
             // Column k's blocks lie before every later column's, so one split gives both borrows.
             let (head, tail) = self.lower.split_at_mut(end);
             let column = &mut head[start..];
             for l_ik in column.iter_mut() {
                 let a = *l_ik;
-                mul_upper(l_ik, &a, &l_inv_t);
+                product::<AVX2>(l_ik, &a, &l_inv_t);
             }
             for (a, l_ik) in column.iter().enumerate() {
                 let i = self.rows[start + a];
-                sub_mul(&mut self.rhs[i], l_ik, &y);
+                sub_product::<AVX2>(&mut self.rhs[i], l_ik, &y);
                 update::<AVX2>(&mut self.diag[i], l_ik, l_ik);
                 // Rows below i in column k are rows of column i too (the fill property): walk both.
                 let mut t = self.ptr[i];
@@ -705,46 +705,85 @@ fn update<const AVX2: bool>(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<
     if AVX2 {
         // SAFETY: `AVX2` is true only in code reached through `numeric_avx2`, which runs on processors
         // with AVX2 and FMA.
-        unsafe { sub_mul_transposed_avx2(c, a, b) };
+        unsafe { block_fma_avx2::<true, true>(c, a, b) };
         return;
     }
     sub_mul_transposed(c, a, b);
 }
 
-/// `c −= a bᵀ` for 6 × 6 blocks, scheduled by hand: the compiler splits each 6-row column into 4 + 2
-/// lanes and chains the products of a column; here the rows 4..6 of two columns share one 4-lane
-/// register and nine independent accumulators hide the multiply-add latency (≈ 35 against 27 GFLOP/s
-/// measured on one core). Each entry sees the same fused operations in the same order as
-/// `sub_mul_transposed`, so the results are identical bit for bit.
+/// `c −= a b` (the forward substitution), by the AVX2 kernel when `AVX2`.
+#[inline(always)]
+fn sub_product<const AVX2: bool>(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: as in `update`.
+        unsafe { block_fma_avx2::<true, false>(c, a, b) };
+        return;
+    }
+    sub_mul(c, a, b);
+}
+
+/// `c = a b`, by the AVX2 kernel when `AVX2`.
+#[inline(always)]
+fn product<const AVX2: bool>(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        *c = Matrix6::zeros();
+        // SAFETY: as in `update`.
+        unsafe { block_fma_avx2::<false, false>(c, a, b) };
+        return;
+    }
+    mul(c, a, b);
+}
+
+/// `c ∓= a op(b)` for 6 × 6 blocks (`−` when `NEGATE`, `op(b) = bᵀ` when `TRANSPOSE`), scheduled by
+/// hand: the compiler splits each 6-row column into 4 + 2 lanes and chains the products of a column;
+/// here the rows 4..6 of two columns share one 4-lane register and nine independent accumulators hide
+/// the multiply-add latency (≈ 35 against 27 GFLOP/s measured on one core). Each entry sees the same
+/// fused operations in the same order as `sub_mul_transposed`, `sub_mul` and `mul`, so the results are
+/// identical bit for bit.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn sub_mul_transposed_avx2(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
+fn block_fma_avx2<const NEGATE: bool, const TRANSPOSE: bool>(
+    c: &mut Matrix6<f64>,
+    a: &Matrix6<f64>,
+    b: &Matrix6<f64>,
+) {
     use std::arch::x86_64::{
         __m256d, _mm_loadu_pd, _mm_storeu_pd, _mm256_blend_pd, _mm256_broadcast_sd,
-        _mm256_castpd256_pd128, _mm256_extractf128_pd, _mm256_fnmadd_pd, _mm256_loadu_pd,
-        _mm256_set_m128d, _mm256_setzero_pd, _mm256_storeu_pd,
+        _mm256_castpd256_pd128, _mm256_extractf128_pd, _mm256_fmadd_pd, _mm256_fnmadd_pd,
+        _mm256_loadu_pd, _mm256_set_m128d, _mm256_setzero_pd, _mm256_storeu_pd,
     };
     let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
     // Columns are `[f64; 6]`: lanes 0..4 and 4..6 of each are in bounds.
     let load4 = |v: &[f64; 6]| -> __m256d { unsafe { _mm256_loadu_pd(v.as_ptr()) } };
     let load2 = |v: &[f64; 6]| unsafe { _mm_loadu_pd(v.as_ptr().add(4)) };
+    let fma = |x, y, z| {
+        if NEGATE {
+            _mm256_fnmadd_pd(x, y, z)
+        } else {
+            _mm256_fmadd_pd(x, y, z)
+        }
+    };
+    // Entry (k, j) of op(b).
+    let op_b = |k: usize, j: usize| if TRANSPOSE { &b[k][j] } else { &b[j][k] };
     let mut low: [__m256d; 6] = [_mm256_setzero_pd(); 6];
     for (acc, column) in low.iter_mut().zip(c.iter()) {
         *acc = load4(column);
     }
     let mut high: [__m256d; 3] =
         std::array::from_fn(|p| _mm256_set_m128d(load2(&c[2 * p + 1]), load2(&c[2 * p])));
-    for k in 0..6 {
-        let a_low = load4(&a[k]);
-        let a_high = _mm256_set_m128d(load2(&a[k]), load2(&a[k]));
+    for (k, a_k) in a.iter().enumerate() {
+        let a_low = load4(a_k);
+        let a_high = _mm256_set_m128d(load2(a_k), load2(a_k));
         for (p, pair) in high.iter_mut().enumerate() {
             let (j0, j1) = (2 * p, 2 * p + 1);
-            let b0 = _mm256_broadcast_sd(&b[k][j0]);
-            let b1 = _mm256_broadcast_sd(&b[k][j1]);
-            low[j0] = _mm256_fnmadd_pd(a_low, b0, low[j0]);
-            low[j1] = _mm256_fnmadd_pd(a_low, b1, low[j1]);
-            *pair = _mm256_fnmadd_pd(a_high, _mm256_blend_pd::<0b1100>(b0, b1), *pair);
+            let b0 = _mm256_broadcast_sd(op_b(k, j0));
+            let b1 = _mm256_broadcast_sd(op_b(k, j1));
+            low[j0] = fma(a_low, b0, low[j0]);
+            low[j1] = fma(a_low, b1, low[j1]);
+            *pair = fma(a_high, _mm256_blend_pd::<0b1100>(b0, b1), *pair);
         }
     }
     for (column, acc) in c.iter_mut().zip(&low) {
@@ -848,21 +887,6 @@ fn mul(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
     }
 }
 
-/// `c = a u` for 6 × 6 blocks with `u` upper triangular (its zeros are skipped).
-#[inline(always)]
-fn mul_upper(c: &mut Matrix6<f64>, a: &Matrix6<f64>, u: &Matrix6<f64>) {
-    let (c, a, u) = (&mut c.data.0, &a.data.0, &u.data.0);
-    for j in 0..6 {
-        let mut col = [0.0; 6];
-        for k in 0..=j {
-            for i in 0..6 {
-                col[i] = a[k][i].mul_add(u[j][k], col[i]);
-            }
-        }
-        c[j] = col;
-    }
-}
-
 /// `c −= a b` for 6 × 6 blocks.
 #[inline(always)]
 fn sub_mul(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
@@ -939,13 +963,42 @@ mod tests {
         assert!(relative_gap(&(inverse_lower6(&l) * l), &Matrix6::identity()) < 1e-14);
         let mut c = Matrix6::zeros();
         let u = inverse_lower6(&l).transpose();
-        mul_upper(&mut c, &g, &u);
+        product::<false>(&mut c, &g, &u);
         assert!(relative_gap(&c, &(g * u)) < 1e-15 * 36.0);
         let mut indefinite = a;
         indefinite[(4, 4)] = -1.0;
         assert!(cholesky6(&indefinite).is_none());
         indefinite[(4, 4)] = f64::NAN;
         assert!(cholesky6(&indefinite).is_none());
+    }
+
+    /// The hand-scheduled AVX2 kernels do the same fused operations in the same order as the plain ones.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx2_kernels_equal_the_plain_ones_bit_for_bit() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            eprintln!("no AVX2 and FMA here: only the plain kernels run");
+            return;
+        }
+        let m = |s: usize| Matrix6::from_fn(|i, j| ((i * 7 + j * 3 + s) % 13) as f64 / 7.0 - 0.9);
+        let (a, b, c0) = (m(1), m(5), m(9));
+        type Kernel = fn(&mut Matrix6<f64>, &Matrix6<f64>, &Matrix6<f64>);
+        let pairs: [(Kernel, Kernel); 3] = [
+            (update::<true>, update::<false>),
+            (sub_product::<true>, sub_product::<false>),
+            (product::<true>, product::<false>),
+        ];
+        for (fast, plain) in pairs {
+            let (mut x, mut y) = (c0, c0);
+            fast(&mut x, &a, &b);
+            plain(&mut y, &a, &b);
+            assert!(
+                x.iter()
+                    .zip(y.iter())
+                    .all(|(p, q)| p.to_bits() == q.to_bits())
+            );
+            assert!(x != c0);
+        }
     }
 
     /// The bit-set minimum degree returns the structure of `L` for its own order; the elimination-tree
