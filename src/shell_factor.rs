@@ -835,16 +835,19 @@ fn cholesky6(a: &Matrix6<f64>) -> Option<Matrix6<f64>> {
 #[inline(always)]
 fn inverse_lower6(l: &Matrix6<f64>) -> Matrix6<f64> {
     let l = &l.data.0;
+    // The six divisions up front and independent: on the elimination's critical path, a division per
+    // entry would serialise 21 of them.
+    let inv: [f64; 6] = std::array::from_fn(|i| 1.0 / l[i][i]);
     let mut x = [[0.0f64; 6]; 6];
     // Column j of L⁻¹ by forward substitution of e_j.
     for j in 0..6 {
-        x[j][j] = 1.0 / l[j][j];
+        x[j][j] = inv[j];
         for i in j + 1..6 {
             let mut v = 0.0;
             for k in j..i {
                 v = l[k][i].mul_add(x[j][k], v);
             }
-            x[j][i] = -v / l[i][i];
+            x[j][i] = -v * inv[i];
         }
     }
     Matrix6::from_data(nalgebra::ArrayStorage(x))
