@@ -666,19 +666,20 @@ impl BlockFactor {
             let (start, end) = (self.ptr[k], self.ptr[k + 1]);
             // y_k = L_kk⁻¹ b_k, and b_i −= L_ik y_k below.
             let mut y = Matrix6::zeros();
-            product::<AVX2>(&mut y, &l_inv, &self.rhs[k]);
+            block_fma::<AVX2, false, false>(&mut y, &l_inv, &self.rhs[k]);
             self.rhs[k] = y;
             // Column k's blocks lie before every later column's, so one split gives both borrows.
             let (head, tail) = self.lower.split_at_mut(end);
             let column = &mut head[start..];
             for l_ik in column.iter_mut() {
                 let a = *l_ik;
-                product::<AVX2>(l_ik, &a, &l_inv_t);
+                *l_ik = Matrix6::zeros();
+                block_fma::<AVX2, false, false>(l_ik, &a, &l_inv_t);
             }
             for (a, l_ik) in column.iter().enumerate() {
                 let i = self.rows[start + a];
-                sub_product::<AVX2>(&mut self.rhs[i], l_ik, &y);
-                update::<AVX2>(&mut self.diag[i], l_ik, l_ik);
+                block_fma::<AVX2, true, false>(&mut self.rhs[i], l_ik, &y);
+                block_fma::<AVX2, true, true>(&mut self.diag[i], l_ik, l_ik);
                 // Rows below i in column k are rows of column i too (the fill property): walk both.
                 let mut t = self.ptr[i];
                 let below = self.rows[start + a + 1..end].iter();
@@ -686,7 +687,7 @@ impl BlockFactor {
                     while self.rows[t] != r {
                         t += 1;
                     }
-                    update::<AVX2>(&mut tail[t - end], l_rk, l_ik);
+                    block_fma::<AVX2, true, true>(&mut tail[t - end], l_rk, l_ik);
                 }
             }
         }
@@ -698,50 +699,40 @@ impl BlockFactor {
     }
 }
 
-/// `c −= a bᵀ`, the block update that is most of a shell's work, by the AVX2 kernel when `AVX2`.
+/// `c ∓= a op(b)` for 6 × 6 blocks (`−` when `NEGATE`, `op(b) = bᵀ` when `TRANSPOSE`): the products
+/// that are all of a shell's numeric work, by the AVX2 kernel when `AVX2`. Entry by entry, the fused
+/// multiply-adds run over `k` in order from `c`'s value, whichever kernel does them.
 #[inline(always)]
-fn update<const AVX2: bool>(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
+fn block_fma<const AVX2: bool, const NEGATE: bool, const TRANSPOSE: bool>(
+    c: &mut Matrix6<f64>,
+    a: &Matrix6<f64>,
+    b: &Matrix6<f64>,
+) {
     #[cfg(target_arch = "x86_64")]
     if AVX2 {
         // SAFETY: `AVX2` is true only in code reached through `numeric_avx2`, which runs on processors
         // with AVX2 and FMA.
-        unsafe { block_fma_avx2::<true, true>(c, a, b) };
+        unsafe { block_fma_avx2::<NEGATE, TRANSPOSE>(c, a, b) };
         return;
     }
-    sub_mul_transposed(c, a, b);
-}
-
-/// `c −= a b` (the forward substitution), by the AVX2 kernel when `AVX2`.
-#[inline(always)]
-fn sub_product<const AVX2: bool>(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
-    #[cfg(target_arch = "x86_64")]
-    if AVX2 {
-        // SAFETY: as in `update`.
-        unsafe { block_fma_avx2::<true, false>(c, a, b) };
-        return;
+    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
+    for j in 0..6 {
+        for k in 0..6 {
+            let b_kj = if TRANSPOSE { b[k][j] } else { b[j][k] };
+            let b_kj = if NEGATE { -b_kj } else { b_kj };
+            for i in 0..6 {
+                c[j][i] = a[k][i].mul_add(b_kj, c[j][i]);
+            }
+        }
     }
-    sub_mul(c, a, b);
-}
-
-/// `c = a b`, by the AVX2 kernel when `AVX2`.
-#[inline(always)]
-fn product<const AVX2: bool>(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
-    #[cfg(target_arch = "x86_64")]
-    if AVX2 {
-        *c = Matrix6::zeros();
-        // SAFETY: as in `update`.
-        unsafe { block_fma_avx2::<false, false>(c, a, b) };
-        return;
-    }
-    mul(c, a, b);
 }
 
 /// `c ∓= a op(b)` for 6 × 6 blocks (`−` when `NEGATE`, `op(b) = bᵀ` when `TRANSPOSE`), scheduled by
 /// hand: the compiler splits each 6-row column into 4 + 2 lanes and chains the products of a column;
 /// here the rows 4..6 of two columns share one 4-lane register and nine independent accumulators hide
 /// the multiply-add latency (≈ 35 against 27 GFLOP/s measured on one core). Each entry sees the same
-/// fused operations in the same order as `sub_mul_transposed`, `sub_mul` and `mul`, so the results are
-/// identical bit for bit.
+/// fused operations in the same order as `block_fma`'s plain loop, so the results are identical bit
+/// for bit.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -875,47 +866,6 @@ fn add_transposed(c: &mut Matrix6<f64>, a: &Matrix6<f64>) {
     }
 }
 
-/// `c = a b` for 6 × 6 blocks (column-major: `x[j][i]` is entry (i, j)).
-#[inline(always)]
-fn mul(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
-    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
-    for j in 0..6 {
-        let mut col = [0.0; 6];
-        for k in 0..6 {
-            for i in 0..6 {
-                col[i] = a[k][i].mul_add(b[j][k], col[i]);
-            }
-        }
-        c[j] = col;
-    }
-}
-
-/// `c −= a b` for 6 × 6 blocks.
-#[inline(always)]
-fn sub_mul(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
-    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
-    for j in 0..6 {
-        for k in 0..6 {
-            for i in 0..6 {
-                c[j][i] = (-a[k][i]).mul_add(b[j][k], c[j][i]);
-            }
-        }
-    }
-}
-
-/// `c −= a bᵀ` for 6 × 6 blocks.
-#[inline(always)]
-fn sub_mul_transposed(c: &mut Matrix6<f64>, a: &Matrix6<f64>, b: &Matrix6<f64>) {
-    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
-    for j in 0..6 {
-        for k in 0..6 {
-            for i in 0..6 {
-                c[j][i] = (-a[k][i]).mul_add(b[k][j], c[j][i]);
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use std::path::PathBuf;
@@ -966,7 +916,7 @@ mod tests {
         assert!(relative_gap(&(inverse_lower6(&l) * l), &Matrix6::identity()) < 1e-14);
         let mut c = Matrix6::zeros();
         let u = inverse_lower6(&l).transpose();
-        product::<false>(&mut c, &g, &u);
+        block_fma::<false, false, false>(&mut c, &g, &u);
         assert!(relative_gap(&c, &(g * u)) < 1e-15 * 36.0);
         let mut indefinite = a;
         indefinite[(4, 4)] = -1.0;
@@ -986,10 +936,23 @@ mod tests {
         let m = |s: usize| Matrix6::from_fn(|i, j| ((i * 7 + j * 3 + s) % 13) as f64 / 7.0 - 0.9);
         let (a, b, c0) = (m(1), m(5), m(9));
         type Kernel = fn(&mut Matrix6<f64>, &Matrix6<f64>, &Matrix6<f64>);
-        let pairs: [(Kernel, Kernel); 3] = [
-            (update::<true>, update::<false>),
-            (sub_product::<true>, sub_product::<false>),
-            (product::<true>, product::<false>),
+        let pairs: [(Kernel, Kernel); 4] = [
+            (
+                block_fma::<true, true, true>,
+                block_fma::<false, true, true>,
+            ),
+            (
+                block_fma::<true, true, false>,
+                block_fma::<false, true, false>,
+            ),
+            (
+                block_fma::<true, false, false>,
+                block_fma::<false, false, false>,
+            ),
+            (
+                block_fma::<true, false, true>,
+                block_fma::<false, false, true>,
+            ),
         ];
         for (fast, plain) in pairs {
             let (mut x, mut y) = (c0, c0);
