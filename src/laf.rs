@@ -14,7 +14,7 @@ use crate::contact::{ContactElement, ContactLaw};
 use crate::field::Field;
 use crate::network::Network;
 use crate::shell::{Shell, ShellBuilder, ShellGraph};
-use crate::shell_factor::{BlockFactor, CompactElement, Element};
+use crate::shell_factor::{BlockFactor, CompactElement, Element, ShellSystem};
 
 /// Relative eigenvalue threshold below which a shell mode counts as a zero (floppy) mode: far above the
 /// ~1e-15 λ_max at which rounding leaves exact zero modes, far below the ~1e-9 λ_max of the softest genuine
@@ -99,7 +99,7 @@ impl<'g> Workspace<'g> {
 
 /// Solves the shell of order `m` around `centre` and returns the centre's 6 × probe fluctuation.
 fn solve_shell<E: Element>(
-    elements: &[E],
+    system: &ShellSystem<E>,
     law: &ContactLaw,
     centre: usize,
     m: usize,
@@ -110,8 +110,8 @@ fn solve_shell<E: Element>(
         .build_into(work.graph, centre, m, &mut work.shell);
     let shell = &work.shell;
     let nd = law.dofs();
-    let (centre_field, zero_modes, condition) = match work.factor.solve_centre(shell, elements, nd)
-    {
+    let elements = &system.elements;
+    let (centre_field, zero_modes, condition) = match work.factor.solve_centre(shell, system, nd) {
         Some((x, condition)) => (x, None, condition),
         None => {
             // The factorisation met a pivot too small to trust (see `BlockFactor::solve_centre`): the
@@ -324,10 +324,14 @@ pub fn solve_centres(
     } else {
         ProgressBar::hidden()
     };
-    let cached: Vec<CompactElement> = elements.par_iter().map(CompactElement::new).collect();
+    let system = ShellSystem::new(
+        elements.par_iter().map(CompactElement::new).collect(),
+        elements.iter().map(|e| (e.p, e.q)),
+        network.len(),
+    );
     let graph = ShellGraph::new(network);
     // Neighbouring centres share most of their shells' contacts: visiting centres in space-filling-curve
-    // order keeps those contacts' cached elements in the processor caches from one shell to the next,
+    // order keeps those contacts' elements in the processor caches from one shell to the next,
     // whatever order the particles come in.
     let offset = centres.start;
     let stride = centres.len().div_ceil(CONDITION_CHECKS).max(1);
@@ -338,7 +342,7 @@ pub fn solve_centres(
         .map_init(
             || Workspace::new(&graph),
             |work, p| {
-                let s = solve_shell(&cached, law, p, m, sampled(p), work);
+                let s = solve_shell(&system, law, p, m, sampled(p), work);
                 bar.inc(1);
                 (p, s)
             },
@@ -386,7 +390,7 @@ mod tests {
     /// A two-node shell with `A = [[1, c], [c, 1]] ⊗ P`: block-Jacobi scaling turns it into
     /// `[[I, cI], [cI, I]]`, with eigenvalues `1 ± c` whatever the SPD block `P`, so `κ = (1 + c)/(1 − c)`;
     /// eliminating node 1 first leaves the scaled pivots 1 and `1 − c²` at the centre.
-    fn two_node_shell(c: f64) -> (Shell, Vec<ElementBlocks>) {
+    fn two_node_shell(c: f64) -> (Shell, ShellSystem<ElementBlocks>) {
         let g = Matrix6::from_fn(|i, j| {
             ((i * 7 + j * 3) % 5) as f64 - 2.0 + if i == j { 1.0 } else { 0.0 }
         });
@@ -402,21 +406,21 @@ mod tests {
             blocks: [p, p * c, p],
             load: (load, -load * 0.5),
         };
-        (shell, vec![element])
+        (shell, ShellSystem::new(vec![element], [(0, 1)], 2))
     }
 
     #[test]
     fn condition_of_a_matrix_with_known_spectrum() {
         let c = 0.8;
-        let (shell, elements) = two_node_shell(c);
-        let (a, b) = assemble_dense(&shell, &elements, 6);
+        let (shell, system) = two_node_shell(c);
+        let (a, b) = assemble_dense(&shell, &system.elements, 6);
         let exact = scaled_condition(&a, 6).unwrap();
         assert!(
             (exact / ((1.0 + c) / (1.0 - c)) - 1.0).abs() < 1e-10,
             "{exact}"
         );
         let (x, bound) = BlockFactor::default()
-            .solve_centre(&shell, &elements, 6)
+            .solve_centre(&shell, &system, 6)
             .unwrap();
         assert!((bound * (1.0 - c * c) - 1.0).abs() < 1e-10, "{bound}");
         assert!(bound <= exact);
@@ -441,10 +445,13 @@ mod tests {
             let network = Network::from_assembly(&crate::assembly::Assembly::read(&dir).unwrap());
             let law = ContactLaw::with_ratio(kt_kn);
             let nd = law.dofs();
-            let elements: Vec<CompactElement> = crate::contact::elements(&network, &law)
-                .iter()
-                .map(CompactElement::new)
-                .collect();
+            let contacts = crate::contact::elements(&network, &law);
+            let system = ShellSystem::new(
+                contacts.iter().map(CompactElement::new).collect(),
+                contacts.iter().map(|e| (e.p, e.q)),
+                network.len(),
+            );
+            let elements = &system.elements;
             let graph = ShellGraph::new(&network);
             let mut builder = ShellBuilder::new(graph.len());
             let mut shell = Shell::default();
@@ -452,7 +459,7 @@ mod tests {
             for centre in (0..network.len()).step_by(53) {
                 for m in [1, 2, 3, 4] {
                     builder.build_into(&graph, centre, m, &mut shell);
-                    let (a, b) = assemble_dense(&shell, &elements, nd);
+                    let (a, b) = assemble_dense(&shell, elements, nd);
                     let dense = a.llt(Side::Lower).unwrap().solve(&b);
                     let scale = (0..nd)
                         .flat_map(|r| (0..6).map(move |c| (r, c)))
@@ -460,7 +467,7 @@ mod tests {
                         .fold(0.0, f64::max);
                     for min_degree in [true, false] {
                         let (x, _) = factor
-                            .solve_centre_ordered(&shell, &elements, nd, min_degree)
+                            .solve_centre_ordered(&shell, &system, nd, min_degree)
                             .unwrap();
                         for r in 0..6 {
                             for c in 0..6 {
@@ -483,13 +490,13 @@ mod tests {
     #[test]
     fn a_singular_shell_is_refused_by_the_block_factor() {
         // c = 1: A = [[1, 1], [1, 1]] ⊗ P has a 6-dimensional null space.
-        let (shell, elements) = two_node_shell(1.0);
+        let (shell, system) = two_node_shell(1.0);
         assert!(
             BlockFactor::default()
-                .solve_centre(&shell, &elements, 6)
+                .solve_centre(&shell, &system, 6)
                 .is_none()
         );
-        let (a, _) = assemble_dense(&shell, &elements, 6);
+        let (a, _) = assemble_dense(&shell, &system.elements, 6);
         assert!(scaled_condition(&a, 6).is_none_or(|k| k > 1e12));
     }
 }

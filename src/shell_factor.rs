@@ -26,11 +26,12 @@ pub(crate) struct ElementBlocks {
 /// `F_q = [−SΔ̄; −N_qᵀSΔ̄]`: 864 bytes instead of 1,440. Every shell reads ≈ 3.5 · inner contacts
 /// (≈ 1,100 at m = 6) from a table far larger than the caches, so its size is the assembly's cost.
 pub(crate) struct CompactElement {
+    // The coupling's parts first: they are all the shell assembly reads (see `ShellSystem`).
     s: Matrix3<f64>,
     tp: Matrix3<f64>,
     tq: Matrix3<f64>,
-    upp: Matrix3<f64>,
     upq: Matrix3<f64>,
+    upp: Matrix3<f64>,
     uqq: Matrix3<f64>,
     s_mean: Matrix3x6<f64>,
     lp: Matrix3x6<f64>,
@@ -51,8 +52,8 @@ impl CompactElement {
             s: e.s,
             tp,
             tq,
-            upp: np.transpose() * tp,
             upq: np.transpose() * tq,
+            upp: np.transpose() * tp,
             uqq: nq.transpose() * tq,
             s_mean,
             lp: -(np.transpose() * s_mean),
@@ -168,6 +169,38 @@ fn add_halves(f: &mut Matrix6<f64>, top: Matrix3x6<f64>, bottom: Matrix3x6<f64>)
         for i in 0..3 {
             column[i] += t[i];
             column[i + 3] += b[i];
+        }
+    }
+}
+
+/// What a shell's system is assembled from: per contact its element, and per particle the sum of its
+/// contacts' diagonal blocks and loads. That sum is the same in every shell in which the particle is inner
+/// (an inner node's neighbours are at most one layer further out, so all its contacts are in the shell),
+/// so it is made once here rather than once per shell (≈ 320 shells at m = 6); a shell then reads only
+/// the couplings of its inner–inner contacts.
+pub(crate) struct ShellSystem<E> {
+    pub(crate) elements: Vec<E>,
+    diag: Vec<Matrix6<f64>>,
+    load: Vec<Matrix6<f64>>,
+}
+
+impl<E: Element> ShellSystem<E> {
+    /// The system of `elements`, contact k joining particles `ends[k] = (p, q)` of `particles`.
+    pub(crate) fn new(
+        elements: Vec<E>,
+        ends: impl IntoIterator<Item = (usize, usize)>,
+        particles: usize,
+    ) -> Self {
+        let mut diag = vec![Matrix6::zeros(); particles];
+        let mut load = vec![Matrix6::zeros(); particles];
+        for (e, (p, q)) in elements.iter().zip(ends) {
+            e.add_end(false, &mut diag[p], &mut load[p]);
+            e.add_end(true, &mut diag[q], &mut load[q]);
+        }
+        Self {
+            elements,
+            diag,
+            load,
         }
     }
 }
@@ -517,7 +550,7 @@ impl BlockFactor {
 
     /// Scatters the shell's element blocks and loads into the factor's storage (rows > columns only).
     #[inline(always)]
-    fn assemble<E: Element>(&mut self, shell: &Shell, elements: &[E], nd: usize) {
+    fn assemble<E: Element>(&mut self, shell: &Shell, system: &ShellSystem<E>, nd: usize) {
         let n = shell.inner;
         self.diag.clear();
         self.diag.resize(n, Matrix6::zeros());
@@ -525,22 +558,18 @@ impl BlockFactor {
         self.rhs.resize(n, Matrix6::zeros());
         self.lower.clear();
         self.lower.resize(self.rows.len(), Matrix6::zeros());
+        for (k, &(particle, _)) in shell.nodes[..n].iter().enumerate() {
+            let a = self.position[k];
+            self.diag[a] = system.diag[particle];
+            self.rhs[a] = system.load[particle];
+        }
         let slot = |row: usize, col: usize| {
             let c = &self.rows[self.ptr[col]..self.ptr[col + 1]];
             self.ptr[col] + c.binary_search(&row).expect("edge in the structure")
         };
         for &(c, i, j) in &shell.edges {
-            let e = &elements[c];
-            let (i_in, j_in) = (i < n, j < n);
-            if i_in {
-                let a = self.position[i];
-                e.add_end(false, &mut self.diag[a], &mut self.rhs[a]);
-            }
-            if j_in {
-                let b = self.position[j];
-                e.add_end(true, &mut self.diag[b], &mut self.rhs[b]);
-            }
-            if i_in && j_in {
+            if i < n && j < n {
+                let e = &system.elements[c];
                 let (a, b) = (self.position[i], self.position[j]);
                 // Block (i, j) is K_pq and block (j, i) is K_qp = K_pqᵀ: keep the one below the diagonal.
                 if a > b {
@@ -578,18 +607,18 @@ impl BlockFactor {
     pub(crate) fn solve_centre<E: Element>(
         &mut self,
         shell: &Shell,
-        elements: &[E],
+        system: &ShellSystem<E>,
         nd: usize,
     ) -> Option<(Matrix6<f64>, f64)> {
         let min_degree = shell.inner > 16 && shell.inner.div_ceil(64) <= MIN_DEGREE_WORDS;
-        self.solve_centre_ordered(shell, elements, nd, min_degree)
+        self.solve_centre_ordered(shell, system, nd, min_degree)
     }
 
     /// `solve_centre` with the ordering chosen: bit-set minimum degree, or AMD then the symbolic pass.
     pub(crate) fn solve_centre_ordered<E: Element>(
         &mut self,
         shell: &Shell,
-        elements: &[E],
+        system: &ShellSystem<E>,
         nd: usize,
         min_degree: bool,
     ) -> Option<(Matrix6<f64>, f64)> {
@@ -604,9 +633,9 @@ impl BlockFactor {
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the processor has both features, checked just above.
-            return unsafe { self.numeric_avx2(shell, elements, nd) };
+            return unsafe { self.numeric_avx2(shell, system, nd) };
         }
-        self.numeric::<false, E>(shell, elements, nd)
+        self.numeric::<false, E>(shell, system, nd)
     }
 
     /// `numeric` compiled for AVX2 and FMA, with the hand-scheduled block update.
@@ -615,10 +644,10 @@ impl BlockFactor {
     fn numeric_avx2<E: Element>(
         &mut self,
         shell: &Shell,
-        elements: &[E],
+        system: &ShellSystem<E>,
         nd: usize,
     ) -> Option<(Matrix6<f64>, f64)> {
-        self.numeric::<true, E>(shell, elements, nd)
+        self.numeric::<true, E>(shell, system, nd)
     }
 
     /// Assembly, factorisation and the centre's solution; `AVX2` only where those features are on.
@@ -626,10 +655,10 @@ impl BlockFactor {
     fn numeric<const AVX2: bool, E: Element>(
         &mut self,
         shell: &Shell,
-        elements: &[E],
+        system: &ShellSystem<E>,
         nd: usize,
     ) -> Option<(Matrix6<f64>, f64)> {
-        self.assemble(shell, elements, nd);
+        self.assemble(shell, system, nd);
         self.factor_forward::<AVX2>()
     }
 
