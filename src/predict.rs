@@ -331,7 +331,13 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
         let _ = write!(out, " {:>9}", "seconds");
     }
     out.push('\n');
-    let pct = |d: Option<f64>| d.map_or("-".to_string(), |d| format!("{:+.3}", 100.0 * d));
+    // A deviation below the printed precision is rounding noise: its sign would only flicker.
+    let pct = |d: Option<f64>| {
+        d.map_or("-".to_string(), |d| {
+            let percent = 100.0 * d;
+            format!("{:+.3}", if percent.abs() < 5e-4 { 0.0 } else { percent })
+        })
+    };
     for e in &prediction.estimates {
         let _ = write!(
             out,
