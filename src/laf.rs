@@ -100,7 +100,6 @@ impl<'g> Workspace<'g> {
 /// Solves the shell of order `m` around `centre` and returns the centre's 6 × probe fluctuation.
 fn solve_shell<E: Element>(
     system: &ShellSystem<E>,
-    law: &ContactLaw,
     centre: usize,
     m: usize,
     sampled: bool,
@@ -109,9 +108,9 @@ fn solve_shell<E: Element>(
     work.builder
         .build_into(work.graph, centre, m, &mut work.shell);
     let shell = &work.shell;
-    let nd = law.dofs();
+    let nd = system.nd;
     let elements = &system.elements;
-    let (centre_field, zero_modes, condition) = match work.factor.solve_centre(shell, system, nd) {
+    let (centre_field, zero_modes, condition) = match work.factor.solve_centre(shell, system) {
         Some((x, condition)) => (x, None, condition),
         None => {
             // The factorisation met a pivot too small to trust (see `BlockFactor::solve_centre`): the
@@ -328,6 +327,7 @@ pub fn solve_centres(
         elements.par_iter().map(CompactElement::new).collect(),
         elements.iter().map(|e| (e.p, e.q)),
         network.len(),
+        law.dofs(),
     );
     let graph = ShellGraph::new(network);
     // Neighbouring centres share most of their shells' contacts: visiting centres in space-filling-curve
@@ -342,7 +342,7 @@ pub fn solve_centres(
         .map_init(
             || Workspace::new(&graph),
             |work, p| {
-                let s = solve_shell(&system, law, p, m, sampled(p), work);
+                let s = solve_shell(&system, p, m, sampled(p), work);
                 bar.inc(1);
                 (p, s)
             },
@@ -406,7 +406,7 @@ mod tests {
             blocks: [p, p * c, p],
             load: (load, -load * 0.5),
         };
-        (shell, ShellSystem::new(vec![element], [(0, 1)], 2))
+        (shell, ShellSystem::new(vec![element], [(0, 1)], 2, 6))
     }
 
     #[test]
@@ -420,7 +420,7 @@ mod tests {
             "{exact}"
         );
         let (x, bound) = BlockFactor::default()
-            .solve_centre(&shell, &system, 6)
+            .solve_centre(&shell, &system)
             .unwrap();
         assert!((bound * (1.0 - c * c) - 1.0).abs() < 1e-10, "{bound}");
         assert!(bound <= exact);
@@ -450,6 +450,7 @@ mod tests {
                 contacts.iter().map(CompactElement::new).collect(),
                 contacts.iter().map(|e| (e.p, e.q)),
                 network.len(),
+                nd,
             );
             let elements = &system.elements;
             let graph = ShellGraph::new(&network);
@@ -467,7 +468,7 @@ mod tests {
                         .fold(0.0, f64::max);
                     for min_degree in [true, false] {
                         let (x, _) = factor
-                            .solve_centre_ordered(&shell, &system, nd, min_degree)
+                            .solve_centre_ordered(&shell, &system, min_degree)
                             .unwrap();
                         for r in 0..6 {
                             for c in 0..6 {
@@ -493,7 +494,7 @@ mod tests {
         let (shell, system) = two_node_shell(1.0);
         assert!(
             BlockFactor::default()
-                .solve_centre(&shell, &system, 6)
+                .solve_centre(&shell, &system)
                 .is_none()
         );
         let (a, _) = assemble_dense(&shell, &system.elements, 6);

@@ -76,8 +76,8 @@ pub(crate) trait Element: Sync {
         } else {
             (&e.blocks[0], &e.load.0)
         };
-        add(k, block);
-        add(f, load);
+        *k += block;
+        *f += load;
     }
 
     /// Adds `K_pq` (or `K_pqᵀ = K_qp` when `transposed`) into `k`.
@@ -85,9 +85,9 @@ pub(crate) trait Element: Sync {
     fn add_coupling(&self, transposed: bool, k: &mut Matrix6<f64>) {
         let e = self.blocks();
         if transposed {
-            add_transposed(k, &e.blocks[1]);
+            *k += e.blocks[1].transpose();
         } else {
-            add(k, &e.blocks[1]);
+            *k += e.blocks[1];
         }
     }
 }
@@ -180,16 +180,23 @@ fn add_halves(f: &mut Matrix6<f64>, top: Matrix3x6<f64>, bottom: Matrix3x6<f64>)
 /// the couplings of its inner–inner contacts.
 pub(crate) struct ShellSystem<E> {
     pub(crate) elements: Vec<E>,
+    /// Free unknowns per node: 6, or 3 at kt = 0 (see `new`).
+    pub(crate) nd: usize,
     diag: Vec<Matrix6<f64>>,
     load: Vec<Matrix6<f64>>,
+    /// The diagonal of the Cholesky factor of each particle's diagonal block, the block-Jacobi scaling of
+    /// `ShellStats::condition_max` (`None` if that block is singular).
+    scale: Vec<Option<[f64; 6]>>,
 }
 
 impl<E: Element> ShellSystem<E> {
-    /// The system of `elements`, contact k joining particles `ends[k] = (p, q)` of `particles`.
+    /// The system of `elements`, contact k joining particles `ends[k] = (p, q)` of `particles`, with
+    /// `nd` free unknowns per node.
     pub(crate) fn new(
         elements: Vec<E>,
         ends: impl IntoIterator<Item = (usize, usize)>,
         particles: usize,
+        nd: usize,
     ) -> Self {
         let mut diag = vec![Matrix6::zeros(); particles];
         let mut load = vec![Matrix6::zeros(); particles];
@@ -197,12 +204,35 @@ impl<E: Element> ShellSystem<E> {
             e.add_end(false, &mut diag[p], &mut load[p]);
             e.add_end(true, &mut diag[q], &mut load[q]);
         }
+        if nd == 3 {
+            // kt = 0: the rotations carry no stiffness and no load (nᵀN = 0). An identity on their
+            // diagonal decouples them with zero solution, exactly as dropping them would.
+            for d in diag.iter_mut() {
+                decouple_rotations(d);
+                d.fixed_view_mut::<3, 3>(3, 3).fill_with_identity();
+            }
+            for f in load.iter_mut() {
+                f.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
+            }
+        }
+        let scale = diag
+            .iter()
+            .map(|d| cholesky6(d).map(|c| std::array::from_fn(|r| c[(r, r)])))
+            .collect();
         Self {
             elements,
+            nd,
             diag,
             load,
+            scale,
         }
     }
+}
+
+/// Zeroes the translation–rotation coupling of a block (kt = 0).
+fn decouple_rotations(m: &mut Matrix6<f64>) {
+    m.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
+    m.fixed_view_mut::<3, 3>(0, 3).fill(0.0);
 }
 
 /// A block (6 × 6 per node) sparse Cholesky factorisation `A = L Lᵀ` of a shell's system, in a
@@ -550,7 +580,7 @@ impl BlockFactor {
 
     /// Scatters the shell's element blocks and loads into the factor's storage (rows > columns only).
     #[inline(always)]
-    fn assemble<E: Element>(&mut self, shell: &Shell, system: &ShellSystem<E>, nd: usize) {
+    fn assemble<E: Element>(&mut self, shell: &Shell, system: &ShellSystem<E>) -> Option<()> {
         let n = shell.inner;
         self.diag.clear();
         self.diag.resize(n, Matrix6::zeros());
@@ -558,10 +588,13 @@ impl BlockFactor {
         self.rhs.resize(n, Matrix6::zeros());
         self.lower.clear();
         self.lower.resize(self.rows.len(), Matrix6::zeros());
+        self.scale.clear();
+        self.scale.resize(n, [0.0; 6]);
         for (k, &(particle, _)) in shell.nodes[..n].iter().enumerate() {
             let a = self.position[k];
             self.diag[a] = system.diag[particle];
             self.rhs[a] = system.load[particle];
+            self.scale[a] = system.scale[particle]?;
         }
         let slot = |row: usize, col: usize| {
             let c = &self.rows[self.ptr[col]..self.ptr[col + 1]];
@@ -581,22 +614,10 @@ impl BlockFactor {
                 }
             }
         }
-        if nd == 3 {
-            // kt = 0: the rotations carry no stiffness and no load (nᵀN = 0). An identity on their
-            // diagonal decouples them with zero solution, exactly as dropping them would.
-            let keep = |m: &mut Matrix6<f64>| {
-                m.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
-                m.fixed_view_mut::<3, 3>(0, 3).fill(0.0);
-            };
-            for d in self.diag.iter_mut() {
-                keep(d);
-                d.fixed_view_mut::<3, 3>(3, 3).fill_with_identity();
-            }
-            self.lower.iter_mut().for_each(keep);
-            for b in self.rhs.iter_mut() {
-                b.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
-            }
+        if system.nd == 3 {
+            self.lower.iter_mut().for_each(decouple_rotations);
         }
+        Some(())
     }
 
     /// The centre's fluctuation (6 dofs × 6 probes) and the shell's condition bound (see
@@ -608,10 +629,9 @@ impl BlockFactor {
         &mut self,
         shell: &Shell,
         system: &ShellSystem<E>,
-        nd: usize,
     ) -> Option<(Matrix6<f64>, f64)> {
         let min_degree = shell.inner > 16 && shell.inner.div_ceil(64) <= MIN_DEGREE_WORDS;
-        self.solve_centre_ordered(shell, system, nd, min_degree)
+        self.solve_centre_ordered(shell, system, min_degree)
     }
 
     /// `solve_centre` with the ordering chosen: bit-set minimum degree, or AMD then the symbolic pass.
@@ -619,7 +639,6 @@ impl BlockFactor {
         &mut self,
         shell: &Shell,
         system: &ShellSystem<E>,
-        nd: usize,
         min_degree: bool,
     ) -> Option<(Matrix6<f64>, f64)> {
         if min_degree {
@@ -633,9 +652,9 @@ impl BlockFactor {
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the processor has both features, checked just above.
-            return unsafe { self.numeric_avx2(shell, system, nd) };
+            return unsafe { self.numeric_avx2(shell, system) };
         }
-        self.numeric::<false, E>(shell, system, nd)
+        self.numeric::<false, E>(shell, system)
     }
 
     /// `numeric` compiled for AVX2 and FMA, with the hand-scheduled block update.
@@ -645,9 +664,8 @@ impl BlockFactor {
         &mut self,
         shell: &Shell,
         system: &ShellSystem<E>,
-        nd: usize,
     ) -> Option<(Matrix6<f64>, f64)> {
-        self.numeric::<true, E>(shell, system, nd)
+        self.numeric::<true, E>(shell, system)
     }
 
     /// Assembly, factorisation and the centre's solution; `AVX2` only where those features are on.
@@ -656,9 +674,8 @@ impl BlockFactor {
         &mut self,
         shell: &Shell,
         system: &ShellSystem<E>,
-        nd: usize,
     ) -> Option<(Matrix6<f64>, f64)> {
-        self.assemble(shell, system, nd);
+        self.assemble(shell, system)?;
         self.factor_forward::<AVX2>()
     }
 
@@ -673,13 +690,9 @@ impl BlockFactor {
             .flat_map(|d| (0..6).map(move |r| d[(r, r)]))
             .fold(0.0, f64::max);
         let tolerance = PIVOT_TOLERANCE * max_diag;
-        // With C_k the Cholesky factor of the unreduced block A_kk, C⁻¹ L is the Cholesky factor of the
-        // block-Jacobi-scaled matrix C⁻¹ A C⁻ᵀ, so its pivots are (L_kk[r, r] / C_k[r, r])².
-        self.scale.clear();
-        for d in &self.diag {
-            let c = cholesky6(d)?;
-            self.scale.push(std::array::from_fn(|r| c[(r, r)]));
-        }
+        // With C_k the Cholesky factor of the unreduced block A_kk (`scale` holds its diagonal), C⁻¹ L is
+        // the Cholesky factor of the block-Jacobi-scaled matrix C⁻¹ A C⁻ᵀ, so its pivots are
+        // (L_kk[r, r] / C_k[r, r])².
         let mut min_scaled_pivot = f64::INFINITY;
         for k in 0..n {
             let l = cholesky6(&self.diag[k])?;
@@ -871,28 +884,6 @@ fn inverse_lower6(l: &Matrix6<f64>) -> Matrix6<f64> {
         }
     }
     Matrix6::from_data(nalgebra::ArrayStorage(x))
-}
-
-/// `c += a` for 6 × 6 blocks (inlined into the vectorised caller).
-#[inline(always)]
-fn add(c: &mut Matrix6<f64>, a: &Matrix6<f64>) {
-    let (c, a) = (&mut c.data.0, &a.data.0);
-    for j in 0..6 {
-        for i in 0..6 {
-            c[j][i] += a[j][i];
-        }
-    }
-}
-
-/// `c += aᵀ` for 6 × 6 blocks.
-#[inline(always)]
-fn add_transposed(c: &mut Matrix6<f64>, a: &Matrix6<f64>) {
-    let (c, a) = (&mut c.data.0, &a.data.0);
-    for j in 0..6 {
-        for i in 0..6 {
-            c[j][i] += a[i][j];
-        }
-    }
 }
 
 #[cfg(test)]
