@@ -4,26 +4,9 @@
 //! Conventions (binding, see METHOD.md): generalised displacement `U_p = [u_p; R_p ω_p]`, branch vector
 //! `l = X_q + H·s − X_p`, tension positive, moduli reported as `K R̄/kn`, `G R̄/kn`.
 
-pub mod assembly;
-pub mod atomic;
-pub mod bench;
-pub mod contact;
 pub mod dem;
-pub mod error;
-pub mod exact;
-pub mod field;
-pub mod figures;
-pub mod laf;
-pub mod mandel;
-pub mod network;
-pub mod partition;
-pub mod predict;
-pub mod prestress;
+pub mod estimate;
+pub mod io;
+pub mod model;
 pub mod report;
-pub mod scene;
-pub mod shell;
-mod shell_factor;
-pub mod stability;
-pub mod synth;
-pub mod transform;
-pub mod uniform;
+pub mod studies;

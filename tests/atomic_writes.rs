@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
-use lafield::atomic;
+use lafield::io::atomic;
 
 /// A writer that accepts `room` bytes, then fails like a full disk (ENOSPC).
 struct FullDisk<'a> {
@@ -153,7 +153,7 @@ fn a_killed_partition_run_leaves_the_old_slice_or_the_new_one() {
         ],
         || fs::write(&out, &old_bytes).unwrap(),
         |when| {
-            let slice = lafield::partition::read(&out)
+            let slice = lafield::estimate::partition::read(&out)
                 .unwrap_or_else(|e| panic!("{when}: the slice is unreadable: {e}"));
             let orders: Vec<usize> = slice.shells.iter().map(|s| s.m).collect();
             assert!(
@@ -222,7 +222,7 @@ fn a_killed_report_leaves_old_or_complete_files() {
 fn a_killed_synth_leaves_the_old_assembly_or_the_new_one() {
     let root = tempfile::tempdir().unwrap();
     let out = root.path().join("packing");
-    let old = lafield::assembly::Assembly::read(&fixture("sc-3")).unwrap();
+    let old = lafield::io::assembly::Assembly::read(&fixture("sc-3")).unwrap();
     let args = [
         "synth",
         "--kind",
@@ -242,7 +242,7 @@ fn a_killed_synth_leaves_the_old_assembly_or_the_new_one() {
         &args,
         || old.write_atomic(&out).unwrap(),
         |when| {
-            let a = lafield::assembly::Assembly::read(&out)
+            let a = lafield::io::assembly::Assembly::read(&out)
                 .unwrap_or_else(|e| panic!("{when}: the assembly is unreadable: {e}"));
             assert!(
                 a == old || a.particles.len() == 300,
@@ -258,9 +258,9 @@ fn replacing_an_assembly_leaves_no_temporary_directory() {
     let root = tempfile::tempdir().unwrap();
     let out = root.path().join("a");
     for name in ["sc-3", "fcc-2"] {
-        let a = lafield::assembly::Assembly::read(&fixture(name)).unwrap();
+        let a = lafield::io::assembly::Assembly::read(&fixture(name)).unwrap();
         a.write_atomic(&out).unwrap();
-        assert_eq!(lafield::assembly::Assembly::read(&out).unwrap(), a);
+        assert_eq!(lafield::io::assembly::Assembly::read(&out).unwrap(), a);
         assert_eq!(names(root.path()), ["a"]);
     }
 }

@@ -4,7 +4,7 @@
 use std::fs;
 use std::path::Path;
 
-use lafield::assembly::Assembly;
+use lafield::io::assembly::Assembly;
 
 const META: &str =
     r#"{"cell": [[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [0.0, 0.0, 10.0]], "note": "kept"}"#;

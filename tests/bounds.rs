@@ -7,7 +7,7 @@
 mod common;
 
 use common::{fixture, run};
-use lafield::predict::Prediction;
+use lafield::estimate::predict::Prediction;
 use nalgebra::{Matrix6, SymmetricEigen};
 
 fn stiffness(p: &Prediction, method: &str, m: Option<usize>, basis: &str) -> Matrix6<f64> {

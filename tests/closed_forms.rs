@@ -21,8 +21,8 @@
 mod common;
 
 use common::{close, run};
-use lafield::assembly::Assembly;
-use lafield::synth::{Lattice, lattice};
+use lafield::io::assembly::Assembly;
+use lafield::io::synth::{Lattice, lattice};
 
 struct Expected {
     k: f64,

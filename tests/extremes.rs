@@ -4,9 +4,9 @@
 mod common;
 
 use common::{assert_same_moduli, close, fixture, run};
-use lafield::network::Network;
-use lafield::predict::{PredictOptions, predict};
-use lafield::transform;
+use lafield::model::network::Network;
+use lafield::estimate::predict::{PredictOptions, predict};
+use lafield::model::transform;
 
 /// As kt/kn → 0 the moduli approach the kt = 0 values continuously: rotations drop out exactly at kt = 0
 /// (3 dofs), and at kt = 1e-9 they are present but nearly free. Measured on jammed-z6-500 (Z = 6.44 > 6,

@@ -7,10 +7,10 @@
 mod common;
 
 use common::{assert_same_moduli, close, fixture, run};
-use lafield::mandel;
-use lafield::network::Network;
-use lafield::predict::{PredictOptions, predict};
-use lafield::transform;
+use lafield::model::mandel;
+use lafield::model::network::Network;
+use lafield::estimate::predict::{PredictOptions, predict};
+use lafield::model::transform;
 use nalgebra::{Matrix6, Rotation3, Vector3};
 
 const TOL: f64 = 1e-9;
@@ -29,7 +29,7 @@ fn replication_invariance_holds_when_shells_wrap_a_tiny_cell() {
     // The 3×3×3 FCC cell is 8.5 R wide: shells of order 3 and 4 reach around it, so they hold several
     // images of one particle (checked), which the unfolded graph keeps as distinct nodes.
     let a = fixture("fcc-perturbed-3");
-    let shell = lafield::shell::Shell::build(&Network::from_assembly(&a), 0, 4);
+    let shell = lafield::estimate::shell::Shell::build(&Network::from_assembly(&a), 0, 4);
     let distinct: std::collections::HashSet<usize> = shell.nodes.iter().map(|(p, _)| *p).collect();
     assert!(
         distinct.len() < shell.nodes.len(),

@@ -4,8 +4,8 @@
 mod common;
 
 use common::{fixture, run};
-use lafield::network::Network;
-use lafield::partition;
+use lafield::model::network::Network;
+use lafield::estimate::partition;
 
 #[test]
 fn merged_slices_equal_a_single_run() {

@@ -3,7 +3,7 @@
 
 use std::fs;
 
-use lafield::assembly::Assembly;
+use lafield::io::assembly::Assembly;
 use proptest::prelude::*;
 
 const META: &str = r#"{"cell": [[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [0.0, 0.0, 10.0]]}"#;
@@ -76,7 +76,7 @@ proptest! {
 
 /// The default scene, mutated line by line: deleted, duplicated, or with one token replaced.
 fn mutated_scene() -> impl Strategy<Value = String> {
-    let lines: Vec<String> = lafield::scene::DEFAULT_SCENE
+    let lines: Vec<String> = lafield::report::scene::DEFAULT_SCENE
         .lines()
         .map(str::to_string)
         .collect();
@@ -133,7 +133,7 @@ proptest! {
     #[test]
     fn scene_parser_never_panics_and_names_file_and_line(text in mutated_scene()) {
         let base = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
-        match lafield::scene::Scene::parse(&text, std::path::Path::new("fuzz.toml"), &base) {
+        match lafield::report::scene::Scene::parse(&text, std::path::Path::new("fuzz.toml"), &base) {
             Ok(s) => {
                 // Whatever was accepted is a plan over declared assemblies with sane parameters.
                 prop_assert!(s.jobs.iter().all(|j| j.assembly < s.assemblies.len() && j.kt_kn >= 0.0 && j.kt_kn.is_finite()));

@@ -7,12 +7,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-use lafield::assembly::Assembly;
-use lafield::contact::Convention;
-use lafield::network::Network;
-use lafield::predict::{PredictOptions, predict};
+use lafield::io::assembly::Assembly;
+use lafield::model::contact::Convention;
+use lafield::model::network::Network;
+use lafield::estimate::predict::{PredictOptions, predict};
 use lafield::report::{self, Results, RunOptions, sections};
-use lafield::scene::{Scene, Truth};
+use lafield::report::scene::{Scene, Truth};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -4,7 +4,7 @@
 mod common;
 
 use common::{fixture, run};
-use lafield::predict::{Prediction, table};
+use lafield::estimate::predict::{Prediction, table};
 
 /// Bounds that hold for any network (Eq. 15): energy-based LAF ≥ exact, uniform ≥ exact, exact stress =
 /// energy; and the solve converged. Tolerances relative to the uniform moduli (the problem's scale).

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 #[test]
 fn every_row_of_the_stability_table_passes() {
     let fixtures = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures");
-    let t = lafield::stability::run(&fixtures).expect("stability table");
-    let text = lafield::stability::table(&t);
+    let t = lafield::studies::stability::run(&fixtures).expect("stability table");
+    let text = lafield::studies::stability::table(&t);
     assert!(t.pass(), "{text}");
     // Every case of issue 7 is present.
     for case in [

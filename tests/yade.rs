@@ -5,11 +5,11 @@
 
 use std::path::Path;
 
-use lafield::assembly::Assembly;
-use lafield::contact::Convention;
+use lafield::io::assembly::Assembly;
+use lafield::model::contact::Convention;
 use lafield::dem::yade::{GenerateParams, Yade};
 use lafield::dem::{self, DemError, Engine, Paths, ProbeRequest};
-use lafield::network;
+use lafield::model::network;
 
 fn generate(dir: &Path, pressure: f64, seed: u64) -> Assembly {
     let params = GenerateParams {
@@ -167,7 +167,7 @@ fn failures_are_clear_and_leave_nothing_behind() {
 #[test]
 fn bench_measures_exact_against_a_live_yade_probe_in_one_run() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/yade-p7e-3-500");
-    let rows = lafield::bench::against_yade(&dir, 0.8).expect("exact and probe");
+    let rows = lafield::studies::bench::against_yade(&dir, 0.8).expect("exact and probe");
     let (exact, probe) = (&rows[0], &rows[1]);
     assert_eq!(
         (exact.estimator.as_str(), probe.estimator.as_str()),
@@ -185,7 +185,7 @@ fn bench_measures_exact_against_a_live_yade_probe_in_one_run() {
 #[test]
 fn a_live_scene_runs_yade_now_and_leaves_the_recorded_probes_alone() {
     use lafield::report::{RunOptions, compute};
-    use lafield::scene::{Scene, Truth};
+    use lafield::report::scene::{Scene, Truth};
     let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
     let text = "dem = \"live\"\n[[assembly]]\nname = \"y\"\npath = \"yade-p7e-3-500\"\n\
                 [[run]]\nassemblies = [\"y\"]\nkt_kn = [0.8]\nestimators = [\"exact\"]\n\
@@ -205,10 +205,10 @@ fn a_live_scene_runs_yade_now_and_leaves_the_recorded_probes_alone() {
     assert!(t.producer.starts_with("yade"));
     // Exact under YADE's convention answers the probe's problem (1e-4: the relaxation tolerance).
     let a = Assembly::read(&fixtures.join("yade-p7e-3-500")).unwrap();
-    let mut options = lafield::predict::PredictOptions::new(0.8, Vec::new());
+    let mut options = lafield::estimate::predict::PredictOptions::new(0.8, Vec::new());
     options.convention = Convention::Yade;
     let p =
-        lafield::predict::predict(&lafield::network::Network::from_assembly(&a), &options).unwrap();
+        lafield::estimate::predict::predict(&lafield::model::network::Network::from_assembly(&a), &options).unwrap();
     let e = p.get("exact", None, "stress").unwrap();
     assert!((t.k / e.k - 1.0).abs() < 1e-4 && (t.g / e.g - 1.0).abs() < 1e-4);
     assert_eq!(fixtures.join("yade-p7e-3-500/probes").exists(), before);

@@ -6,13 +6,13 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
-use lafield::assembly::Assembly;
+use lafield::io::assembly::Assembly;
 use lafield::dem::{self, Engine, Paths, ProbeRequest, liggghts::Liggghts, yade::Yade};
-use lafield::network::{self, Network};
-use lafield::predict::{self, AssemblySummary, PredictOptions};
+use lafield::model::network::{self, Network};
+use lafield::estimate::predict::{self, AssemblySummary, PredictOptions};
 use lafield::report;
-use lafield::scene::Scene;
-use lafield::synth::{self, JammedParams, Lattice};
+use lafield::report::scene::Scene;
+use lafield::io::synth::{self, JammedParams, Lattice};
 
 #[derive(Parser)]
 #[command(
@@ -301,21 +301,21 @@ fn main() -> Result<()> {
             let mut a = read(&assembly)?;
             let copies = parse_replicate(&replicate)?;
             if copies != [1; 3] {
-                a = lafield::transform::replicate(&a, copies);
+                a = lafield::model::transform::replicate(&a, copies);
             }
             let net = Network::from_assembly(&a);
             let shells = parse_shells(&shells)?;
-            let mut rows = lafield::bench::run(&net, kt_kn, &shells, !no_exact, !json)?;
+            let mut rows = lafield::studies::bench::run(&net, kt_kn, &shells, !no_exact, !json)?;
             if yade {
                 if copies != [1; 3] {
                     bail!("--yade probes the assembly as stored: drop --replicate");
                 }
-                rows.extend(lafield::bench::against_yade(&assembly, kt_kn)?);
+                rows.extend(lafield::studies::bench::against_yade(&assembly, kt_kn)?);
             }
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
-                print!("{}", lafield::bench::table(&rows));
+                print!("{}", lafield::studies::bench::table(&rows));
                 let wall = |name: &str| {
                     rows.iter()
                         .find(|r| r.estimator == name)
@@ -341,9 +341,9 @@ fn main() -> Result<()> {
             let net = Network::from_assembly(&a);
             let slices = slices
                 .iter()
-                .map(|p| lafield::partition::read(p))
+                .map(|p| lafield::estimate::partition::read(p))
                 .collect::<Result<Vec<_>, _>>()?;
-            let (estimates, shells) = lafield::partition::merge(&net, &sha, &slices)?;
+            let (estimates, shells) = lafield::estimate::partition::merge(&net, &sha, &slices)?;
             let kt_kn = slices[0].kt_kn;
             if json {
                 println!(
@@ -353,7 +353,7 @@ fn main() -> Result<()> {
                     )?
                 );
             } else {
-                let p = lafield::predict::Prediction {
+                let p = lafield::estimate::predict::Prediction {
                     kt_kn,
                     estimates,
                     shells,
@@ -364,11 +364,11 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Stability { fixtures, json } => {
-            let t = lafield::stability::run(&fixtures)?;
+            let t = lafield::studies::stability::run(&fixtures)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&t)?);
             } else {
-                print!("{}", lafield::stability::table(&t));
+                print!("{}", lafield::studies::stability::table(&t));
             }
             if !t.pass() {
                 bail!(
@@ -474,15 +474,15 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
     let assembly = read(&args.assembly)?;
     let shells = parse_shells(&args.shells)?;
     if let (Some(part), Some(out)) = (&args.partition, &args.out) {
-        let (i, n) = lafield::partition::parse(part)?;
+        let (i, n) = lafield::estimate::partition::parse(part)?;
         if args.kt_kn.len() != 1 || shells.is_empty() {
             bail!("--partition computes LAF shells for one --kt-kn: give one value and --shells");
         }
         let sha = dem::assembly_hash(&args.assembly)?;
         let net = Network::from_assembly(&assembly);
         let slice =
-            lafield::partition::compute(&net, &sha, args.kt_kn[0], &shells, (i, n), !args.json);
-        lafield::partition::write(&slice, out)?;
+            lafield::estimate::partition::compute(&net, &sha, args.kt_kn[0], &shells, (i, n), !args.json);
+        lafield::estimate::partition::write(&slice, out)?;
         println!(
             "slice {i}/{n}: centres {}..{} of {}, shells {:?}, written to {}",
             slice.start,
@@ -498,7 +498,7 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
     let prestress = match args.prestress {
         None => None,
         Some(source) => {
-            use lafield::prestress::{LeverArm, ReferenceForces};
+            use lafield::estimate::prestress::{LeverArm, ReferenceForces};
             let kn = assembly
                 .meta
                 .get("kn")
@@ -508,7 +508,7 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
                 PrestressArg::Columns => ReferenceForces::Columns,
                 PrestressArg::Overlaps => ReferenceForces::Overlaps,
             };
-            let forces = lafield::prestress::reference_forces(&assembly, &network, source, kn)
+            let forces = lafield::estimate::prestress::reference_forces(&assembly, &network, source, kn)
                 .map_err(anyhow::Error::msg)?;
             let lever = match args.lever {
                 LeverArg::Radius => LeverArm::Radius,
@@ -521,9 +521,9 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         }
     };
     let convention = match args.convention {
-        ConventionArg::Paper => lafield::contact::Convention::Paper,
-        ConventionArg::MidOverlap => lafield::contact::Convention::MidOverlap,
-        ConventionArg::Yade => lafield::contact::Convention::Yade,
+        ConventionArg::Paper => lafield::model::contact::Convention::Paper,
+        ConventionArg::MidOverlap => lafield::model::contact::Convention::MidOverlap,
+        ConventionArg::Yade => lafield::model::contact::Convention::Yade,
     };
     let mut predictions = Vec::new();
     for &kt_kn in &args.kt_kn {

@@ -15,8 +15,8 @@ use nalgebra::{Matrix3, Vector3};
 use serde_json::Value;
 
 use super::{DemError, Engine, EngineOutput, PathResult, ProbeRequest, io_error, run_logged};
-use crate::assembly::{Assembly, Contact, ExtraColumns, Particle};
-use crate::contact::Convention;
+use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle};
+use crate::model::contact::Convention;
 
 const SCRIPTS: [(&str, &str); 4] = [
     ("relax.in", include_str!("../../liggghts_inputs/relax.in")),
@@ -344,7 +344,7 @@ impl Engine for Liggghts {
             reference_assembly(work, &prefix, assembly, [s[5], s[6], s[7]])?;
         let mut round = 0;
         loop {
-            let is_rattler = crate::network::rattlers(&reference);
+            let is_rattler = crate::model::network::rattlers(&reference);
             if !is_rattler.contains(&true) {
                 break;
             }

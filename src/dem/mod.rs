@@ -12,9 +12,9 @@ use std::process::{Command, Stdio};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::assembly::{Assembly, Contact, ExtraColumns, Particle};
-use crate::mandel::{self, Moduli};
-use crate::network::Network;
+use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle};
+use crate::model::mandel::{self, Moduli};
+use crate::model::network::Network;
 
 /// Why a DEM run gave no result.
 #[derive(Debug, thiserror::Error)]
@@ -45,7 +45,7 @@ pub enum DemError {
         source: std::io::Error,
     },
     #[error(transparent)]
-    Assembly(#[from] crate::error::AssemblyError),
+    Assembly(#[from] crate::io::assembly::AssemblyError),
     #[error("{0}")]
     BadRequest(String),
 }
@@ -178,7 +178,7 @@ pub trait Engine {
     /// The program's version string.
     fn version(&self) -> Result<String, DemError>;
     /// The contact kinematics the engine's linearised problem has for this request (CONVENTION.md).
-    fn convention(&self, request: &ProbeRequest) -> crate::contact::Convention;
+    fn convention(&self, request: &ProbeRequest) -> crate::model::contact::Convention;
     /// Probes the network of `assembly` (already reduced to non-rattlers) along unit strain `directions`
     /// (scaled by `request.strain`).
     fn probe_paths(
@@ -364,7 +364,7 @@ pub fn write_cache(path: &Path, assembly_sha: &str, result: &ProbeResult) -> Res
     let dir = path.parent().unwrap_or(Path::new("."));
     fs::create_dir_all(dir).map_err(io_error(dir))?;
     // Atomic: a killed probe leaves no entry or a complete one, and the checksum catches anything else.
-    crate::atomic::write_atomic(path, text.as_bytes()).map_err(io_error(path))?;
+    crate::io::atomic::write_atomic(path, text.as_bytes()).map_err(io_error(path))?;
     Ok(())
 }
 
@@ -537,7 +537,7 @@ pub fn run_logged(
 /// The exact solution on the probe's network under a convention, for comparison with a DEM result.
 #[derive(Clone, Debug, Serialize)]
 pub struct ExactComparison {
-    pub convention: crate::contact::Convention,
+    pub convention: crate::model::contact::Convention,
     /// Whether the reference forces (prestress terms) are included.
     pub prestressed: bool,
     /// Whether it was solved on the engine's own reference network (else on the assembly's).
@@ -557,14 +557,14 @@ fn prestressed_comparison(
     prestressed: bool,
     engine_network: bool,
 ) -> Result<ExactComparison, DemError> {
-    use crate::prestress::{self, LeverArm, ReferenceForces};
+    use crate::estimate::prestress::{self, LeverArm, ReferenceForces};
     let net = Network::from_assembly(assembly);
     let kn = assembly
         .meta
         .get("kn")
         .and_then(serde_json::Value::as_f64)
         .unwrap_or(1.0);
-    let law = crate::contact::ContactLaw { kn, kt: kn * kt_kn };
+    let law = crate::model::contact::ContactLaw { kn, kt: kn * kt_kn };
     let source = if prestressed {
         ReferenceForces::Columns
     } else {
@@ -581,7 +581,7 @@ fn prestressed_comparison(
     )
     .map_err(|e| DemError::BadRequest(e.to_string()))?;
     Ok(ExactComparison {
-        convention: crate::contact::Convention::MidOverlap,
+        convention: crate::model::contact::Convention::MidOverlap,
         prestressed,
         engine_network,
         k: s.moduli.k,
@@ -596,10 +596,10 @@ fn prestressed_comparison(
 pub fn compare_with_exact(
     dir: &Path,
     result: &ProbeResult,
-    engine_convention: crate::contact::Convention,
+    engine_convention: crate::model::contact::Convention,
 ) -> Result<Vec<ExactComparison>, DemError> {
-    use crate::contact::Convention;
-    use crate::predict::{PredictOptions, predict};
+    use crate::model::contact::Convention;
+    use crate::estimate::predict::{PredictOptions, predict};
     let assembly = Assembly::read(dir)?;
     let net = Network::from_assembly(&assembly);
     let mut out = Vec::new();

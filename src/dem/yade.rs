@@ -13,8 +13,8 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::{DemError, Engine, EngineOutput, PathResult, ProbeRequest, io_error, run_logged};
-use crate::assembly::Assembly;
-use crate::contact::Convention;
+use crate::io::assembly::Assembly;
+use crate::model::contact::Convention;
 
 const GENERATE_PY: &str = include_str!("../../yade_scripts/generate.py");
 const PROBE_PY: &str = include_str!("../../yade_scripts/probe.py");

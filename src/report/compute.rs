@@ -10,12 +10,12 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
 
-use crate::assembly::Assembly;
+use crate::io::assembly::Assembly;
 use crate::dem::{self, Engine, Paths, ProbeRequest, ProbeResult};
 use crate::dem::{liggghts::Liggghts, yade::Yade};
-use crate::network::{self, Network, Statistics};
-use crate::predict::{self, PredictOptions};
-use crate::scene::{DemPolicy, Job, JobKind, Scene, Truth};
+use crate::model::network::{self, Network, Statistics};
+use crate::estimate::predict::{self, PredictOptions};
+use crate::report::scene::{DemPolicy, Job, JobKind, Scene, Truth};
 
 use super::ReportError;
 
@@ -226,13 +226,13 @@ fn compute_job(
     net: &Network,
     job: &Job,
     name: &str,
-) -> Result<JobRecord, crate::error::PredictError> {
+) -> Result<JobRecord, crate::estimate::PredictError> {
     let mut options = PredictOptions::new(job.kt_kn, Vec::new());
     options.exact = job.kind == JobKind::Exact;
     if let JobKind::Laf(m) = job.kind {
         options.shells = vec![m];
     }
-    let (prediction, wall, cpu, peak) = crate::bench::measure(|| predict::predict(net, &options));
+    let (prediction, wall, cpu, peak) = crate::studies::bench::measure(|| predict::predict(net, &options));
     let p = prediction?;
     let keep = |method: &str| match job.kind {
         JobKind::Uniform => method.starts_with("uniform"),

@@ -1,18 +1,20 @@
 //! The report: a scene's deviation tables, figures and costs, as Markdown, CSV and SVG.
 //!
 //! `compute` carries out the scene's plan (with a content-keyed cache), `sections` writes the tables,
-//! `plots` the figures. Everything but the timing (the speed section of the Markdown and `speed.csv`)
+//! `plots` the figures (drawn by `figures`); `scene` parses the scene file that declares the plan. Everything but the timing (the speed section of the Markdown and `speed.csv`)
 //! is a deterministic function of the scene and the assemblies.
 
 use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use crate::network::Statistics;
-use crate::scene::Scene;
+use crate::model::network::Statistics;
+use crate::report::scene::Scene;
 
 pub mod compute;
+pub mod figures;
 pub mod plots;
+pub mod scene;
 pub mod sections;
 
 pub use compute::{Results, RunOptions};
@@ -21,16 +23,16 @@ pub use compute::{Results, RunOptions};
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
     #[error(transparent)]
-    Assembly(#[from] crate::error::AssemblyError),
+    Assembly(#[from] crate::io::assembly::AssemblyError),
     #[error("{assembly}: {source}")]
     Predict {
         assembly: PathBuf,
-        source: crate::error::PredictError,
+        source: crate::estimate::PredictError,
     },
     #[error(transparent)]
     Dem(crate::dem::DemError),
     #[error(transparent)]
-    Figure(#[from] crate::figures::FigureError),
+    Figure(#[from] crate::report::figures::FigureError),
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
@@ -162,14 +164,14 @@ pub fn statistics_table(s: &Statistics) -> String {
     out
 }
 
-/// Writes `text` to `path` through a temporary sibling, fsync and rename (`crate::atomic`).
+/// Writes `text` to `path` through a temporary sibling, fsync and rename (`crate::io::atomic`).
 pub fn write_atomic(path: &Path, text: &str) -> Result<(), ReportError> {
     let dir = path.parent().unwrap_or(Path::new("."));
     fs::create_dir_all(dir).map_err(|source| ReportError::Io {
         path: dir.to_path_buf(),
         source,
     })?;
-    crate::atomic::write_atomic(path, text.as_bytes()).map_err(|source| ReportError::Io {
+    crate::io::atomic::write_atomic(path, text.as_bytes()).map_err(|source| ReportError::Io {
         path: path.to_path_buf(),
         source,
     })

@@ -1,7 +1,7 @@
 //! The report's figures: the paper's Figs. 3–5 and the speed–accuracy chart, from a scene's results.
 
-use crate::figures::{self, FigureError, Legend, Panel, Series, Style};
-use crate::scene::{Scene, Truth};
+use crate::report::figures::{self, FigureError, Legend, Panel, Series, Style};
+use crate::report::scene::{Scene, Truth};
 
 use super::compute::{AssemblyInfo, Results, TruthRecord};
 use super::sections::{PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation, truths_of};

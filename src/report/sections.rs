@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use crate::scene::{Scene, Truth};
+use crate::report::scene::{Scene, Truth};
 
 use super::compute::{Results, Row, TruthRecord};
 use super::{TIMING_BEGIN, TIMING_END, plots};

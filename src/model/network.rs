@@ -3,7 +3,7 @@
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use serde::Serialize;
 
-use crate::assembly::Assembly;
+use crate::io::assembly::Assembly;
 
 /// Fewest contacts a particle needs to bear load in 3D; particles with fewer are rattlers.
 pub const MIN_CONTACTS: usize = 3;
@@ -279,7 +279,7 @@ pub fn statistics(assembly: &Assembly) -> Statistics {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::assembly::{Contact, ExtraColumns, Particle};
+    use crate::io::assembly::{Contact, ExtraColumns, Particle};
 
     fn chain_assembly(n: usize, extra: &[(usize, usize)]) -> Assembly {
         let particles = (0..n)

@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::assembly::{Assembly, Contact, ExtraColumns};
+use crate::io::assembly::{Assembly, Contact, ExtraColumns};
 
 /// The assembly repeated `n[0] × n[1] × n[2]` times: cell `H' = H diag(n)`, every contact copied with
 /// its image shift re-expressed in the larger cell. Extra columns are dropped (they describe the original).
@@ -156,11 +156,11 @@ pub fn relabel(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::{Lattice, lattice};
+    use crate::io::synth::{Lattice, lattice};
 
     #[test]
     fn replication_keeps_every_branch_vector() {
-        let a = crate::synth::perturb(
+        let a = crate::io::synth::perturb(
             &lattice(Lattice::FaceCentredCubic, 2, 1.0).unwrap(),
             0.02,
             1.05,

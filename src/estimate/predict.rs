@@ -6,14 +6,14 @@ use std::time::Instant;
 use nalgebra::Matrix6;
 use serde::Serialize;
 
-use crate::contact::{self, ContactLaw, Convention};
-use crate::error::PredictError;
-use crate::exact::{self, ExactOptions};
-use crate::field::{self, StiffnessPair};
-use crate::laf::{self, ShellStats};
-use crate::mandel::Moduli;
-use crate::network::{Network, Statistics};
-use crate::uniform;
+use crate::model::contact::{self, ContactLaw, Convention};
+use crate::estimate::PredictError;
+use crate::estimate::exact::{self, ExactOptions};
+use crate::model::field::{self, StiffnessPair};
+use crate::estimate::laf::{self, ShellStats};
+use crate::model::mandel::Moduli;
+use crate::model::network::{Network, Statistics};
+use crate::estimate::uniform;
 
 /// What to compute.
 #[derive(Clone, Debug)]
@@ -29,7 +29,7 @@ pub struct PredictOptions {
     pub convention: Convention,
     /// Also solve the prestressed problem (row `exact-prestressed`): reference forces `f⁰` of the
     /// network's contacts in units of kn (force / kn), and the lever arm.
-    pub prestress: Option<(Vec<nalgebra::Vector3<f64>>, crate::prestress::LeverArm)>,
+    pub prestress: Option<(Vec<nalgebra::Vector3<f64>>, crate::estimate::prestress::LeverArm)>,
     pub progress: bool,
 }
 
@@ -244,7 +244,7 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
         let start = Instant::now();
         // Forces are given per unit kn; the solve takes them in the units of `law`.
         let scaled: Vec<_> = forces.iter().map(|f| f * law.kn).collect();
-        let s = crate::prestress::solve(network, &scaled, &law, *lever, &options.exact_options)?;
+        let s = crate::estimate::prestress::solve(network, &scaled, &law, *lever, &options.exact_options)?;
         let seconds = start.elapsed().as_secs_f64();
         estimates.push(row(
             "exact-prestressed",

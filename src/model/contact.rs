@@ -2,8 +2,8 @@
 
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3};
 
-use crate::mandel;
-use crate::network::Network;
+use crate::model::mandel;
+use crate::model::network::Network;
 
 /// Normal and tangential contact stiffness, identical at every contact.
 #[derive(Clone, Copy, Debug, PartialEq)]

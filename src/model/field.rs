@@ -6,7 +6,7 @@
 use nalgebra::Matrix6;
 use rayon::prelude::*;
 
-use crate::contact::ContactElement;
+use crate::model::contact::ContactElement;
 
 /// Per particle: the fluctuation `U'` (6 dofs × 6 probes).
 pub type Field = Vec<Matrix6<f64>>;

@@ -13,17 +13,18 @@ use std::path::Path;
 use nalgebra::{Matrix6, SymmetricEigen, Vector3};
 use serde::Serialize;
 
-use crate::assembly::Assembly;
-use crate::contact::{self, ContactLaw};
-use crate::error::{AssemblyError, PredictError};
-use crate::exact::{self, ExactOptions};
-use crate::field::{self, Field};
-use crate::laf;
-use crate::mandel::Moduli;
-use crate::network::Network;
-use crate::predict;
-use crate::shell::Shell;
-use crate::transform;
+use crate::io::assembly::Assembly;
+use crate::model::contact::{self, ContactLaw};
+use crate::estimate::PredictError;
+use crate::io::assembly::AssemblyError;
+use crate::estimate::exact::{self, ExactOptions};
+use crate::model::field::{self, Field};
+use crate::estimate::laf;
+use crate::model::mandel::Moduli;
+use crate::model::network::Network;
+use crate::estimate::predict;
+use crate::estimate::shell::Shell;
+use crate::model::transform;
 
 /// Residual of the exact solves here: the moduli's error from it is ≤ κ · 1e-12 (stress-based, linear in
 /// the error) and ≤ κ · 1e-24 (energy-based, quadratic), far below the 1e-9 checked for κ ≲ 1e3.
@@ -476,7 +477,7 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
 
     // 3. Near the frictional isostatic limit: contacts of the dense network removed at random to Z ≈ 4.2
     // (Z_iso = 4 with tangential stiffness).
-    let thin = Network::from_assembly(&crate::synth::thin(
+    let thin = Network::from_assembly(&crate::io::synth::thin(
         &fixture(fixtures, "jammed-z6-500")?,
         4.2,
         1,

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use toml::Spanned;
 
 /// The scene bundled into the binary (`scenes/default.toml`), whose paths are relative to `scenes/`.
-pub const DEFAULT_SCENE: &str = include_str!("../scenes/default.toml");
+pub const DEFAULT_SCENE: &str = include_str!("../../scenes/default.toml");
 
 /// Why a scene was refused: the file, the line, what is wrong.
 #[derive(Debug, thiserror::Error)]

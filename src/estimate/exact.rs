@@ -10,10 +10,10 @@
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector6};
 use rayon::prelude::*;
 
-use crate::contact::ContactElement;
-use crate::error::PredictError;
-use crate::field::Field;
-use crate::network::Network;
+use crate::model::contact::ContactElement;
+use crate::estimate::PredictError;
+use crate::model::field::Field;
+use crate::model::network::Network;
 
 /// Options of the exact solve.
 #[derive(Clone, Copy, Debug)]
@@ -116,7 +116,7 @@ impl BlockOperator {
             off.push((p, q, kpq, kqp));
         }
         let (start, incidence) =
-            crate::network::incidence_lists(n, off.iter().map(|&(p, q, _, _)| (p, q)));
+            crate::model::network::incidence_lists(n, off.iter().map(|&(p, q, _, _)| (p, q)));
         Self {
             diag,
             off,

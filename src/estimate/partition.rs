@@ -7,11 +7,11 @@ use std::path::Path;
 use nalgebra::Matrix6;
 use serde::{Deserialize, Serialize};
 
-use crate::contact::{self, ContactLaw};
-use crate::field;
-use crate::laf::{self, ShellStats};
-use crate::network::Network;
-use crate::predict::{self, Estimate};
+use crate::model::contact::{self, ContactLaw};
+use crate::model::field;
+use crate::estimate::laf::{self, ShellStats};
+use crate::model::network::Network;
+use crate::estimate::predict::{self, Estimate};
 
 /// Why slices could not be made or merged.
 #[derive(Debug, thiserror::Error)]
@@ -109,7 +109,7 @@ pub fn compute(
 /// Writes a slice atomically (`atomic::write_atomic`): a killed run leaves the old file or the new one.
 pub fn write(slice: &Slice, path: &Path) -> Result<(), PartitionError> {
     let text = serde_json::to_string(slice).expect("JSON values serialise");
-    crate::atomic::write_atomic(path, text.as_bytes()).map_err(|source| PartitionError::Io {
+    crate::io::atomic::write_atomic(path, text.as_bytes()).map_err(|source| PartitionError::Io {
         path: path.display().to_string(),
         source,
     })

@@ -10,7 +10,6 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector3};
 use serde_json::{Map, Value};
 
-use crate::error::AssemblyError;
 
 /// One sphere: its id in the files, centre `X_p` and radius `R_p`.
 #[derive(Clone, Debug, PartialEq)]
@@ -187,7 +186,7 @@ fn push_extra(out: &mut String, extra: &ExtraColumns, row: usize) {
 
 /// Each file is replaced atomically, so even an in-place `write` never leaves a half-written file.
 fn write_file(path: &Path, text: &str) -> Result<(), AssemblyError> {
-    crate::atomic::write_atomic(path, text.as_bytes()).map_err(|source| AssemblyError::Write {
+    crate::io::atomic::write_atomic(path, text.as_bytes()).map_err(|source| AssemblyError::Write {
         path: path.to_path_buf(),
         source,
     })
@@ -483,7 +482,7 @@ impl Assembly {
     /// Writes into a temporary sibling directory, then swaps it with `dir` (`atomic::replace_dir`): a
     /// reader sees the old assembly or the new one, never a half-written one.
     pub fn write_atomic(&self, dir: &Path) -> Result<(), AssemblyError> {
-        crate::atomic::replace_dir(
+        crate::io::atomic::replace_dir(
             dir,
             |tmp| self.write(tmp),
             |path, source| AssemblyError::Write {
@@ -493,3 +492,122 @@ impl Assembly {
         )
     }
 }
+
+/// Why an assembly directory could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum AssemblyError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: malformed CSV: {message}")]
+    Csv {
+        path: PathBuf,
+        line: u64,
+        message: String,
+    },
+    #[error("{path}:1: missing column `{column}` (header is `{header}`)")]
+    MissingColumn {
+        path: PathBuf,
+        column: &'static str,
+        header: String,
+    },
+    #[error("{path}:{line}: column `{column}`: `{value}` is not a number")]
+    NotANumber {
+        path: PathBuf,
+        line: u64,
+        column: String,
+        value: String,
+    },
+    #[error("{path}:{line}: column `{column}` is `{value}`: only finite numbers are allowed")]
+    NotFinite {
+        path: PathBuf,
+        line: u64,
+        column: String,
+        value: String,
+    },
+    #[error("{path}:{line}: column `{column}`: `{value}` is not an integer")]
+    NotAnInteger {
+        path: PathBuf,
+        line: u64,
+        column: String,
+        value: String,
+    },
+    #[error("{path}:{line}: particle {id}: radius {radius:?} is not positive")]
+    NonPositiveRadius {
+        path: PathBuf,
+        line: u64,
+        id: i64,
+        radius: f64,
+    },
+    #[error("{path}:{line}: particle id {id} is already defined on line {first_line}")]
+    DuplicateParticle {
+        path: PathBuf,
+        line: u64,
+        id: i64,
+        first_line: u64,
+    },
+    #[error("{path}: no particles")]
+    NoParticles { path: PathBuf },
+    #[error("{path}:{line}: contact {p}-{q} refers to unknown particle id {id}")]
+    UnknownParticle {
+        path: PathBuf,
+        line: u64,
+        p: i64,
+        q: i64,
+        id: i64,
+    },
+    #[error("{path}:{line}: self-contact of particle {id} (shift {shift:?})")]
+    SelfContact {
+        path: PathBuf,
+        line: u64,
+        id: i64,
+        shift: [i32; 3],
+    },
+    #[error(
+        "{path}:{line}: duplicate contact {p}-{q} shift {shift:?} (the same pair and image as line {first_line})"
+    )]
+    DuplicateContact {
+        path: PathBuf,
+        line: u64,
+        p: i64,
+        q: i64,
+        shift: [i32; 3],
+        first_line: u64,
+    },
+    #[error("{path}:{line}: contact {p}-{q}: zero-length branch vector")]
+    ZeroBranch {
+        path: PathBuf,
+        line: u64,
+        p: i64,
+        q: i64,
+    },
+    #[error(
+        "{path}:{line}: contact {p}-{q}: particles do not touch: gap {gap:.6e} (|l| = {length:?}, R_p + R_q = {reach:?}, tolerance {tolerance:.1e} relative)"
+    )]
+    NotTouching {
+        path: PathBuf,
+        line: u64,
+        p: i64,
+        q: i64,
+        gap: f64,
+        length: f64,
+        reach: f64,
+        tolerance: f64,
+    },
+    #[error("{path}: invalid JSON: {message}")]
+    Json { path: PathBuf, message: String },
+    #[error("{path}: `cell` {message}")]
+    BadCell { path: PathBuf, message: String },
+    #[error(
+        "{path}: the cell is singular (det H = {det:e}); its columns must be three independent cell vectors"
+    )]
+    SingularCell { path: PathBuf, det: f64 },
+}
+

@@ -25,12 +25,12 @@
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3};
 use serde::Serialize;
 
-use crate::assembly::Assembly;
-use crate::contact::{ContactLaw, stiffness};
-use crate::error::PredictError;
-use crate::exact::{self, ExactOptions, GeneralElement};
-use crate::mandel::{self, Moduli};
-use crate::network::Network;
+use crate::io::assembly::Assembly;
+use crate::model::contact::{ContactLaw, stiffness};
+use crate::estimate::PredictError;
+use crate::estimate::exact::{self, ExactOptions, GeneralElement};
+use crate::model::mandel::{self, Moduli};
+use crate::model::network::Network;
 
 /// Where the contact point sits, which sets the lever arms.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -247,9 +247,9 @@ pub fn solve(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::contact::{Convention, elements_with};
-    use crate::field;
-    use crate::synth::{Lattice, lattice, perturb};
+    use crate::model::contact::{Convention, elements_with};
+    use crate::model::field;
+    use crate::io::synth::{Lattice, lattice, perturb};
 
     fn network() -> Network {
         let a = perturb(

@@ -4,8 +4,8 @@
 
 use std::f64::consts::PI;
 
-use crate::mandel::Moduli;
-use crate::network::Network;
+use crate::model::mandel::Moduli;
+use crate::model::network::Network;
 
 /// Eq. 29: `K R̄/kn = (1/6π)(⟨R²⟩R̄/⟨R³⟩) φ Z`, `G R̄/kn = (1/10π)(⟨R²⟩R̄/⟨R³⟩) φ Z (1 + 3/2 kt/kn)`,
 /// dimensionless; φ and Z of the network (the particles whose contacts are summed).

@@ -10,11 +10,11 @@ use nalgebra::Matrix6;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::contact::{ContactElement, ContactLaw};
-use crate::field::Field;
-use crate::network::Network;
-use crate::shell::{Shell, ShellBuilder, ShellGraph};
-use crate::shell_factor::{BlockFactor, CompactElement, Element, ShellSystem};
+use crate::model::contact::{ContactElement, ContactLaw};
+use crate::model::field::Field;
+use crate::model::network::Network;
+use crate::estimate::shell::{Shell, ShellBuilder, ShellGraph};
+use crate::estimate::shell_factor::{BlockFactor, CompactElement, Element, ShellSystem};
 
 /// Relative eigenvalue threshold below which a shell mode counts as a zero (floppy) mode: far above the
 /// ~1e-15 λ_max at which rounding leaves exact zero modes, far below the ~1e-9 λ_max of the softest genuine
@@ -384,7 +384,7 @@ pub fn solve_centres(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::shell_factor::ElementBlocks;
+    use crate::estimate::shell_factor::ElementBlocks;
     use faer::linalg::solvers::Solve;
 
     /// A two-node shell with `A = [[1, c], [c, 1]] ⊗ P`: block-Jacobi scaling turns it into
@@ -442,10 +442,10 @@ mod tests {
             let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
                 .join("fixtures")
                 .join(fixture);
-            let network = Network::from_assembly(&crate::assembly::Assembly::read(&dir).unwrap());
+            let network = Network::from_assembly(&crate::io::assembly::Assembly::read(&dir).unwrap());
             let law = ContactLaw::with_ratio(kt_kn);
             let nd = law.dofs();
-            let contacts = crate::contact::elements(&network, &law);
+            let contacts = crate::model::contact::elements(&network, &law);
             let system = ShellSystem::new(
                 contacts.iter().map(CompactElement::new).collect(),
                 contacts.iter().map(|e| (e.p, e.q)),

@@ -3,7 +3,7 @@
 //! A node is a (particle, image shift) pair, so two images of one particle are two nodes: a shell never
 //! depends on the cell size, and replicating the cell changes no shell at all.
 
-use crate::network::Network;
+use crate::model::network::Network;
 
 /// A node of the unfolded graph: network particle and the integer image of the cell it sits in.
 pub type Node = (usize, [i32; 3]);
@@ -226,7 +226,7 @@ impl Shell {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::assembly::{Assembly, Contact, ExtraColumns, Particle};
+    use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle};
     use nalgebra::{Matrix3, Vector3};
 
     /// A periodic ring of `n` particles along x, each touching both neighbours and its second neighbours

@@ -9,12 +9,12 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::contact::{self, ContactLaw};
-use crate::exact::{self, ExactOptions};
-use crate::field;
-use crate::laf;
-use crate::mandel::Moduli;
-use crate::network::Network;
+use crate::model::contact::{self, ContactLaw};
+use crate::estimate::exact::{self, ExactOptions};
+use crate::model::field;
+use crate::estimate::laf;
+use crate::model::mandel::Moduli;
+use crate::model::network::Network;
 
 /// One benchmark row.
 #[derive(Clone, Debug, Serialize)]
@@ -89,7 +89,7 @@ pub fn run(
     shells: &[usize],
     with_exact: bool,
     progress: bool,
-) -> Result<Vec<BenchRow>, crate::error::PredictError> {
+) -> Result<Vec<BenchRow>, crate::estimate::PredictError> {
     let law = ContactLaw::with_ratio(kt_kn);
     let factor = network.mean_radius() / law.kn;
     let n = network.len();
@@ -234,7 +234,7 @@ pub fn against_yade(
 ) -> Result<Vec<BenchRow>, crate::dem::DemError> {
     use crate::dem::{self, Engine, ProbeRequest};
     let copy = dem::private_copy(dir)?;
-    let assembly = crate::assembly::Assembly::read(copy.path())?;
+    let assembly = crate::io::assembly::Assembly::read(copy.path())?;
     let network = Network::from_assembly(&assembly);
     let yade = crate::dem::yade::Yade::default();
     let request = ProbeRequest::defaults("yade", kt_kn, 1e-6);

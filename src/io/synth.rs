@@ -10,9 +10,8 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use serde_json::{Map, Value, json};
 
-use crate::assembly::{Assembly, Contact, ExtraColumns, Particle};
-use crate::error::SynthError;
-use crate::network::Network;
+use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle};
+use crate::model::network::Network;
 
 /// Which lattice.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -418,6 +417,17 @@ pub fn set_provenance(assembly: &mut Assembly, command: &str, details: Value) {
             "details": details,
         }),
     );
+}
+
+/// Why a synthetic assembly could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    #[error(
+        "a periodic cube of side {length} is too small for contacts of reach {reach}: it must exceed twice the reach (use more lattice cells)"
+    )]
+    CellTooSmall { length: f64, reach: f64 },
+    #[error("{0}")]
+    BadParameter(String),
 }
 
 #[cfg(test)]

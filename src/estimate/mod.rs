@@ -1,0 +1,40 @@
+//! The estimators of the moduli: uniform strain (Eq. 29 and its discrete form), the exact global solution
+//! (Eq. 22), the prestressed exact solution, and the local adjustment field (Section 4) with its shells and
+//! their block factorisation; `predict` runs them together and `partition` splits the LAF work.
+
+pub mod exact;
+pub mod laf;
+pub mod partition;
+pub mod predict;
+pub mod prestress;
+pub mod shell;
+mod shell_factor;
+pub mod uniform;
+
+/// Why a prediction could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum PredictError {
+    #[error(
+        "the network has no particles left after removing rattlers (particles with < 3 contacts)"
+    )]
+    EmptyNetwork,
+    #[error("kt/kn = {0} is not allowed: it must be finite and >= 0")]
+    BadStiffnessRatio(f64),
+    #[error("kn = {0} is not allowed: it must be finite and > 0")]
+    BadNormalStiffness(f64),
+    #[error("shell order {0} is not allowed: it must be at least 1")]
+    BadShellOrder(usize),
+    #[error(
+        "the {0:?} convention gives a non-symmetric stiffness: shells (and energy bounds) need a symmetric one; use --shells none"
+    )]
+    AsymmetricShells(crate::model::contact::Convention),
+    #[error(
+        "the exact solve did not converge: relative residual {residual:.3e} after {iterations} iterations (target {target:.1e})"
+    )]
+    NotConverged {
+        residual: f64,
+        iterations: usize,
+        target: f64,
+    },
+}
+

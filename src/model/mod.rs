@@ -1,0 +1,8 @@
+//! The mechanics of a contact network: rattlers and statistics, the contact law and its kinematics, the
+//! Mandel notation of the stiffness, fluctuation fields, and the invariance transforms of an assembly.
+
+pub mod contact;
+pub mod field;
+pub mod mandel;
+pub mod network;
+pub mod transform;
