@@ -22,7 +22,7 @@ mod common;
 
 use common::{close, run};
 use lafield::io::assembly::Assembly;
-use lafield::io::synth::{Lattice, lattice};
+use lafield::model::synth::{Lattice, lattice};
 
 struct Expected {
     k: f64,

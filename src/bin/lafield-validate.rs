@@ -12,7 +12,7 @@ use lafield::model::network::{self, Network};
 use lafield::estimate::predict::{self, AssemblySummary, PredictOptions};
 use lafield::report;
 use lafield::report::scene::Scene;
-use lafield::io::synth::{self, JammedParams, Lattice};
+use lafield::model::synth::{self, JammedParams, Lattice};
 
 #[derive(Parser)]
 #[command(

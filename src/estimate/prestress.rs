@@ -249,7 +249,7 @@ mod tests {
     use super::*;
     use crate::model::contact::{Convention, elements_with};
     use crate::model::field;
-    use crate::io::synth::{Lattice, lattice, perturb};
+    use crate::model::synth::{Lattice, lattice, perturb};
 
     fn network() -> Network {
         let a = perturb(

@@ -1,6 +1,5 @@
-//! The ways an assembly comes in and goes out: the directory format (read, validated, written), atomic
-//! writes, and synthetic packings.
+//! The ways an assembly comes in and goes out: the directory format (read, validated, written) and atomic
+//! writes.
 
 pub mod assembly;
 pub mod atomic;
-pub mod synth;

@@ -156,11 +156,11 @@ pub fn relabel(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::io::synth::{Lattice, lattice};
+    use crate::model::synth::{Lattice, lattice};
 
     #[test]
     fn replication_keeps_every_branch_vector() {
-        let a = crate::io::synth::perturb(
+        let a = crate::model::synth::perturb(
             &lattice(Lattice::FaceCentredCubic, 2, 1.0).unwrap(),
             0.02,
             1.05,

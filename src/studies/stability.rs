@@ -477,7 +477,7 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
 
     // 3. Near the frictional isostatic limit: contacts of the dense network removed at random to Z ≈ 4.2
     // (Z_iso = 4 with tangential stiffness).
-    let thin = Network::from_assembly(&crate::io::synth::thin(
+    let thin = Network::from_assembly(&crate::model::synth::thin(
         &fixture(fixtures, "jammed-z6-500")?,
         4.2,
         1,
