@@ -7,10 +7,11 @@
 mod common;
 
 use common::{fixture, run};
+use lafield::estimate::method::{Basis, Method};
 use lafield::estimate::predict::Prediction;
 use nalgebra::{Matrix6, SymmetricEigen};
 
-fn stiffness(p: &Prediction, method: &str, m: Option<usize>, basis: &str) -> Matrix6<f64> {
+fn stiffness(p: &Prediction, method: Method, m: Option<usize>, basis: Basis) -> Matrix6<f64> {
     let s = p.get(method, m, basis).unwrap().stiffness.unwrap();
     Matrix6::from_fn(|i, j| s[i][j])
 }
@@ -24,9 +25,9 @@ fn min_eig_rel(a: &Matrix6<f64>, b: &Matrix6<f64>, scale: f64) -> f64 {
 
 fn check_bounds(name: &str, kt: f64, shells: &[usize]) {
     let p = run(&fixture(name), kt, shells, 1e-12);
-    let exact = stiffness(&p, "exact", None, "stress");
-    let exact_energy = stiffness(&p, "exact", None, "energy");
-    let uniform = stiffness(&p, "uniform", None, "energy");
+    let exact = stiffness(&p, Method::Exact, None, Basis::Stress);
+    let exact_energy = stiffness(&p, Method::Exact, None, Basis::Energy);
+    let uniform = stiffness(&p, Method::Uniform, None, Basis::Energy);
     // Errors are measured against the uniform stiffness, the natural scale of the problem: a floppy network
     // (kt = 0 below isostaticity) has an exact stiffness of zero.
     let scale = uniform.norm();
@@ -42,8 +43,8 @@ fn check_bounds(name: &str, kt: f64, shells: &[usize]) {
         min_eig_rel(&uniform, &exact, scale) > -1e-10,
         "{name}: uniform below exact"
     );
-    let ex = p.get("exact", None, "stress").unwrap();
-    let un = p.get("uniform", None, "stress").unwrap();
+    let ex = p.get(Method::Exact, None, Basis::Stress).unwrap();
+    let un = p.get(Method::Uniform, None, Basis::Stress).unwrap();
     assert!(un.k >= ex.k && un.g >= ex.g && un.g_iso >= ex.g_iso);
     if kt == 0.0 && name.contains("z4.5") {
         // Frictionless and below the frictionless isostatic Z = 6: the network is floppy, moduli vanish.
@@ -55,13 +56,13 @@ fn check_bounds(name: &str, kt: f64, shells: &[usize]) {
         );
     }
     for &m in shells {
-        let laf = stiffness(&p, "laf", Some(m), "energy");
+        let laf = stiffness(&p, Method::Laf, Some(m), Basis::Energy);
         let lam = min_eig_rel(&laf, &exact, scale);
         assert!(
             lam > -1e-10,
             "{name} kt={kt} m={m}: energy-based LAF below exact (λmin {lam:e})"
         );
-        let e = p.get("laf", Some(m), "energy").unwrap();
+        let e = p.get(Method::Laf, Some(m), Basis::Energy).unwrap();
         let slack = 1e-10 * scale;
         assert!(e.k >= ex.k - slack && e.g >= ex.g - slack, "{name} m={m}");
         assert!(e.k_iso >= ex.k_iso - slack && e.g_iso >= ex.g_iso - slack);
@@ -92,13 +93,13 @@ fn energy_bounds_hold_on_the_perturbed_lattice() {
 #[test]
 fn laf_converges_to_exact_as_shells_grow() {
     let p = run(&fixture("jammed-z6-500"), 0.8, &[1, 2, 3, 4], 1e-10);
-    let dev = |m: usize, basis: &str| {
-        let e = p.get("laf", Some(m), basis).unwrap();
+    let dev = |m: usize, basis: Basis| {
+        let e = p.get(Method::Laf, Some(m), basis).unwrap();
         (e.dev_k.unwrap(), e.dev_g.unwrap())
     };
     for m in 1..4 {
-        let (k0, g0) = dev(m, "energy");
-        let (k1, g1) = dev(m + 1, "energy");
+        let (k0, g0) = dev(m, Basis::Energy);
+        let (k1, g1) = dev(m + 1, Basis::Energy);
         assert!(
             k1 < k0 && g1 < g0,
             "energy deviation must shrink from m={m} to m={}",
@@ -107,8 +108,8 @@ fn laf_converges_to_exact_as_shells_grow() {
         // At least a factor 1.5 per order: the observed rate with margin.
         assert!(g1 < g0 / 1.5, "G deviation shrank too slowly: {g0} → {g1}");
     }
-    let (k1, g1) = dev(1, "stress");
-    let (k4, g4) = dev(4, "stress");
+    let (k1, g1) = dev(1, Basis::Stress);
+    let (k4, g4) = dev(4, Basis::Stress);
     assert!(k4.abs() < k1.abs() && g4.abs() < g1.abs());
     assert!(
         g4.abs() < 0.01,

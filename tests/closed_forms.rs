@@ -21,6 +21,7 @@
 mod common;
 
 use common::{close, run};
+use lafield::estimate::method::{Basis, Method};
 use lafield::io::assembly::Assembly;
 use lafield::io::synth::{Lattice, lattice};
 
@@ -74,7 +75,7 @@ fn check(assembly: &Assembly, expected: impl Fn(f64) -> Expected, name: &str) {
                 want.g_iso
             );
             // The analytical form assumes isotropy: its single G is the projected one.
-            if e.method != "uniform-analytical" {
+            if e.method != Method::UniformAnalytical {
                 assert!(
                     close(e.g, want.g, 1e-12),
                     "{label}: G {} vs {}",
@@ -118,6 +119,6 @@ fn closed_form_does_not_depend_on_lattice_size_or_radius() {
     let a = lattice(Lattice::FaceCentredCubic, 3, 2.5).unwrap();
     let p = run(&a, 0.5, &[2], 1e-10);
     let want = fcc(0.5);
-    let e = p.get("laf", Some(2), "energy").unwrap();
+    let e = p.get(Method::Laf, Some(2), Basis::Energy).unwrap();
     assert!(close(e.k, want.k, 1e-12) && close(e.g, want.g, 1e-12));
 }

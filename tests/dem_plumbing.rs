@@ -80,7 +80,7 @@ fn a_corrupt_cache_entry_is_ignored_not_trusted() {
     assert!(dem::read_cache(&path, &sha).is_none());
     // A valid entry is read back; the same entry with one number changed is not.
     let result = dem::ProbeResult {
-        engine: "yade".into(),
+        engine: dem::EngineKind::Yade,
         engine_version: "test".into(),
         k: 0.25,
         g: 0.125,

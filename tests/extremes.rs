@@ -4,6 +4,7 @@
 mod common;
 
 use common::{assert_same_moduli, close, fixture, run};
+use lafield::estimate::method::Method;
 use lafield::model::network::Network;
 use lafield::estimate::predict::{PredictOptions, predict};
 use lafield::model::transform;
@@ -22,7 +23,7 @@ fn moduli_are_continuous_as_the_stiffness_ratio_vanishes() {
     for (kt, tol) in [(1e-9, 1e-6), (1e-6, 1e-3)] {
         let small = run(&a, kt, &[1, 2, 3], 1e-12);
         for (x, y) in zero.estimates.iter().zip(&small.estimates) {
-            if x.method == "uniform-analytical" {
+            if x.method == Method::UniformAnalytical {
                 continue;
             }
             assert!(

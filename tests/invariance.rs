@@ -7,6 +7,7 @@
 mod common;
 
 use common::{assert_same_moduli, close, fixture, run};
+use lafield::estimate::method::{Basis, Method};
 use lafield::model::mandel;
 use lafield::model::network::Network;
 use lafield::estimate::predict::{PredictOptions, predict};
@@ -95,8 +96,8 @@ fn rotation_rotates_the_tensor_and_keeps_isotropic_moduli() {
         }
     }
     // The two-probe G is a single-plane value: for a rotated disordered network it must differ.
-    let g0 = base.get("exact", None, "stress").unwrap().g;
-    let g1 = turned.get("exact", None, "stress").unwrap().g;
+    let g0 = base.get(Method::Exact, None, Basis::Stress).unwrap().g;
+    let g1 = turned.get(Method::Exact, None, Basis::Stress).unwrap().g;
     assert!(
         !close(g0, g1, 1e-4),
         "the rotation should change the in-plane shear modulus"

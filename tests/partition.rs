@@ -4,6 +4,7 @@
 mod common;
 
 use common::{fixture, run};
+use lafield::estimate::method::Method;
 use lafield::model::network::Network;
 use lafield::estimate::partition;
 
@@ -18,7 +19,7 @@ fn merged_slices_equal_a_single_run() {
             .collect();
         let (rows, stats) = partition::merge(&net, "sha", &slices).unwrap();
         for r in &rows {
-            let s = single.get("laf", r.m, r.basis).unwrap();
+            let s = single.get(Method::Laf, r.m, r.basis).unwrap();
             // The same shells, the same per-centre solves and the same summation order: bit-identical.
             assert_eq!(
                 (r.k, r.g, r.k_iso, r.g_iso),

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+use lafield::estimate::method::{Basis, Method};
 use lafield::io::assembly::Assembly;
 use lafield::model::contact::Convention;
 use lafield::model::network::Network;
@@ -66,12 +67,12 @@ fn deviation_tables_snapshot_beside_the_physics() {
     for (a, info) in results.assemblies.iter().enumerate() {
         for kt in scene.ratios(a) {
             let name = &info.name;
-            let row = |method: &str, m: Option<usize>, basis: &str| {
+            let row = |method: Method, m: Option<usize>, basis: Basis| {
                 results
                     .row(name, kt, method, m, basis)
                     .unwrap_or_else(|| panic!("{name} {kt} {method} {m:?} {basis}"))
             };
-            let u = row("uniform", None, "stress");
+            let u = row(Method::Uniform, None, Basis::Stress);
             // Tolerance relative to the problem's scale: the CG stops at 1e-10 relative residual.
             let tol = 1e-8 * u.k.max(u.g);
             let Some((ek, eg)) = truth(results, a, kt, Truth::Exact) else {
@@ -79,7 +80,7 @@ fn deviation_tables_snapshot_beside_the_physics() {
             };
             // Eq. 15: the energy-based estimates are upper bounds of the exact moduli, for every m.
             for m in 1..=4 {
-                if let Some(e) = results.row(name, kt, "laf", Some(m), "energy") {
+                if let Some(e) = results.row(name, kt, Method::Laf, Some(m), Basis::Energy) {
                     assert!(e.k >= ek - tol && e.g >= eg - tol, "{name} kt {kt} m {m}");
                 }
             }
@@ -90,9 +91,9 @@ fn deviation_tables_snapshot_beside_the_physics() {
             // Deviations shrink with m up to 3 on the paper-like packings (YADE, Z ≥ 4.9); the thinned
             // Z = 4.5 network is near its floppy limit, where the shells' energy need not decrease.
             if name.starts_with("yade-") {
-                for basis in ["stress", "energy"] {
+                for basis in Basis::BOTH {
                     for m in 1..3 {
-                        let (x, y) = (row("laf", Some(m), basis), row("laf", Some(m + 1), basis));
+                        let (x, y) = (row(Method::Laf, Some(m), basis), row(Method::Laf, Some(m + 1), basis));
                         assert!(
                             (y.k / ek - 1.0).abs() < (x.k / ek - 1.0).abs()
                                 && (y.g / eg - 1.0).abs() < (x.g / eg - 1.0).abs(),
@@ -108,7 +109,7 @@ fn deviation_tables_snapshot_beside_the_physics() {
         let ks: Vec<f64> = scene
             .ratios(a)
             .iter()
-            .filter_map(|&kt| results.row(&info.name, kt, "uniform", None, "stress"))
+            .filter_map(|&kt| results.row(&info.name, kt, Method::Uniform, None, Basis::Stress))
             .map(|r| r.k)
             .collect();
         for k in &ks {
@@ -138,7 +139,7 @@ fn exact_agrees_with_the_recorded_frozen_dem_probes_like_with_like() {
         let mut options = PredictOptions::new(t.kt_kn, Vec::new());
         options.convention = convention;
         let p = predict(&Network::from_assembly(&assembly), &options).unwrap();
-        let e = p.get("exact", None, "stress").unwrap();
+        let e = p.get(Method::Exact, None, Basis::Stress).unwrap();
         // 1e-4: the probes relax to a residual force of 1e-8 of the mean contact force; measured ≤ 2e-8.
         assert!(
             (t.k / e.k - 1.0).abs() < 1e-4 && (t.g / e.g - 1.0).abs() < 1e-4,

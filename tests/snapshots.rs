@@ -4,14 +4,15 @@
 mod common;
 
 use common::{fixture, run};
+use lafield::estimate::method::{Basis, Method};
 use lafield::estimate::predict::{Prediction, table};
 
 /// Bounds that hold for any network (Eq. 15): energy-based LAF ≥ exact, uniform ≥ exact, exact stress =
 /// energy; and the solve converged. Tolerances relative to the uniform moduli (the problem's scale).
 fn assert_physics(p: &Prediction, name: &str) {
-    let ex = p.get("exact", None, "stress").unwrap();
-    let ex_e = p.get("exact", None, "energy").unwrap();
-    let un = p.get("uniform", None, "stress").unwrap();
+    let ex = p.get(Method::Exact, None, Basis::Stress).unwrap();
+    let ex_e = p.get(Method::Exact, None, Basis::Energy).unwrap();
+    let un = p.get(Method::Uniform, None, Basis::Stress).unwrap();
     let tol = 1e-9 * un.k.max(un.g);
     assert!(
         (ex.k - ex_e.k).abs() < tol && (ex.g - ex_e.g).abs() < tol,
@@ -24,7 +25,7 @@ fn assert_physics(p: &Prediction, name: &str) {
     for e in p
         .estimates
         .iter()
-        .filter(|e| e.method == "laf" && e.basis == "energy")
+        .filter(|e| e.method == Method::Laf && e.basis == Basis::Energy)
     {
         assert!(
             e.k >= ex.k - tol && e.g >= ex.g - tol,

@@ -5,6 +5,7 @@
 
 use std::path::Path;
 
+use lafield::estimate::method::{Basis, Method};
 use lafield::io::assembly::Assembly;
 use lafield::model::contact::Convention;
 use lafield::dem::yade::{GenerateParams, Yade};
@@ -27,8 +28,10 @@ fn generate(dir: &Path, pressure: f64, seed: u64) -> Assembly {
 }
 
 fn request(kt_kn: f64, strain: f64, agr: bool) -> ProbeRequest {
-    let mut options = serde_json::Map::new();
-    options.insert("avoid_granular_ratcheting".into(), agr.into());
+    let options = dem::EngineOptions {
+        avoid_granular_ratcheting: Some(agr),
+        ..Default::default()
+    };
     ProbeRequest {
         kt_kn,
         strain,
@@ -151,7 +154,7 @@ fn failures_are_clear_and_leave_nothing_behind() {
     );
     // A crash of the script (a parameter it rejects) shows the tail of its log.
     let mut req = request(0.8, 1e-6, true);
-    req.options.insert("no_such_option".into(), 1.into());
+    req.options.set("no_such_option", 1.0).unwrap();
     let err = dem::probe(&engine, &dir, &req).unwrap_err().to_string();
     assert!(err.contains("no_such_option"), "{err}");
     // YADE missing: the message names the package.
@@ -170,8 +173,8 @@ fn bench_measures_exact_against_a_live_yade_probe_in_one_run() {
     let rows = lafield::studies::bench::against_yade(&dir, 0.8).expect("exact and probe");
     let (exact, probe) = (&rows[0], &rows[1]);
     assert_eq!(
-        (exact.estimator.as_str(), probe.estimator.as_str()),
-        ("exact-yade", "yade-probe")
+        (exact.estimator.to_string(), probe.estimator.to_string()),
+        ("exact-yade".to_string(), "yade-probe".to_string())
     );
     // Same linear problem (YADE's convention): the probe agrees to its relaxation tolerance.
     assert!(
@@ -209,7 +212,7 @@ fn a_live_scene_runs_yade_now_and_leaves_the_recorded_probes_alone() {
     options.convention = Convention::Yade;
     let p =
         lafield::estimate::predict::predict(&lafield::model::network::Network::from_assembly(&a), &options).unwrap();
-    let e = p.get("exact", None, "stress").unwrap();
+    let e = p.get(Method::Exact, None, Basis::Stress).unwrap();
     assert!((t.k / e.k - 1.0).abs() < 1e-4 && (t.g / e.g - 1.0).abs() < 1e-4);
     assert_eq!(fixtures.join("yade-p7e-3-500/probes").exists(), before);
 }

@@ -7,7 +7,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
 use lafield::io::assembly::Assembly;
-use lafield::dem::{self, Engine, Paths, ProbeRequest, liggghts::Liggghts, yade::Yade};
+use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade};
+use lafield::estimate::method::Method;
 use lafield::model::network::{self, Network};
 use lafield::estimate::predict::{self, AssemblySummary, PredictOptions};
 use lafield::report;
@@ -152,16 +153,10 @@ enum LeverArg {
     MidOverlap,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum EngineName {
-    Yade,
-    Liggghts,
-}
-
 #[derive(Args)]
 struct GenerateArgs {
     #[arg(long, value_enum, default_value = "yade")]
-    engine: EngineName,
+    engine: EngineKind,
     #[arg(long, default_value_t = 2000)]
     particles: usize,
     /// Target p R̄/kn (the paper's: 0.9e-3, 3e-3, 7e-3, 14e-3).
@@ -196,7 +191,7 @@ enum PathsArg {
 #[derive(Args)]
 struct ProbeArgs {
     #[arg(long, value_enum, default_value = "yade")]
-    engine: EngineName,
+    engine: EngineKind,
     #[arg(long)]
     assembly: PathBuf,
     #[arg(long, default_value_t = 0.8)]
@@ -316,16 +311,20 @@ fn main() -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
                 print!("{}", lafield::studies::bench::table(&rows));
-                let wall = |name: &str| {
+                use lafield::studies::bench::{BenchEstimator, DemRow};
+                let wall = |name: BenchEstimator| {
                     rows.iter()
                         .find(|r| r.estimator == name)
                         .map(|r| r.wall_seconds)
                 };
-                if let (Some(e), Some(y)) = (wall("exact"), wall("yade-probe")) {
+                if let (Some(e), Some(y)) = (
+                    wall(BenchEstimator::Estimate(Method::Exact)),
+                    wall(BenchEstimator::Dem(DemRow::YadeProbe)),
+                ) {
                     println!(
                         "YADE frozen probe / exact (paper convention): {:.0}× in wall time; / exact (YADE's convention): {:.0}×",
                         y / e,
-                        y / wall("exact-yade").unwrap_or(f64::NAN)
+                        y / wall(BenchEstimator::Dem(DemRow::ExactYade)).unwrap_or(f64::NAN)
                     );
                 }
             }
@@ -637,7 +636,7 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
 }
 
 fn run_generate(args: &GenerateArgs) -> Result<()> {
-    if let EngineName::Liggghts = args.engine {
+    if let EngineKind::Liggghts = args.engine {
         bail!("packings are generated with YADE (--engine yade); LIGGGHTS probes them");
     }
     let params = lafield::dem::yade::GenerateParams {
@@ -669,20 +668,12 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
 }
 
 fn run_probe(args: &ProbeArgs) -> Result<()> {
-    let engine: Box<dyn Engine> = match args.engine {
-        EngineName::Yade => Box::new(Yade::default()),
-        EngineName::Liggghts => Box::new(Liggghts {
-            mpi: args.mpi,
-            ..Liggghts::default()
-        }),
-    };
-    let mut request = ProbeRequest::defaults(engine.name(), args.kt_kn, args.strain);
-    if let EngineName::Yade = args.engine {
-        request
-            .options
-            .insert("avoid_granular_ratcheting".into(), json!(!args.no_agr));
+    let engine = args.engine.engine_with_mpi(args.mpi);
+    let mut request = ProbeRequest::defaults(args.engine, args.kt_kn, args.strain);
+    if let EngineKind::Yade = args.engine {
+        request.options.avoid_granular_ratcheting = Some(!args.no_agr);
         if args.prestress {
-            request.options.insert("mode".into(), json!("prestress"));
+            request.options.mode = Some(ProbeMode::Prestress);
         }
     } else if args.prestress {
         bail!(
@@ -696,7 +687,7 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         let value: f64 = value
             .parse()
             .with_context(|| format!("--set `{item}`: `{value}` is not a number"))?;
-        request.options.insert(name.to_string(), json!(value));
+        request.options.set(name, value)?;
     }
     request.paths = match args.paths {
         PathsArg::Kg => Paths::KG,

@@ -261,8 +261,8 @@ fn reference_assembly(
 }
 
 impl Engine for Liggghts {
-    fn name(&self) -> &'static str {
-        "liggghts"
+    fn kind(&self) -> super::EngineKind {
+        super::EngineKind::Liggghts
     }
 
     fn convention(&self, _request: &ProbeRequest) -> Convention {
@@ -304,17 +304,17 @@ impl Engine for Liggghts {
             ("maxsteps", request.max_steps.to_string()),
         ];
         // Engine options are the scripts' own variables (damping, visc, dtfac, chunk, nramp).
-        for (k, v) in &request.options {
+        for (k, v) in request.options.to_map() {
             let name = ["damping", "visc", "dtfac", "chunk", "nramp"]
                 .into_iter()
-                .find(|n| n == k)
+                .find(|n| *n == k)
                 .ok_or_else(|| {
                     DemError::BadRequest(format!(
                         "LIGGGHTS has no option `{k}` (damping, visc, dtfac, chunk, nramp)"
                     ))
                 })?;
             let value = match v {
-                Value::String(s) => s.clone(),
+                Value::String(s) => s,
                 other => other.to_string(),
             };
             model.push((name, value));

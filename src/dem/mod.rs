@@ -2,7 +2,10 @@
 //! to the assembly, and the subprocess plumbing they share.
 
 pub mod liggghts;
+pub mod options;
 pub mod yade;
+
+pub use options::{EngineKind, EngineOptions, ProbeMode};
 
 use std::fs;
 use std::io::{BufRead, BufReader, Write};
@@ -105,22 +108,15 @@ pub struct ProbeRequest {
     /// (≈ 1.8 e relative on K), so results do not depend on e.
     pub central: bool,
     /// Engine-specific switches (YADE: `avoid_granular_ratcheting`), part of the cache key.
-    pub options: serde_json::Map<String, serde_json::Value>,
+    pub options: EngineOptions,
 }
 
 impl ProbeRequest {
     /// An engine's default probe of the two diagonal paths (central differences): YADE relaxes to a
     /// residual of 1e-8 within 200,000 steps with its default `avoidGranularRatcheting`; LIGGGHTS to 1e-11
     /// within 2,000,000 (DEM-NOTES).
-    pub fn defaults(engine: &str, kt_kn: f64, strain: f64) -> Self {
-        let yade = engine == "yade";
-        let mut options = serde_json::Map::new();
-        if yade {
-            options.insert(
-                "avoid_granular_ratcheting".into(),
-                serde_json::Value::Bool(true),
-            );
-        }
+    pub fn defaults(engine: EngineKind, kt_kn: f64, strain: f64) -> Self {
+        let yade = engine == EngineKind::Yade;
         Self {
             kt_kn,
             strain,
@@ -128,7 +124,7 @@ impl ProbeRequest {
             tolerance: if yade { 1e-8 } else { 1e-11 },
             max_steps: if yade { 200_000 } else { 2_000_000 },
             central: true,
-            options,
+            options: EngineOptions::defaults(engine),
         }
     }
 }
@@ -148,7 +144,7 @@ pub struct PathResult {
 /// The moduli a DEM probe measured, dimensionless as in `predict`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ProbeResult {
-    pub engine: String,
+    pub engine: EngineKind,
     pub engine_version: String,
     pub k: f64,
     pub g: f64,
@@ -173,8 +169,12 @@ pub struct ProbeResult {
 
 /// One DEM program that can probe a network.
 pub trait Engine {
+    /// Which engine it is.
+    fn kind(&self) -> EngineKind;
     /// Short name (`yade`, `liggghts`), used in cache file names.
-    fn name(&self) -> &'static str;
+    fn name(&self) -> &'static str {
+        self.kind().name()
+    }
     /// The program's version string.
     fn version(&self) -> Result<String, DemError>;
     /// The contact kinematics the engine's linearised problem has for this request (CONVENTION.md).
@@ -460,7 +460,7 @@ pub fn probe(
     };
     let iso = |x: f64| if x.is_nan() { None } else { Some(x) };
     let result = ProbeResult {
-        engine: engine.name().to_string(),
+        engine: engine.kind(),
         engine_version: output.version,
         k: moduli.k,
         g: moduli.g,
@@ -611,7 +611,13 @@ pub fn compare_with_exact(
         let mut options = PredictOptions::new(result.request.kt_kn, Vec::new());
         options.convention = convention;
         let p = predict(&net, &options).map_err(|e| DemError::BadRequest(e.to_string()))?;
-        let e = p.get("exact", None, "stress").expect("exact ran");
+        let e = p
+            .get(
+                crate::estimate::method::Method::Exact,
+                None,
+                crate::estimate::method::Basis::Stress,
+            )
+            .expect("exact ran");
         out.push(ExactComparison {
             convention,
             prestressed: false,

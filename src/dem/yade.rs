@@ -145,17 +145,12 @@ impl Yade {
 }
 
 impl Engine for Yade {
-    fn name(&self) -> &'static str {
-        "yade"
+    fn kind(&self) -> super::EngineKind {
+        super::EngineKind::Yade
     }
 
     fn convention(&self, request: &ProbeRequest) -> Convention {
-        let agr = request
-            .options
-            .get("avoid_granular_ratcheting")
-            .and_then(Value::as_bool)
-            .unwrap_or(true);
-        if agr {
+        if request.options.avoid_granular_ratcheting() {
             Convention::Yade
         } else {
             Convention::MidOverlap
@@ -187,8 +182,8 @@ impl Engine for Yade {
             "paths": directions, "tol": request.tolerance,
             "max_steps": request.max_steps, "mode": "frozen", "out": out,
         });
-        for (k, v) in &request.options {
-            p[k] = v.clone();
+        for (k, v) in request.options.to_map() {
+            p[k] = v;
         }
         let params = work.join("params.json");
         fs::write(&params, p.to_string()).map_err(io_error(&params))?;
@@ -218,7 +213,7 @@ impl Engine for Yade {
                 seconds: r.seconds,
             })
             .collect();
-        let prestress = request.options.get("mode").and_then(Value::as_str) == Some("prestress");
+        let prestress = request.options.prestress();
         Ok(EngineOutput {
             paths,
             version: parsed.engine_version,

@@ -4,6 +4,7 @@
 
 pub mod exact;
 pub mod laf;
+pub mod method;
 pub mod partition;
 pub mod predict;
 pub mod prestress;

@@ -214,7 +214,7 @@ pub fn merge(
                 .flat_map(|p| p.condition_checks.iter().cloned())
                 .collect(),
         };
-        let mut rows = predict::rows("laf", Some(m), &pair, factor, merged.seconds);
+        let mut rows = predict::rows(crate::estimate::method::Method::Laf, Some(m), &pair, factor, merged.seconds);
         // The same flag as one run's (`predict::laf_warning`), so that a merge is identical to it.
         for e in &mut rows {
             e.warning = predict::laf_warning(network, first.kt_kn);

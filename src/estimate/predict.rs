@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use crate::model::contact::{self, ContactLaw, Convention};
 use crate::estimate::PredictError;
+use crate::estimate::method::{Basis, Method};
 use crate::estimate::exact::{self, ExactOptions};
 use crate::model::field::{self, StiffnessPair};
 use crate::estimate::laf::{self, ShellStats};
@@ -52,12 +53,12 @@ impl PredictOptions {
 /// One row: an estimator, its shell order, its basis, and the dimensionless moduli `· R̄ / kn`.
 #[derive(Clone, Debug, Serialize)]
 pub struct Estimate {
-    /// `uniform-analytical`, `uniform`, `exact` or `laf`.
-    pub method: &'static str,
+    /// `uniform-analytical`, `uniform`, `exact`, `exact-prestressed` or `laf`.
+    pub method: Method,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub m: Option<usize>,
     /// `stress` (Eq. 4) or `energy` (Eq. 15).
-    pub basis: &'static str,
+    pub basis: Basis,
     pub k: f64,
     pub g: f64,
     pub k_iso: f64,
@@ -119,7 +120,7 @@ pub struct Prediction {
 
 impl Prediction {
     /// The row of a method, shell order and basis.
-    pub fn get(&self, method: &str, m: Option<usize>, basis: &str) -> Option<&Estimate> {
+    pub fn get(&self, method: Method, m: Option<usize>, basis: Basis) -> Option<&Estimate> {
         self.estimates
             .iter()
             .find(|e| e.method == method && e.m == m && e.basis == basis)
@@ -128,23 +129,23 @@ impl Prediction {
 
 /// The stress- and energy-based rows of one estimator's stiffness pair (dimensionless by `factor`).
 pub fn rows(
-    method: &'static str,
+    method: Method,
     m: Option<usize>,
     pair: &StiffnessPair,
     factor: f64,
     seconds: f64,
 ) -> [Estimate; 2] {
     [
-        row(method, m, "stress", &pair.stress, factor, seconds),
-        row(method, m, "energy", &pair.energy, factor, seconds),
+        row(method, m, Basis::Stress, &pair.stress, factor, seconds),
+        row(method, m, Basis::Energy, &pair.energy, factor, seconds),
     ]
 }
 
 /// One row from one Mandel stiffness, made dimensionless by `factor`.
 fn row(
-    method: &'static str,
+    method: Method,
     m: Option<usize>,
-    basis: &'static str,
+    basis: Basis,
     stiffness: &Matrix6<f64>,
     factor: f64,
     seconds: f64,
@@ -197,9 +198,9 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
     let start = Instant::now();
     let analytical = uniform::analytical(network, options.kt_kn);
     let seconds = start.elapsed().as_secs_f64();
-    for basis in ["stress", "energy"] {
+    for basis in Basis::BOTH {
         estimates.push(Estimate {
-            method: "uniform-analytical",
+            method: Method::UniformAnalytical,
             m: None,
             basis,
             k: analytical.k,
@@ -217,7 +218,7 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
     let start = Instant::now();
     let pair = field::evaluate(&elements, None, network.volume);
     estimates.extend(rows(
-        "uniform",
+        Method::Uniform,
         None,
         &pair,
         factor,
@@ -230,7 +231,7 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
         let solution = exact::solve(network, &elements, &options.exact_options)?;
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
         let seconds = start.elapsed().as_secs_f64();
-        estimates.extend(rows("exact", None, &pair, factor, seconds));
+        estimates.extend(rows(Method::Exact, None, &pair, factor, seconds));
         exact_report = Some(ExactReport {
             residual: solution.residual,
             iterations: solution.iterations,
@@ -247,9 +248,9 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
         let s = crate::estimate::prestress::solve(network, &scaled, &law, *lever, &options.exact_options)?;
         let seconds = start.elapsed().as_secs_f64();
         estimates.push(row(
-            "exact-prestressed",
+            Method::ExactPrestressed,
             None,
-            "stress",
+            Basis::Stress,
             &s.stiffness,
             factor,
             seconds,
@@ -262,7 +263,7 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
         let start = Instant::now();
         let solution = laf::solve(network, &elements, &law, m, options.progress);
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
-        let mut laf = rows("laf", Some(m), &pair, factor, start.elapsed().as_secs_f64());
+        let mut laf = rows(Method::Laf, Some(m), &pair, factor, start.elapsed().as_secs_f64());
         let above = above_uniform(&estimates, &laf[1]);
         for e in &mut laf {
             e.warning.clone_from(&warning);
@@ -276,13 +277,13 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
         shells.push(solution.stats);
     }
 
-    let find = |method: &str| {
+    let find = |method: Method| {
         estimates
             .iter()
-            .find(|e| e.method == method && e.basis == "stress")
+            .find(|e| e.method == method && e.basis == Basis::Stress)
             .map(|e| (e.k, e.g))
     };
-    if let (Some(exact), Some(uniform)) = (find("exact"), find("uniform")) {
+    if let (Some(exact), Some(uniform)) = (find(Method::Exact), find(Method::Uniform)) {
         // A floppy network (below isostaticity at small kt) has exact moduli that are zero up to the
         // solve's error: a deviation relative to them means nothing, so none is given.
         let relative = |value: f64, reference: f64, scale: f64| {
@@ -307,7 +308,7 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
 fn above_uniform(estimates: &[Estimate], energy: &Estimate) -> Option<String> {
     let uniform = estimates
         .iter()
-        .find(|e| e.method == "uniform" && e.basis == "energy")?;
+        .find(|e| e.method == Method::Uniform && e.basis == Basis::Energy)?;
     // 1e-9 relative: rounding of two sums over the same contacts, far below any genuine excess.
     let above = |laf: f64, bound: f64| laf > bound * (1.0 + 1e-9);
     (above(energy.k, uniform.k) || above(energy.g, uniform.g)).then(|| {

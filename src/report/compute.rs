@@ -7,13 +7,14 @@ use std::path::{Path, PathBuf};
 
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use serde_json::Value;
 use sha2::{Digest, Sha256};
 
 use crate::io::assembly::Assembly;
-use crate::dem::{self, Engine, Paths, ProbeRequest, ProbeResult};
-use crate::dem::{liggghts::Liggghts, yade::Yade};
+use crate::dem::yade::Yade;
+use crate::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, ProbeResult};
 use crate::model::network::{self, Network, Statistics};
+use crate::estimate::method::{Basis, Method};
 use crate::estimate::predict::{self, PredictOptions};
 use crate::report::scene::{DemPolicy, Job, JobKind, Scene, Truth};
 
@@ -22,9 +23,9 @@ use super::ReportError;
 /// One estimate row of a job: method, shell order, basis and the dimensionless moduli.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Row {
-    pub method: String,
+    pub method: Method,
     pub m: Option<usize>,
-    pub basis: String,
+    pub basis: Basis,
     pub k: f64,
     pub g: f64,
     pub k_iso: f64,
@@ -39,7 +40,7 @@ pub struct Row {
 pub struct JobRecord {
     pub assembly: String,
     pub kt_kn: f64,
-    pub kind: String,
+    pub kind: JobKind,
     pub rows: Vec<Row>,
     pub wall_seconds: f64,
     pub cpu_seconds: f64,
@@ -100,9 +101,9 @@ impl Results {
         &self,
         a: &str,
         kt_kn: f64,
-        method: &str,
+        method: Method,
         m: Option<usize>,
-        basis: &str,
+        basis: Basis,
     ) -> Option<&Row> {
         self.jobs
             .iter()
@@ -115,7 +116,7 @@ impl Results {
     pub fn job(&self, a: &str, kt_kn: f64, kind: JobKind) -> Option<&JobRecord> {
         self.jobs
             .iter()
-            .find(|j| j.assembly == a && j.kt_kn == kt_kn && j.kind == kind.label())
+            .find(|j| j.assembly == a && j.kt_kn == kt_kn && j.kind == kind)
     }
 
     /// A truth at an assembly (index) and kt/kn.
@@ -129,7 +130,7 @@ impl Results {
 /// The probe request a live run of `truth` makes, with the scene's settings.
 fn live_request(scene: &Scene, truth: Truth, kt_kn: f64) -> ProbeRequest {
     let engine = truth.engine().expect("a DEM truth");
-    let yade = engine == "yade";
+    let yade = engine == EngineKind::Yade;
     let (strain, tolerance) = if yade {
         (scene.probe.yade_strain, scene.probe.yade_tolerance)
     } else {
@@ -138,12 +139,9 @@ fn live_request(scene: &Scene, truth: Truth, kt_kn: f64) -> ProbeRequest {
     let mut request = ProbeRequest::defaults(engine, kt_kn, strain);
     request.tolerance = tolerance;
     if yade {
-        request.options.insert(
-            "avoid_granular_ratcheting".into(),
-            json!(truth != Truth::YadeNoAgr),
-        );
+        request.options.avoid_granular_ratcheting = Some(truth != Truth::YadeNoAgr);
         if truth == Truth::YadePrestressed {
-            request.options.insert("mode".into(), json!("prestress"));
+            request.options.mode = Some(ProbeMode::Prestress);
         }
     }
     request
@@ -152,22 +150,14 @@ fn live_request(scene: &Scene, truth: Truth, kt_kn: f64) -> ProbeRequest {
 /// Whether a recorded probe measured `truth` at `kt_kn` (the strain and tolerance may differ: the
 /// probes are central differences, independent of the strain to their tolerance).
 fn measures(r: &ProbeResult, truth: Truth, kt_kn: f64) -> bool {
-    let agr = r.request.options.get("avoid_granular_ratcheting") != Some(&Value::Bool(false));
-    let kind = match (r.engine.as_str(), r.prestress, agr) {
-        ("yade", false, true) => Truth::YadeFrozen,
-        ("yade", false, false) => Truth::YadeNoAgr,
-        ("yade", true, _) => Truth::YadePrestressed,
-        ("liggghts", _, _) => Truth::Liggghts,
-        _ => return false,
+    let agr = r.request.options.avoid_granular_ratcheting();
+    let kind = match (r.engine, r.prestress, agr) {
+        (EngineKind::Yade, false, true) => Truth::YadeFrozen,
+        (EngineKind::Yade, false, false) => Truth::YadeNoAgr,
+        (EngineKind::Yade, true, _) => Truth::YadePrestressed,
+        (EngineKind::Liggghts, _, _) => Truth::Liggghts,
     };
     kind == truth && r.request.kt_kn == kt_kn && r.request.paths == Paths::KG
-}
-
-fn engine_for(truth: Truth) -> Option<Box<dyn Engine>> {
-    match truth.engine()? {
-        "yade" => Some(Box::new(Yade::default())),
-        _ => Some(Box::new(Liggghts::default())),
-    }
 }
 
 fn sha_hex(text: &str) -> String {
@@ -234,19 +224,19 @@ fn compute_job(
     }
     let (prediction, wall, cpu, peak) = crate::studies::bench::measure(|| predict::predict(net, &options));
     let p = prediction?;
-    let keep = |method: &str| match job.kind {
-        JobKind::Uniform => method.starts_with("uniform"),
-        JobKind::Exact => method == "exact",
-        JobKind::Laf(_) => method == "laf",
+    let keep = |method: Method| match job.kind {
+        JobKind::Uniform => method.is_uniform(),
+        JobKind::Exact => method == Method::Exact,
+        JobKind::Laf(_) => method == Method::Laf,
     };
     let rows = p
         .estimates
         .iter()
         .filter(|e| keep(e.method))
         .map(|e| Row {
-            method: e.method.to_string(),
+            method: e.method,
             m: e.m,
-            basis: e.basis.to_string(),
+            basis: e.basis,
             k: e.k,
             g: e.g,
             k_iso: e.k_iso,
@@ -262,7 +252,7 @@ fn compute_job(
     Ok(JobRecord {
         assembly: name.to_string(),
         kt_kn: job.kt_kn,
-        kind: job.kind.label(),
+        kind: job.kind,
         rows,
         wall_seconds: wall,
         cpu_seconds: cpu,
@@ -295,22 +285,18 @@ fn bar(progress: bool, len: u64) -> ProgressBar {
 /// Checks, before any work, that every declared truth can be had: recorded, or measurable live.
 fn preflight(scene: &Scene) -> Result<HashMap<(usize, u64, Truth), ProbeResult>, ReportError> {
     let mut recorded = HashMap::new();
-    let mut installed: HashMap<&'static str, Result<String, String>> = HashMap::new();
-    let mut check = |engine: &'static str| -> Result<(), ReportError> {
-        let state = installed.entry(engine).or_insert_with(|| {
-            let e: Box<dyn Engine> = match engine {
-                "yade" => Box::new(Yade::default()),
-                _ => Box::new(Liggghts::default()),
-            };
-            e.version().map_err(|e| e.to_string())
-        });
+    let mut installed: HashMap<EngineKind, Result<String, String>> = HashMap::new();
+    let mut check = |engine: EngineKind| -> Result<(), ReportError> {
+        let state = installed
+            .entry(engine)
+            .or_insert_with(|| engine.engine().version().map_err(|e| e.to_string()));
         state.clone().map(|_| ()).map_err(ReportError::Plan)
     };
     for (a, spec) in scene.assemblies.iter().enumerate() {
         let exists = spec.path.join("meta.json").is_file();
         if !exists {
             // Declared with `generate` (the scene checks that): YADE must be there to make it.
-            check("yade").map_err(|e| {
+            check(EngineKind::Yade).map_err(|e| {
                 ReportError::Plan(format!(
                     "assembly `{}` does not exist yet and must be generated: {e}",
                     spec.name
@@ -465,12 +451,12 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         if t.truth == Truth::Exact {
             let job = jobs
                 .iter()
-                .find(|j| j.assembly == info.name && j.kt_kn == t.kt_kn && j.kind == "exact")
+                .find(|j| j.assembly == info.name && j.kt_kn == t.kt_kn && j.kind == JobKind::Exact)
                 .expect("the plan computes the exact job of an exact truth");
             let row = job
                 .rows
                 .iter()
-                .find(|r| r.basis == "stress")
+                .find(|r| r.basis == Basis::Stress)
                 .expect("exact rows");
             truths.push(TruthRecord {
                 assembly: t.assembly,
@@ -490,7 +476,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         let (result, source) = match recorded.get(&(t.assembly, t.kt_kn.to_bits(), t.truth)) {
             Some(r) => (r.clone(), "recorded"),
             None => {
-                let engine = engine_for(t.truth).expect("DEM truth");
+                let engine = t.truth.engine().expect("DEM truth").engine();
                 if options.progress {
                     eprintln!(
                         "probing `{}` at kt/kn = {} with {} (live)",

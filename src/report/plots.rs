@@ -1,5 +1,6 @@
 //! The report's figures: the paper's Figs. 3–5 and the speed–accuracy chart, from a scene's results.
 
+use crate::estimate::method::{Basis, Method};
 use crate::report::figures::{self, FigureError, Legend, Panel, Series, Style};
 use crate::report::scene::{Scene, Truth};
 
@@ -28,7 +29,7 @@ pub fn common_order(scene: &Scene, results: &Results, a: usize) -> Option<usize>
     (1..=3).rev().find(|&m| {
         ratios
             .iter()
-            .all(|&k| results.row(name, k, "laf", Some(m), "stress").is_some())
+            .all(|&k| results.row(name, k, Method::Laf, Some(m), Basis::Stress).is_some())
     })
 }
 
@@ -66,14 +67,14 @@ fn fig3(results: &Results, a: usize, kt: f64) -> Result<String, FigureError> {
     let panels = [false, true].map(|g| {
         let (label, pick) = modulus(g);
         let mut series = Vec::new();
-        for (i, basis) in ["stress", "energy"].iter().enumerate() {
+        for (i, basis) in Basis::BOTH.into_iter().enumerate() {
             series.push(Series {
                 name: format!("LAF {basis}-based"),
                 points: orders
                     .iter()
                     .filter_map(|&m| {
                         results
-                            .row(&info.name, kt, "laf", Some(m), basis)
+                            .row(&info.name, kt, Method::Laf, Some(m), basis)
                             .map(|r| (m as f64, pick(r.k, r.g)))
                     })
                     .collect(),
@@ -81,7 +82,7 @@ fn fig3(results: &Results, a: usize, kt: f64) -> Result<String, FigureError> {
                 colour: i,
             });
         }
-        if let Some(u) = results.row(&info.name, kt, "uniform", None, "stress") {
+        if let Some(u) = results.row(&info.name, kt, Method::Uniform, None, Basis::Stress) {
             series.push(Series {
                 name: "uniform strain".into(),
                 points: span(pick(u.k, u.g)),
@@ -153,12 +154,12 @@ fn fig4(results: &Results, kt: f64, truth: Truth, chosen: &[usize]) -> Result<St
         let (label, pick) = modulus(g);
         let mut series = Vec::new();
         for (i, &m) in orders.iter().enumerate() {
-            for basis in ["stress", "energy"] {
+            for basis in Basis::BOTH {
                 let points: Vec<(f64, f64)> = assemblies
                     .iter()
                     .filter_map(|(_, info, t)| {
-                        let r = results.row(&info.name, kt, "laf", Some(m), basis)?;
-                        let u = results.row(&info.name, kt, "uniform", None, "stress")?;
+                        let r = results.row(&info.name, kt, Method::Laf, Some(m), basis)?;
+                        let u = results.row(&info.name, kt, Method::Uniform, None, Basis::Stress)?;
                         let d = deviation(pick(r.k, r.g), pick(t.k, t.g), pick(u.k, u.g))?;
                         Some((info.statistics.z, 100.0 * d))
                     })
@@ -167,7 +168,7 @@ fn fig4(results: &Results, kt: f64, truth: Truth, chosen: &[usize]) -> Result<St
                     series.push(Series {
                         name: format!("m = {m}, {basis}"),
                         points,
-                        style: if basis == "stress" {
+                        style: if basis == Basis::Stress {
                             Style::LineMarkers
                         } else {
                             Style::Markers
@@ -219,14 +220,14 @@ fn fig5(scene: &Scene, results: &Results, a: usize) -> Result<String, FigureErro
         let (label, pick) = modulus(g);
         let mut series = Vec::new();
         if let Some(m) = m {
-            for (i, basis) in ["stress", "energy"].iter().enumerate() {
+            for (i, basis) in Basis::BOTH.into_iter().enumerate() {
                 series.push(Series {
                     name: format!("LAF m = {m}, {basis}-based"),
                     points: ratios
                         .iter()
                         .filter_map(|&k| {
                             results
-                                .row(&info.name, k, "laf", Some(m), basis)
+                                .row(&info.name, k, Method::Laf, Some(m), basis)
                                 .map(|r| (k, pick(r.k, r.g)))
                         })
                         .collect(),
@@ -241,7 +242,7 @@ fn fig5(scene: &Scene, results: &Results, a: usize) -> Result<String, FigureErro
                 .iter()
                 .filter_map(|&k| {
                     results
-                        .row(&info.name, k, "uniform", None, "stress")
+                        .row(&info.name, k, Method::Uniform, None, Basis::Stress)
                         .map(|r| (k, pick(r.k, r.g)))
                 })
                 .collect(),
@@ -291,7 +292,7 @@ fn speed(results: &Results, a: usize, kt: f64, truth: Truth) -> Result<String, F
             message: format!("no truth `{}` on `{}`", truth.name(), info.name),
         });
     };
-    let u = results.row(&info.name, kt, "uniform", None, "stress");
+    let u = results.row(&info.name, kt, Method::Uniform, None, Basis::Stress);
     let panels = [false, true].map(|g| {
         let (label, pick) = modulus(g);
         let scale = u.map_or(1.0, |u| pick(u.k, u.g));
@@ -301,7 +302,7 @@ fn speed(results: &Results, a: usize, kt: f64, truth: Truth) -> Result<String, F
             .iter()
             .filter(|j| j.assembly == info.name && j.kt_kn == kt)
             .collect();
-        let point = |method: &str, basis: &str| -> Vec<(f64, f64)> {
+        let point = |method: Method, basis: Basis| -> Vec<(f64, f64)> {
             jobs.iter()
                 .filter_map(|j| {
                     let r = j
@@ -314,22 +315,22 @@ fn speed(results: &Results, a: usize, kt: f64, truth: Truth) -> Result<String, F
                 .collect()
         };
         for (name, method, basis, style, colour) in [
-            ("uniform strain", "uniform", "stress", Style::Markers, 3),
+            ("uniform strain", Method::Uniform, Basis::Stress, Style::Markers, 3),
             (
                 "LAF stress-based, m = 1, 2, …",
-                "laf",
-                "stress",
+                Method::Laf,
+                Basis::Stress,
                 Style::LineMarkers,
                 0,
             ),
             (
                 "LAF energy-based, m = 1, 2, …",
-                "laf",
-                "energy",
+                Method::Laf,
+                Basis::Energy,
                 Style::LineMarkers,
                 1,
             ),
-            ("exact", "exact", "stress", Style::Markers, 2),
+            ("exact", Method::Exact, Basis::Stress, Style::Markers, 2),
         ] {
             let points = point(method, basis);
             if !points.is_empty() {

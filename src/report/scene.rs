@@ -64,11 +64,12 @@ impl Truth {
     }
 
     /// The DEM engine that measures this truth, if any.
-    pub fn engine(self) -> Option<&'static str> {
+    pub fn engine(self) -> Option<crate::dem::EngineKind> {
+        use crate::dem::EngineKind;
         match self {
             Truth::Exact => None,
-            Truth::YadeFrozen | Truth::YadeNoAgr | Truth::YadePrestressed => Some("yade"),
-            Truth::Liggghts => Some("liggghts"),
+            Truth::YadeFrozen | Truth::YadeNoAgr | Truth::YadePrestressed => Some(EngineKind::Yade),
+            Truth::Liggghts => Some(EngineKind::Liggghts),
         }
     }
 }
@@ -260,7 +261,8 @@ pub struct SceneAssembly {
 }
 
 /// One computation: an estimator (a shell order for LAF) on an assembly at one stiffness ratio.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+/// Serialised (results, cache entries and keys) as its label: `uniform`, `exact`, `laf-m3`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum JobKind {
     Uniform,
     Exact,
@@ -270,11 +272,46 @@ pub enum JobKind {
 impl JobKind {
     /// Short name: `uniform`, `exact`, `laf-m3`.
     pub fn label(self) -> String {
+        self.to_string()
+    }
+}
+
+impl std::fmt::Display for JobKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use crate::estimate::method::Method;
         match self {
-            JobKind::Uniform => "uniform".into(),
-            JobKind::Exact => "exact".into(),
-            JobKind::Laf(m) => format!("laf-m{m}"),
+            JobKind::Uniform => f.pad(Method::Uniform.name()),
+            JobKind::Exact => f.pad(Method::Exact.name()),
+            JobKind::Laf(m) => f.pad(&format!("{}-m{m}", Method::Laf)),
         }
+    }
+}
+
+impl std::str::FromStr for JobKind {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, String> {
+        match text {
+            "uniform" => Ok(JobKind::Uniform),
+            "exact" => Ok(JobKind::Exact),
+            _ => text
+                .strip_prefix("laf-m")
+                .and_then(|m| m.parse().ok())
+                .map(JobKind::Laf)
+                .ok_or_else(|| format!("`{text}` is not a job (uniform, exact, laf-mM)")),
+        }
+    }
+}
+
+impl Serialize for JobKind {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for JobKind {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let text = String::deserialize(deserializer)?;
+        text.parse().map_err(serde::de::Error::custom)
     }
 }
 

@@ -2,7 +2,8 @@
 
 use std::fmt::Write as _;
 
-use crate::report::scene::{Scene, Truth};
+use crate::estimate::method::{Basis, Method};
+use crate::report::scene::{JobKind, Scene, Truth};
 
 use super::compute::{Results, Row, TruthRecord};
 use super::{TIMING_BEGIN, TIMING_END, plots};
@@ -57,24 +58,24 @@ pub fn rows_at<'a>(results: &'a Results, assembly: &str, kt_kn: f64) -> Vec<&'a 
         .flat_map(|j| j.rows.iter())
         .collect();
     let order = |r: &Row| {
-        let method = match r.method.as_str() {
-            "uniform-analytical" => 0,
-            "uniform" => 1,
-            "exact" => 2,
+        let method = match r.method {
+            Method::UniformAnalytical => 0,
+            Method::Uniform => 1,
+            Method::Exact => 2,
             _ => 3,
         };
-        (method, r.m, r.basis != "stress")
+        (method, r.m, r.basis != Basis::Stress)
     };
     rows.sort_by_key(|r| order(r));
     // Uniform strain gives one value in both bases (ε is the field): show it once.
-    rows.dedup_by(|b, a| a.method.starts_with("uniform") && a.method == b.method);
+    rows.dedup_by(|b, a| a.method.is_uniform() && a.method == b.method);
     rows
 }
 
 fn uniform_scale(results: &Results, assembly: &str, kt_kn: f64) -> (f64, f64) {
     results
-        .row(assembly, kt_kn, "uniform", None, "stress")
-        .or_else(|| results.row(assembly, kt_kn, "uniform-analytical", None, "stress"))
+        .row(assembly, kt_kn, Method::Uniform, None, Basis::Stress)
+        .or_else(|| results.row(assembly, kt_kn, Method::UniformAnalytical, None, Basis::Stress))
         .map_or((1.0, 1.0), |r| (r.k, r.g))
 }
 
@@ -210,12 +211,12 @@ pub fn deviation_table(results: &Results, a: usize, kt_kn: f64) -> String {
     out.push('\n');
     let rows = rows_at(results, &info.name, kt_kn);
     for r in &rows {
-        let basis = if r.method.starts_with("uniform") {
+        let basis = if r.method.is_uniform() {
             "-".to_string()
         } else if r.warning.is_some() {
             format!("{} !", r.basis)
         } else {
-            r.basis.clone()
+            r.basis.to_string()
         };
         let _ = write!(
             out,
@@ -321,9 +322,9 @@ fn coordination_section(scene: &Scene, results: &Results, figure: Option<&str>) 
         let scale = uniform_scale(results, &info.name, kt);
         for r in rows_at(results, &info.name, kt)
             .into_iter()
-            .filter(|r| r.method == "laf" && r.basis == "stress")
+            .filter(|r| r.method == Method::Laf && r.basis == Basis::Stress)
         {
-            let e = results.row(&info.name, kt, "laf", r.m, "energy");
+            let e = results.row(&info.name, kt, Method::Laf, r.m, Basis::Energy);
             let _ = writeln!(
                 out,
                 "| {} | {:.3} | {} | {} | {} | {} | {} |",
@@ -384,9 +385,9 @@ fn stiffness_section(scene: &Scene, results: &Results, figure: Option<&str>) -> 
     out.push('\n');
     let v = |r: Option<&Row>, f: fn(&Row) -> f64| r.map_or("-".into(), |r| format!("{:.6}", f(r)));
     for kt in ratios {
-        let u = results.row(&info.name, kt, "uniform", None, "stress");
-        let s = results.row(&info.name, kt, "laf", m, "stress");
-        let e = results.row(&info.name, kt, "laf", m, "energy");
+        let u = results.row(&info.name, kt, Method::Uniform, None, Basis::Stress);
+        let s = results.row(&info.name, kt, Method::Laf, m, Basis::Stress);
+        let e = results.row(&info.name, kt, Method::Laf, m, Basis::Energy);
         let _ = write!(
             out,
             "| {kt} | {} | {} | {} | {} | {} | {} |",
@@ -444,7 +445,7 @@ fn reference(scene: &Scene, results: &Results) -> Option<(usize, f64)> {
         .enumerate()
         .filter(|(_, i)| {
             results
-                .row(&i.name, 0.8, "laf", Some(3), "stress")
+                .row(&i.name, 0.8, Method::Laf, Some(3), Basis::Stress)
                 .is_some()
         })
         .min_by(|x, y| {
@@ -471,9 +472,9 @@ fn paper_section(scene: &Scene, results: &Results) -> String {
         return String::new();
     };
     let scale = uniform_scale(results, &info.name, kt);
-    let d = |m: usize, basis: &str, g: bool| {
+    let d = |m: usize, basis: Basis, g: bool| {
         results
-            .row(&info.name, kt, "laf", Some(m), basis)
+            .row(&info.name, kt, Method::Laf, Some(m), basis)
             .and_then(|r| row_deviation(r, t, scale, g))
             .map(|x| 100.0 * x)
     };
@@ -494,15 +495,15 @@ fn paper_section(scene: &Scene, results: &Results) -> String {
             ours.map_or("-".into(), |o| format!("{:+.2}", o - paper))
         );
     };
-    line("K, m = 3, stress", PAPER_K_M3.0, d(3, "stress", false));
-    line("K, m = 3, energy", PAPER_K_M3.1, d(3, "energy", false));
-    line("G, m = 3, stress", PAPER_G_M3.0, d(3, "stress", true));
-    line("G, m = 3, energy", PAPER_G_M3.1, d(3, "energy", true));
+    line("K, m = 3, stress", PAPER_K_M3.0, d(3, Basis::Stress, false));
+    line("K, m = 3, energy", PAPER_K_M3.1, d(3, Basis::Energy, false));
+    line("G, m = 3, stress", PAPER_G_M3.0, d(3, Basis::Stress, true));
+    line("G, m = 3, energy", PAPER_G_M3.1, d(3, Basis::Energy, true));
     for m in 1..=3 {
         line(
             &format!("G, m = {m} (paper's m-series; ours stress-based)"),
             PAPER_G_3D[m - 1],
-            d(m, "stress", true),
+            d(m, Basis::Stress, true),
         );
     }
     // The paper's ranges, against ours over the same sweeps.
@@ -516,13 +517,13 @@ fn paper_section(scene: &Scene, results: &Results) -> String {
         }
     };
     // m = 3 deviations from the reference truth over (assembly, kt/kn) pairs, as a range.
-    let m3_range = |pairs: &[(usize, f64)], basis: &str, g: bool| {
+    let m3_range = |pairs: &[(usize, f64)], basis: Basis, g: bool| {
         let vals: Vec<f64> = pairs
             .iter()
             .filter_map(|&(b, k)| {
                 let name = &results.assemblies[b].name;
                 let t = reference_truth(results, b, k)?;
-                let r = results.row(name, k, "laf", Some(3), basis)?;
+                let r = results.row(name, k, Method::Laf, Some(3), basis)?;
                 row_deviation(r, t, uniform_scale(results, name, k), g)
             })
             .map(|x| 100.0 * x)
@@ -535,23 +536,23 @@ fn paper_section(scene: &Scene, results: &Results) -> String {
         Some((_, _, c)) => c.iter().map(|&b| (b, kt)).collect(),
         None => (0..results.assemblies.len()).map(|b| (b, kt)).collect(),
     };
-    let over_kt = |basis: &str, g: bool| m3_range(&along_kt, basis, g);
-    let over_z = |basis: &str, g: bool| m3_range(&along_z, basis, g);
+    let over_kt = |basis: Basis, g: bool| m3_range(&along_kt, basis, g);
+    let over_z = |basis: Basis, g: bool| m3_range(&along_z, basis, g);
     let _ = writeln!(
         out,
         "\nRanges, m = 3 (paper: over Z, K 1–6 % and G 2–16 %; over kt/kn at Z = 5.52, K 1–2 % and G 3–6 %):\n\n\
          | sweep | K stress | K energy | G stress | G energy |\n|---|---|---|---|---|\n\
          | over the assemblies of Fig. 4 at kt/kn = {kt} | {} | {} | {} | {} |\n\
          | over kt/kn on `{}` | {} | {} | {} | {} |\n",
-        over_z("stress", false),
-        over_z("energy", false),
-        over_z("stress", true),
-        over_z("energy", true),
+        over_z(Basis::Stress, false),
+        over_z(Basis::Energy, false),
+        over_z(Basis::Stress, true),
+        over_z(Basis::Energy, true),
         info.name,
-        over_kt("stress", false),
-        over_kt("energy", false),
-        over_kt("stress", true),
-        over_kt("energy", true),
+        over_kt(Basis::Stress, false),
+        over_kt(Basis::Energy, false),
+        over_kt(Basis::Stress, true),
+        over_kt(Basis::Energy, true),
     );
     out
 }
@@ -575,9 +576,9 @@ fn two_d_section(scene: &Scene, results: &Results) -> String {
         t.truth.name()
     );
     for m in 1..=3 {
-        let d = |basis: &str| {
+        let d = |basis: Basis| {
             pct(results
-                .row(&info.name, kt, "laf", Some(m), basis)
+                .row(&info.name, kt, Method::Laf, Some(m), basis)
                 .and_then(|r| deviation(r.g, t.g, scale.1)))
         };
         let _ = writeln!(
@@ -585,8 +586,8 @@ fn two_d_section(scene: &Scene, results: &Results) -> String {
             "| {m} | {} | {} | {} | {} |",
             PAPER_G_2D[m - 1],
             PAPER_G_3D[m - 1],
-            d("stress"),
-            d("energy")
+            d(Basis::Stress),
+            d(Basis::Energy)
         );
     }
     out.push('\n');
@@ -624,10 +625,10 @@ fn speed_section(scene: &Scene, results: &Results, figure: Option<&str>) -> Stri
         .iter()
         .filter(|j| j.assembly == info.name && j.kt_kn == kt)
     {
-        let find = |basis: &str| j.rows.iter().find(|r| r.basis == basis);
-        let (s, e) = (find("stress"), find("energy"));
+        let find = |basis: Basis| j.rows.iter().find(|r| r.basis == basis);
+        let (s, e) = (find(Basis::Stress), find(Basis::Energy));
         let d = |r: Option<&Row>, g: bool| pct(r.and_then(|r| row_deviation(r, t, scale, g)));
-        if j.kind == "exact" {
+        if j.kind == JobKind::Exact {
             exact_wall = Some(j.wall_seconds);
         }
         let m = j
@@ -640,8 +641,8 @@ fn speed_section(scene: &Scene, results: &Results, figure: Option<&str>) -> Stri
             "| {} | {m} | {:.3} | {:.3} | {:.0} | {} | {} | {} | {} |",
             j.rows
                 .iter()
-                .find(|r| r.method != "uniform-analytical")
-                .map_or(j.kind.as_str(), |r| r.method.as_str()),
+                .find(|r| r.method != Method::UniformAnalytical)
+                .map_or(j.kind.to_string(), |r| r.method.to_string()),
             j.wall_seconds,
             j.cpu_seconds,
             j.peak_rss_mib,

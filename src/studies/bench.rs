@@ -13,13 +13,43 @@ use crate::model::contact::{self, ContactLaw};
 use crate::estimate::exact::{self, ExactOptions};
 use crate::model::field;
 use crate::estimate::laf;
+use crate::estimate::method::Method;
 use crate::model::mandel::Moduli;
 use crate::model::network::Network;
+
+/// What a benchmark row measured: an estimator, or one of the DEM comparison rows of `--yade`.
+/// Serialised as its name (`uniform`, `exact`, `laf`, `exact-yade`, `yade-probe`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(untagged)]
+pub enum BenchEstimator {
+    Estimate(Method),
+    Dem(DemRow),
+}
+
+/// The rows of `bench --yade`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DemRow {
+    /// The exact solution under YADE's own contact convention.
+    ExactYade,
+    /// A live YADE frozen probe of the same network.
+    YadeProbe,
+}
+
+impl std::fmt::Display for BenchEstimator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BenchEstimator::Estimate(m) => m.fmt(f),
+            BenchEstimator::Dem(DemRow::ExactYade) => f.pad("exact-yade"),
+            BenchEstimator::Dem(DemRow::YadeProbe) => f.pad("yade-probe"),
+        }
+    }
+}
 
 /// One benchmark row.
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchRow {
-    pub estimator: String,
+    pub estimator: BenchEstimator,
     pub particles: usize,
     pub m: Option<usize>,
     pub wall_seconds: f64,
@@ -102,7 +132,7 @@ pub fn run(
     });
     let u = moduli(&pair.stress);
     rows.push(BenchRow {
-        estimator: "uniform".into(),
+        estimator: BenchEstimator::Estimate(Method::Uniform),
         particles: n,
         m: None,
         wall_seconds: wall,
@@ -129,7 +159,7 @@ pub fn run(
         let (iterations, residual, pair) = solution?;
         let x = moduli(&pair.stress);
         rows.push(BenchRow {
-            estimator: "exact".into(),
+            estimator: BenchEstimator::Estimate(Method::Exact),
             particles: n,
             m: None,
             wall_seconds: wall,
@@ -156,7 +186,7 @@ pub fn run(
         });
         let l = moduli(&pair.stress);
         rows.push(BenchRow {
-            estimator: "laf".into(),
+            estimator: BenchEstimator::Estimate(Method::Laf),
             particles: n,
             m: Some(m),
             wall_seconds: wall,
@@ -237,7 +267,7 @@ pub fn against_yade(
     let assembly = crate::io::assembly::Assembly::read(copy.path())?;
     let network = Network::from_assembly(&assembly);
     let yade = crate::dem::yade::Yade::default();
-    let request = ProbeRequest::defaults("yade", kt_kn, 1e-6);
+    let request = ProbeRequest::defaults(dem::EngineKind::Yade, kt_kn, 1e-6);
     let law = ContactLaw::with_ratio(kt_kn);
     let factor = network.mean_radius() / law.kn;
     let ((solution, pair), wall, cpu, rss) = measure(|| {
@@ -252,7 +282,7 @@ pub fn against_yade(
     let solution = solution.map_err(|e| dem::DemError::BadRequest(e.to_string()))?;
     let x = Moduli::from_stiffness(&(pair.expect("solved").stress * factor));
     let mut rows = vec![BenchRow {
-        estimator: "exact-yade".into(),
+        estimator: BenchEstimator::Dem(DemRow::ExactYade),
         particles: network.len(),
         m: None,
         wall_seconds: wall,
@@ -269,7 +299,7 @@ pub fn against_yade(
     let start = Instant::now();
     let (probe, _) = dem::probe(&yade, copy.path(), &request)?;
     rows.push(BenchRow {
-        estimator: "yade-probe".into(),
+        estimator: BenchEstimator::Dem(DemRow::YadeProbe),
         particles: probe.particles,
         m: None,
         wall_seconds: start.elapsed().as_secs_f64(),

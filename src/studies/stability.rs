@@ -7,6 +7,7 @@
 //! scale of a network (never zero, even when the exact stiffness is), `A ⪰ B` means `A − B` is positive
 //! semi-definite up to `tol · s` on its smallest eigenvalue.
 
+use crate::estimate::method::{Basis, Method};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -258,7 +259,7 @@ fn exact_row(case: &str, s: &Solved, mut extra: Vec<Check>) -> Row {
         check("residual ≤ 2e-12", s.residual, 2.0 * RESIDUAL),
     ];
     checks.append(&mut extra);
-    let mut r = row(case, "exact".into(), &s.exact, checks);
+    let mut r = row(case, Method::Exact.to_string(), &s.exact, checks);
     r.residual = Some(s.residual);
     r.condition = s.condition;
     r.zero_modes = Some(s.zero_block_modes);
@@ -271,7 +272,12 @@ fn laf_row(case: &str, s: &Solved, i: usize, mut extra: Vec<Check>) -> Row {
     // Any periodic field is admissible, so its energy bounds the exact one, at every m (Eq. 15).
     let mut checks = vec![bound("LAF_E ⪰ exact", &l.energy, &s.exact_energy, s.scale)];
     checks.append(&mut extra);
-    let mut r = row(case, format!("laf m={} energy", l.m), &l.energy, checks);
+    let mut r = row(
+        case,
+        format!("{} m={} {}", Method::Laf, l.m, Basis::Energy),
+        &l.energy,
+        checks,
+    );
     r.residual = Some(l.residual);
     r.zero_modes = Some(l.zero_modes);
     r.warning.clone_from(&l.warning);
@@ -407,7 +413,7 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
             ),
         ],
     );
-    r.estimator = "exact".into();
+    r.estimator = Method::Exact.to_string();
     rows.push(r);
     for i in 0..s.laf.len() {
         let flagged = s.laf[i].warning.is_some();
