@@ -8,5 +8,6 @@ pub mod dem;
 pub mod estimate;
 pub mod io;
 pub mod model;
+pub mod progress;
 pub mod report;
 pub mod studies;

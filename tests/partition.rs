@@ -15,7 +15,7 @@ fn merged_slices_equal_a_single_run() {
     let single = run(&a, 0.8, &[1, 2, 3], 1e-10);
     for parts in [1, 3, 7] {
         let slices: Vec<_> = (0..parts)
-            .map(|i| partition::compute(&net, "sha", 0.8, &[1, 2, 3], (i, parts), false))
+            .map(|i| partition::compute(&net, "sha", 0.8, &[1, 2, 3], (i, parts), &lafield::progress::Silent))
             .collect();
         let (rows, stats) = partition::merge(&net, "sha", &slices).unwrap();
         for r in &rows {
@@ -43,7 +43,7 @@ fn slices_that_do_not_fit_are_refused() {
     let a = fixture("jammed-z4.5-500");
     let net = Network::from_assembly(&a);
     let s: Vec<_> = (0..3)
-        .map(|i| partition::compute(&net, "sha", 0.5, &[1], (i, 3), false))
+        .map(|i| partition::compute(&net, "sha", 0.5, &[1], (i, 3), &lafield::progress::Silent))
         .collect();
     let err = |slices: &[partition::Slice], sha: &str| {
         partition::merge(&net, sha, slices).unwrap_err().to_string()

@@ -33,7 +33,7 @@ fn first_run() -> &'static (tempfile::TempDir, Results) {
             &scene,
             &RunOptions {
                 cache: None,
-                progress: false,
+                progress: &lafield::progress::Silent,
             },
         )
         .expect("the default scene runs");
@@ -184,7 +184,7 @@ fn tables(dir: &Path) -> Vec<(String, String)> {
 fn two_fresh_runs_give_byte_identical_tables() {
     let (first, _) = first_run();
     let second = tempfile::tempdir().unwrap();
-    report::write(&default_scene(), second.path(), false, false, "test").unwrap();
+    report::write(&default_scene(), second.path(), false, &lafield::progress::Silent, "test").unwrap();
     for ((name, a), (_, b)) in tables(first.path()).iter().zip(tables(second.path())) {
         assert!(*a == b, "{name} differs between two runs");
     }
@@ -202,17 +202,17 @@ fn small_scene(ratios: &str) -> Scene {
 #[test]
 fn the_cache_recomputes_only_what_changed() {
     let out = tempfile::tempdir().unwrap();
-    let w = report::write(&small_scene("0.8"), out.path(), true, false, "t").unwrap();
+    let w = report::write(&small_scene("0.8"), out.path(), true, &lafield::progress::Silent, "t").unwrap();
     assert_eq!((w.computed, w.cached), (8, 0));
     let before = fs::read_to_string(out.path().join("deviations.csv")).unwrap();
-    let w = report::write(&small_scene("0.8"), out.path(), true, false, "t").unwrap();
+    let w = report::write(&small_scene("0.8"), out.path(), true, &lafield::progress::Silent, "t").unwrap();
     assert_eq!((w.computed, w.cached), (0, 8));
     assert_eq!(
         before,
         fs::read_to_string(out.path().join("deviations.csv")).unwrap()
     );
     // One kt/kn more: only its 2 × 4 jobs are computed.
-    let w = report::write(&small_scene("0.8, 0.3"), out.path(), true, false, "t").unwrap();
+    let w = report::write(&small_scene("0.8, 0.3"), out.path(), true, &lafield::progress::Silent, "t").unwrap();
     assert_eq!((w.computed, w.cached), (8, 8));
     // A corrupt entry is recomputed, not used.
     let cache = out.path().join("cache");
@@ -224,7 +224,7 @@ fn the_cache_recomputes_only_what_changed() {
         .path();
     let text = fs::read_to_string(&entry).unwrap();
     fs::write(&entry, text.replacen("\"k\": ", "\"k\": 1", 1)).unwrap();
-    let w = report::write(&small_scene("0.8, 0.3"), out.path(), true, false, "t").unwrap();
+    let w = report::write(&small_scene("0.8, 0.3"), out.path(), true, &lafield::progress::Silent, "t").unwrap();
     assert_eq!((w.computed, w.cached), (1, 15));
 }
 

@@ -23,7 +23,7 @@ fn generate(dir: &Path, pressure: f64, seed: u64) -> Assembly {
         max_seconds: 600.0,
     };
     Yade::default()
-        .generate(&params, dir, false)
+        .generate(&params, dir, &lafield::progress::Silent)
         .expect("YADE generation")
 }
 
@@ -133,7 +133,7 @@ fn failures_are_clear_and_leave_nothing_behind() {
         kn: 1e5,
         max_seconds: 0.5,
     };
-    let err = Yade::default().generate(&params, &out, false).unwrap_err();
+    let err = Yade::default().generate(&params, &out, &lafield::progress::Silent).unwrap_err();
     assert!(matches!(err, DemError::Failed { .. }), "{err}");
     assert!(err.to_string().contains("generate.py: error"), "{err}");
     assert!(!out.exists());
@@ -199,7 +199,7 @@ fn a_live_scene_runs_yade_now_and_leaves_the_recorded_probes_alone() {
         &scene,
         &RunOptions {
             cache: None,
-            progress: false,
+            progress: &lafield::progress::Silent,
         },
     )
     .unwrap();

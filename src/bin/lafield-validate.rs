@@ -11,6 +11,7 @@ use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade}
 use lafield::estimate::method::Method;
 use lafield::model::network::{self, Network};
 use lafield::estimate::predict::{self, AssemblySummary, PredictOptions};
+use lafield::progress::{Progress, Silent};
 use lafield::report;
 use lafield::report::scene::Scene;
 use lafield::io::synth::{self, JammedParams, Lattice};
@@ -300,7 +301,13 @@ fn main() -> Result<()> {
             }
             let net = Network::from_assembly(&a);
             let shells = parse_shells(&shells)?;
-            let mut rows = lafield::studies::bench::run(&net, kt_kn, &shells, !no_exact, !json)?;
+            let mut rows = lafield::studies::bench::run(
+                &net,
+                kt_kn,
+                &shells,
+                !no_exact,
+                progress(!json).as_ref(),
+            )?;
             if yade {
                 if copies != [1; 3] {
                     bail!("--yade probes the assembly as stored: drop --replicate");
@@ -393,7 +400,7 @@ fn main() -> Result<()> {
             };
             let command = std::env::args().collect::<Vec<_>>().join(" ");
             let start = std::time::Instant::now();
-            let written = report::write(&scene, &out, !no_cache, true, &command)
+            let written = report::write(&scene, &out, !no_cache, &Bars::default(), &command)
                 .with_context(|| format!("report of scene {}", scene.source.display()))?;
             println!(
                 "report written to {} ({} jobs computed, {} from the cache, {} live DEM probes, {:.1} s)",
@@ -405,6 +412,61 @@ fn main() -> Result<()> {
             );
             Ok(())
         }
+    }
+}
+
+/// Progress drawn on stderr with indicatif: a bar for a task of known length, a spinner otherwise.
+#[derive(Default)]
+struct Bars {
+    bar: std::sync::RwLock<Option<indicatif::ProgressBar>>,
+}
+
+impl Progress for Bars {
+    fn start(&self, label: &str, len: u64) {
+        use indicatif::{ProgressBar, ProgressStyle};
+        let (bar, template) = if len == 0 {
+            (ProgressBar::new_spinner(), "  {prefix} {spinner} {elapsed} {msg}")
+        } else {
+            (
+                ProgressBar::new(len),
+                "  {prefix} [{bar:40}] {pos}/{len}, {elapsed}, eta {eta} {msg}",
+            )
+        };
+        bar.set_style(
+            ProgressStyle::with_template(template)
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_prefix(label.to_string());
+        bar.enable_steady_tick(std::time::Duration::from_millis(250));
+        *self.bar.write().expect("unpoisoned") = Some(bar);
+    }
+    fn step(&self) {
+        if let Some(bar) = &*self.bar.read().expect("unpoisoned") {
+            bar.inc(1);
+        }
+    }
+    fn message(&self, text: &str) {
+        if let Some(bar) = &*self.bar.read().expect("unpoisoned") {
+            bar.set_message(text.to_string());
+        }
+    }
+    fn finish(&self) {
+        if let Some(bar) = self.bar.write().expect("unpoisoned").take() {
+            bar.finish_and_clear();
+        }
+    }
+    fn note(&self, text: &str) {
+        eprintln!("{text}");
+    }
+}
+
+/// Bars on stderr, or nothing (`--json` keeps the terminal for the output).
+fn progress(show: bool) -> Box<dyn Progress> {
+    if show {
+        Box::new(Bars::default())
+    } else {
+        Box::new(Silent)
     }
 }
 
@@ -480,7 +542,14 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         let sha = dem::assembly_hash(&args.assembly)?;
         let net = Network::from_assembly(&assembly);
         let slice =
-            lafield::estimate::partition::compute(&net, &sha, args.kt_kn[0], &shells, (i, n), !args.json);
+            lafield::estimate::partition::compute(
+            &net,
+            &sha,
+            args.kt_kn[0],
+            &shells,
+            (i, n),
+            progress(!args.json).as_ref(),
+        );
         lafield::estimate::partition::write(&slice, out)?;
         println!(
             "slice {i}/{n}: centres {}..{} of {}, shells {:?}, written to {}",
@@ -525,14 +594,14 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         ConventionArg::Yade => lafield::model::contact::Convention::Yade,
     };
     let mut predictions = Vec::new();
+    let bars = progress(!args.json);
     for &kt_kn in &args.kt_kn {
         let mut options = PredictOptions::new(kt_kn, shells.clone());
         options.exact = !args.no_exact;
         options.exact_options.tolerance = args.tolerance;
-        options.progress = !args.json;
         options.convention = convention;
         options.prestress = prestress.clone();
-        let p = predict::predict(&network, &options).with_context(|| {
+        let p = predict::predict_with_progress(&network, &options, bars.as_ref()).with_context(|| {
             format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display())
         })?;
         if !args.json {
@@ -650,7 +719,7 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
     };
     let start = std::time::Instant::now();
     let assembly = Yade::default()
-        .generate(&params, &args.out, true)
+        .generate(&params, &args.out, &Bars::default())
         .with_context(|| format!("generating {} with YADE", args.out.display()))?;
     let s = network::statistics(&assembly);
     println!(

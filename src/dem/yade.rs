@@ -8,7 +8,6 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Deserialize;
 use serde_json::{Value, json};
 
@@ -74,7 +73,7 @@ impl Yade {
         &self,
         params: &GenerateParams,
         out: &Path,
-        progress: bool,
+        progress: &dyn crate::progress::Progress,
     ) -> Result<Assembly, DemError> {
         if params.particles < 4 || !params.particles.is_multiple_of(2) {
             return Err(DemError::BadRequest(format!(
@@ -99,15 +98,7 @@ impl Yade {
             "out": raw, "max_seconds": params.max_seconds,
         });
         fs::write(&json_path, p.to_string()).map_err(io_error(&json_path))?;
-        let bar = if progress {
-            let bar = ProgressBar::new_spinner();
-            bar.set_style(
-                ProgressStyle::with_template("  yade {spinner} {elapsed} {msg}").expect("template"),
-            );
-            bar
-        } else {
-            ProgressBar::hidden()
-        };
+        progress.start("yade", 0);
         let target = params.pressure;
         let log = work.path().join("yade.log");
         let result = run_logged(
@@ -119,16 +110,15 @@ impl Yade {
                 if let Some(rest) = line.strip_prefix("PROGRESS ") {
                     let f: Vec<&str> = rest.split_whitespace().collect();
                     if f.len() == 3 {
-                        bar.set_message(format!(
+                        progress.message(&format!(
                             "step {}, p R/kn = {} (target {target:e}), unbalanced {}",
                             f[0], f[1], f[2]
                         ));
-                        bar.tick();
                     }
                 }
             },
         );
-        bar.finish_and_clear();
+        progress.finish();
         result?;
         // Read back through the validating reader before anything is published.
         let mut assembly = Assembly::read(&raw)?;

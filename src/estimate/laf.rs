@@ -3,14 +3,14 @@
 
 use std::time::Instant;
 
-use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
-use faer::{Mat, Par, Side};
-use indicatif::{ProgressBar, ProgressStyle};
+use faer::{Mat, Par};
 use nalgebra::Matrix6;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::estimate::dense;
 use crate::model::contact::{ContactElement, ContactLaw};
+use crate::progress::Progress;
 use crate::model::field::Field;
 use crate::model::network::Network;
 use crate::estimate::shell::{Shell, ShellBuilder, ShellGraph};
@@ -159,14 +159,14 @@ fn scaled_condition(a: &Mat<f64>, nd: usize) -> Option<f64> {
     let blocks = n / nd;
     let mut c_inv = Mat::<f64>::zeros(n, n);
     for k in 0..blocks {
-        let block = a.submatrix(k * nd, k * nd, nd, nd).to_owned();
-        let llt = block.llt(Side::Lower).ok()?;
-        let mut inv = Mat::<f64>::identity(nd, nd);
-        solve_lower_triangular_in_place(llt.L(), inv.as_mut(), Par::Seq);
+        let block = a.submatrix(k * nd, k * nd, nd, nd);
+        let l = dense::cholesky_lower(block, Par::Seq)?;
+        let inv = dense::lower_inverse(l.as_ref(), Par::Seq);
         c_inv.submatrix_mut(k * nd, k * nd, nd, nd).copy_from(&inv);
     }
-    let scaled = &c_inv * a * c_inv.transpose();
-    let values = scaled.self_adjoint_eigenvalues(Side::Lower).ok()?;
+    let left = dense::mul(c_inv.as_ref(), a.as_ref(), Par::Seq);
+    let scaled = dense::mul(left.as_ref(), c_inv.transpose(), Par::Seq);
+    let (values, _) = dense::self_adjoint_eigen(scaled.as_ref(), false, Par::Seq)?;
     let (lo, hi) = values.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
         (lo.min(v), hi.max(v))
     });
@@ -233,14 +233,11 @@ fn assemble_dense<E: Element>(shell: &Shell, elements: &[E], nd: usize) -> (Mat<
 /// so this is an exact solution; of all of them it is the one with no floppy-mode component.
 fn pseudo_inverse_solve(a: &Mat<f64>, b: &Mat<f64>) -> (Mat<f64>, usize) {
     let n = a.nrows();
-    let eig = match a.self_adjoint_eigen(Side::Lower) {
-        Ok(e) => e,
-        Err(_) => return (Mat::zeros(n, b.ncols()), n),
+    let Some((s, Some(u))) = dense::self_adjoint_eigen(a.as_ref(), true, Par::Seq) else {
+        return (Mat::zeros(n, b.ncols()), n);
     };
-    let s = eig.S().column_vector();
-    let u = eig.U();
     let lmax = (0..n).map(|k| s[k]).fold(0.0, f64::max);
-    let mut utb = u.transpose() * b;
+    let mut utb = dense::mul(u.transpose(), b.as_ref(), Par::Seq);
     let mut zeros = 0;
     for k in 0..n {
         let scale = if s[k] > ZERO_MODE_TOLERANCE * lmax {
@@ -253,7 +250,7 @@ fn pseudo_inverse_solve(a: &Mat<f64>, b: &Mat<f64>) -> (Mat<f64>, usize) {
             utb[(k, c)] *= scale;
         }
     }
-    (u * utb, zeros)
+    (dense::mul(u.as_ref(), utb.as_ref(), Par::Seq), zeros)
 }
 
 /// The particles of `centres` sorted along a Morton (Z-order) curve of their reduced cell coordinates.
@@ -287,15 +284,17 @@ fn morton_order(network: &Network, centres: std::ops::Range<usize>) -> Vec<usize
     keyed.into_iter().map(|(_, p)| p).collect()
 }
 
-/// The local adjustment field of order `m` for every network particle, shells solved in parallel.
+/// The local adjustment field of order `m` for every network particle, shells solved in parallel on
+/// `par` (`Par::Seq`: one after another; `Par::rayon(0)`: every thread of rayon's pool).
 pub fn solve(
     network: &Network,
     elements: &[ContactElement],
     law: &ContactLaw,
     m: usize,
-    progress: bool,
+    par: Par,
+    progress: &dyn Progress,
 ) -> LafSolution {
-    solve_centres(network, elements, law, m, 0..network.len(), progress)
+    solve_centres(network, elements, law, m, 0..network.len(), par, progress)
 }
 
 /// The local adjustment field of order `m` for the centres in `centres` only (a slice of the work for
@@ -306,23 +305,11 @@ pub fn solve_centres(
     law: &ContactLaw,
     m: usize,
     centres: std::ops::Range<usize>,
-    progress: bool,
+    par: Par,
+    progress: &dyn Progress,
 ) -> LafSolution {
     let start = Instant::now();
-    // Shells run in parallel: each factorisation stays on its own thread.
-    faer::set_global_parallelism(Par::Seq);
-    let bar = if progress {
-        let bar = ProgressBar::new(centres.len() as u64);
-        bar.set_style(
-            ProgressStyle::with_template("  laf m={msg} [{bar:40}] {pos}/{len} shells, eta {eta}")
-                .expect("valid template")
-                .progress_chars("=> "),
-        );
-        bar.set_message(m.to_string());
-        bar
-    } else {
-        ProgressBar::hidden()
-    };
+    progress.start(&format!("laf m={m} shells"), centres.len() as u64);
     let system = ShellSystem::new(
         elements.par_iter().map(CompactElement::new).collect(),
         elements.iter().map(|e| (e.p, e.q)),
@@ -337,17 +324,30 @@ pub fn solve_centres(
     let stride = centres.len().div_ceil(CONDITION_CHECKS).max(1);
     let sampled = |p: usize| (p - offset).is_multiple_of(stride);
     let visit = morton_order(network, centres);
-    let mut solutions: Vec<(usize, CentreSolution)> = visit
-        .into_par_iter()
-        .map_init(
-            || Workspace::new(&graph),
-            |work, p| {
-                let s = solve_shell(&system, p, m, sampled(p), work);
-                bar.inc(1);
-                (p, s)
-            },
-        )
-        .collect();
+    // Shells run in parallel (or not) as `par` says; inside a shell every faer call is sequential.
+    let one = |work: &mut Workspace, p: usize| {
+        let s = solve_shell(&system, p, m, sampled(p), work);
+        progress.step();
+        (p, s)
+    };
+    let parallel = || -> Vec<(usize, CentreSolution)> {
+        visit
+            .clone()
+            .into_par_iter()
+            .map_init(|| Workspace::new(&graph), one)
+            .collect()
+    };
+    let mut solutions: Vec<(usize, CentreSolution)> = match par {
+        Par::Seq => {
+            let mut work = Workspace::new(&graph);
+            visit.iter().map(|&p| one(&mut work, p)).collect()
+        }
+        Par::Rayon(n) if n.get() == rayon::current_num_threads() => parallel(),
+        Par::Rayon(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n.get())
+            .build()
+            .map_or_else(|_| parallel(), |pool| pool.install(parallel)),
+    };
     solutions.sort_unstable_by_key(|&(p, _)| p);
     debug_assert!(
         solutions
@@ -356,7 +356,7 @@ pub fn solve_centres(
             .all(|(k, &(p, _))| p == offset + k)
     );
     let solutions: Vec<CentreSolution> = solutions.into_iter().map(|(_, s)| s).collect();
-    bar.finish_and_clear();
+    progress.finish();
     let inner: Vec<usize> = solutions.iter().map(|s| s.inner).collect();
     let singular: Vec<usize> = solutions.iter().filter_map(|s| s.zero_modes).collect();
     let stats = ShellStats {
@@ -385,6 +385,7 @@ pub fn solve_centres(
 mod tests {
     use super::*;
     use crate::estimate::shell_factor::ElementBlocks;
+    use faer::Side;
     use faer::linalg::solvers::Solve;
 
     /// A two-node shell with `A = [[1, c], [c, 1]] ⊗ P`: block-Jacobi scaling turns it into

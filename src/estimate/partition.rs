@@ -78,7 +78,7 @@ pub fn compute(
     kt_kn: f64,
     shells: &[usize],
     (part, parts): (usize, usize),
-    progress: bool,
+    progress: &dyn crate::progress::Progress,
 ) -> Slice {
     let law = ContactLaw::with_ratio(kt_kn);
     let elements = contact::elements(network, &law);
@@ -86,7 +86,15 @@ pub fn compute(
     let shells = shells
         .iter()
         .map(|&m| {
-            let s = laf::solve_centres(network, &elements, &law, m, centres.clone(), progress);
+            let s = laf::solve_centres(
+                network,
+                &elements,
+                &law,
+                m,
+                centres.clone(),
+                faer::Par::rayon(0),
+                progress,
+            );
             SliceShell {
                 m,
                 field: s.field.iter().map(|u| u.as_slice().to_vec()).collect(),

@@ -15,6 +15,7 @@ use crate::estimate::laf::{self, ShellStats};
 use crate::model::mandel::Moduli;
 use crate::model::network::{Network, Statistics};
 use crate::estimate::uniform;
+use crate::progress::{Progress, Silent};
 
 /// What to compute.
 #[derive(Clone, Debug)]
@@ -31,11 +32,12 @@ pub struct PredictOptions {
     /// Also solve the prestressed problem (row `exact-prestressed`): reference forces `f⁰` of the
     /// network's contacts in units of kn (force / kn), and the lever arm.
     pub prestress: Option<(Vec<nalgebra::Vector3<f64>>, crate::estimate::prestress::LeverArm)>,
-    pub progress: bool,
+    /// Parallelism of the LAF shells (`Par::Seq` or `Par::rayon(n)`, 0: every thread of rayon's pool).
+    pub par: faer::Par,
 }
 
 impl PredictOptions {
-    /// Uniform, exact and the given shell orders at `kt/kn`, `kn = 1`, no progress bar.
+    /// Uniform, exact and the given shell orders at `kt/kn`, `kn = 1`, shells on every thread.
     pub fn new(kt_kn: f64, shells: Vec<usize>) -> Self {
         Self {
             kt_kn,
@@ -45,7 +47,7 @@ impl PredictOptions {
             exact_options: ExactOptions::default(),
             convention: Convention::Paper,
             prestress: None,
-            progress: false,
+            par: faer::Par::rayon(0),
         }
     }
 }
@@ -172,6 +174,15 @@ fn row(
 
 /// Runs the estimators that `options` asks for on a network.
 pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction, PredictError> {
+    predict_with_progress(network, options, &Silent)
+}
+
+/// [`predict`], reporting the progress of the LAF shells to `progress`.
+pub fn predict_with_progress(
+    network: &Network,
+    options: &PredictOptions,
+    progress: &dyn Progress,
+) -> Result<Prediction, PredictError> {
     if network.is_empty() {
         return Err(PredictError::EmptyNetwork);
     }
@@ -261,7 +272,7 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
     let warning = laf_warning(network, options.kt_kn);
     for &m in &options.shells {
         let start = Instant::now();
-        let solution = laf::solve(network, &elements, &law, m, options.progress);
+        let solution = laf::solve(network, &elements, &law, m, options.par, progress);
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
         let mut laf = rows(Method::Laf, Some(m), &pair, factor, start.elapsed().as_secs_f64());
         let above = above_uniform(&estimates, &laf[1]);

@@ -5,7 +5,6 @@ use std::collections::HashMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use sha2::{Digest, Sha256};
@@ -19,6 +18,7 @@ use crate::estimate::predict::{self, PredictOptions};
 use crate::report::scene::{DemPolicy, Job, JobKind, Scene, Truth};
 
 use super::ReportError;
+use crate::progress::Progress;
 
 /// One estimate row of a job: method, shell order, basis and the dimensionless moduli.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -263,23 +263,12 @@ fn compute_job(
 }
 
 /// Options of a report run.
-#[derive(Clone, Debug)]
-pub struct RunOptions {
+#[derive(Clone, Copy)]
+pub struct RunOptions<'a> {
     /// Where the cache of job results lives (`None`: compute everything afresh).
-    pub cache: Option<PathBuf>,
-    pub progress: bool,
-}
-
-fn bar(progress: bool, len: u64) -> ProgressBar {
-    if !progress {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("  {bar:30} {pos}/{len} {elapsed} {msg}").expect("template"),
-    );
-    bar.enable_steady_tick(std::time::Duration::from_millis(250));
-    bar
+    pub cache: Option<&'a Path>,
+    /// Where the jobs, generations and live probes are reported.
+    pub progress: &'a dyn Progress,
 }
 
 /// Checks, before any work, that every declared truth can be had: recorded, or measurable live.
@@ -359,12 +348,10 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             continue;
         }
         let g = spec.generate.as_ref().expect("the scene requires generate");
-        if options.progress {
-            eprintln!(
-                "generating `{}` with YADE: {} particles at p R/kn = {}",
-                spec.name, g.particles, g.pressure
-            );
-        }
+        options.progress.note(&format!(
+            "generating `{}` with YADE: {} particles at p R/kn = {}",
+            spec.name, g.particles, g.pressure
+        ));
         let params = dem::yade::GenerateParams {
             particles: g.particles,
             pressure: g.pressure,
@@ -402,21 +389,19 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         networks.push(Network::from_assembly(&assembly));
     }
 
-    let progress = bar(options.progress, scene.jobs.len() as u64);
+    let progress = options.progress;
+    progress.start("jobs", scene.jobs.len() as u64);
     let mut jobs = Vec::with_capacity(scene.jobs.len());
     for job in &scene.jobs {
         let info = &assemblies[job.assembly];
-        progress.set_message(format!(
+        progress.message(&format!(
             "{} kt/kn = {} {}",
             info.name,
             job.kt_kn,
             job.kind.label()
         ));
         let key = job_key(&info.sha256, job);
-        let path = options
-            .cache
-            .as_ref()
-            .map(|c| c.join(format!("{key}.json")));
+        let path = options.cache.map(|c| c.join(format!("{key}.json")));
         let hit = path
             .as_ref()
             .and_then(|p| p.is_file().then(|| read_cached(p, &key)).flatten());
@@ -440,9 +425,9 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             }
         };
         jobs.push(record);
-        progress.inc(1);
+        progress.step();
     }
-    progress.finish_and_clear();
+    progress.finish();
 
     let mut truths = Vec::new();
     let mut engines = std::collections::BTreeSet::new();
@@ -477,14 +462,12 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             Some(r) => (r.clone(), "recorded"),
             None => {
                 let engine = t.truth.engine().expect("DEM truth").engine();
-                if options.progress {
-                    eprintln!(
-                        "probing `{}` at kt/kn = {} with {} (live)",
-                        info.name,
-                        t.kt_kn,
-                        engine.name()
-                    );
-                }
+                progress.note(&format!(
+                    "probing `{}` at kt/kn = {} with {} (live)",
+                    info.name,
+                    t.kt_kn,
+                    engine.name()
+                ));
                 let request = live_request(scene, t.truth, t.kt_kn);
                 if scene.dem == DemPolicy::Live {
                     let copy = dem::private_copy(&info.path).map_err(ReportError::Dem)?;

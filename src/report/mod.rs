@@ -65,11 +65,12 @@ pub fn write(
     scene: &Scene,
     out: &Path,
     cache: bool,
-    progress: bool,
+    progress: &dyn crate::progress::Progress,
     command: &str,
 ) -> Result<Written, ReportError> {
+    let cache_dir = out.join("cache");
     let options = RunOptions {
-        cache: cache.then(|| out.join("cache")),
+        cache: cache.then_some(cache_dir.as_path()),
         progress,
     };
     let results = compute::run(scene, &options)?;

@@ -118,7 +118,7 @@ pub fn run(
     kt_kn: f64,
     shells: &[usize],
     with_exact: bool,
-    progress: bool,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<BenchRow>, crate::estimate::PredictError> {
     let law = ContactLaw::with_ratio(kt_kn);
     let factor = network.mean_radius() / law.kn;
@@ -180,7 +180,7 @@ pub fn run(
     for &m in shells {
         let ((stats, pair), wall, cpu, rss) = measure(|| {
             let elements = contact::elements(network, &law);
-            let s = laf::solve(network, &elements, &law, m, progress);
+            let s = laf::solve(network, &elements, &law, m, faer::Par::rayon(0), progress);
             let pair = field::evaluate(&elements, Some(&s.field), network.volume);
             (s.stats, pair)
         });

@@ -171,7 +171,14 @@ fn solve_with(
     let warning = predict::laf_warning(network, kt_kn);
     let mut runs = Vec::new();
     for &m in shells {
-        let s = laf::solve(network, &elements, &law, m, false);
+        let s = laf::solve(
+            network,
+            &elements,
+            &law,
+            m,
+            faer::Par::rayon(0),
+            &crate::progress::Silent,
+        );
         let p = field::evaluate(&elements, Some(&s.field), network.volume);
         runs.push(LafRun {
             m,
