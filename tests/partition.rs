@@ -4,6 +4,7 @@
 mod common;
 
 use common::{fixture, run};
+use lafield::estimate::method::Method;
 use lafield::model::network::Network;
 use lafield::estimate::partition;
 
@@ -14,11 +15,11 @@ fn merged_slices_equal_a_single_run() {
     let single = run(&a, 0.8, &[1, 2, 3], 1e-10);
     for parts in [1, 3, 7] {
         let slices: Vec<_> = (0..parts)
-            .map(|i| partition::compute(&net, "sha", 0.8, &[1, 2, 3], (i, parts), false))
+            .map(|i| partition::compute(&net, "sha", 0.8, &[1, 2, 3], (i, parts), &lafield::progress::Silent))
             .collect();
         let (rows, stats) = partition::merge(&net, "sha", &slices).unwrap();
         for r in &rows {
-            let s = single.get("laf", r.m, r.basis).unwrap();
+            let s = single.get(Method::Laf, r.m, r.basis).unwrap();
             // The same shells, the same per-centre solves and the same summation order: bit-identical.
             assert_eq!(
                 (r.k, r.g, r.k_iso, r.g_iso),
@@ -42,7 +43,7 @@ fn slices_that_do_not_fit_are_refused() {
     let a = fixture("jammed-z4.5-500");
     let net = Network::from_assembly(&a);
     let s: Vec<_> = (0..3)
-        .map(|i| partition::compute(&net, "sha", 0.5, &[1], (i, 3), false))
+        .map(|i| partition::compute(&net, "sha", 0.5, &[1], (i, 3), &lafield::progress::Silent))
         .collect();
     let err = |slices: &[partition::Slice], sha: &str| {
         partition::merge(&net, sha, slices).unwrap_err().to_string()

@@ -7,9 +7,11 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
 use lafield::io::assembly::Assembly;
-use lafield::dem::{self, Engine, Paths, ProbeRequest, liggghts::Liggghts, yade::Yade};
+use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade};
+use lafield::estimate::method::Method;
 use lafield::model::network::{self, Network};
 use lafield::estimate::predict::{self, AssemblySummary, PredictOptions};
+use lafield::progress::{Progress, Silent};
 use lafield::report;
 use lafield::report::scene::Scene;
 use lafield::model::synth::{self, JammedParams, Lattice};
@@ -152,16 +154,10 @@ enum LeverArg {
     MidOverlap,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum EngineName {
-    Yade,
-    Liggghts,
-}
-
 #[derive(Args)]
 struct GenerateArgs {
     #[arg(long, value_enum, default_value = "yade")]
-    engine: EngineName,
+    engine: EngineKind,
     #[arg(long, default_value_t = 2000)]
     particles: usize,
     /// Target p R̄/kn (the paper's: 0.9e-3, 3e-3, 7e-3, 14e-3).
@@ -196,7 +192,7 @@ enum PathsArg {
 #[derive(Args)]
 struct ProbeArgs {
     #[arg(long, value_enum, default_value = "yade")]
-    engine: EngineName,
+    engine: EngineKind,
     #[arg(long)]
     assembly: PathBuf,
     #[arg(long, default_value_t = 0.8)]
@@ -305,7 +301,13 @@ fn main() -> Result<()> {
             }
             let net = Network::from_assembly(&a);
             let shells = parse_shells(&shells)?;
-            let mut rows = lafield::studies::bench::run(&net, kt_kn, &shells, !no_exact, !json)?;
+            let mut rows = lafield::studies::bench::run(
+                &net,
+                kt_kn,
+                &shells,
+                !no_exact,
+                progress(!json).as_ref(),
+            )?;
             if yade {
                 if copies != [1; 3] {
                     bail!("--yade probes the assembly as stored: drop --replicate");
@@ -316,16 +318,20 @@ fn main() -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
                 print!("{}", lafield::studies::bench::table(&rows));
-                let wall = |name: &str| {
+                use lafield::studies::bench::{BenchEstimator, DemRow};
+                let wall = |name: BenchEstimator| {
                     rows.iter()
                         .find(|r| r.estimator == name)
                         .map(|r| r.wall_seconds)
                 };
-                if let (Some(e), Some(y)) = (wall("exact"), wall("yade-probe")) {
+                if let (Some(e), Some(y)) = (
+                    wall(BenchEstimator::Estimate(Method::Exact)),
+                    wall(BenchEstimator::Dem(DemRow::YadeProbe)),
+                ) {
                     println!(
                         "YADE frozen probe / exact (paper convention): {:.0}× in wall time; / exact (YADE's convention): {:.0}×",
                         y / e,
-                        y / wall("exact-yade").unwrap_or(f64::NAN)
+                        y / wall(BenchEstimator::Dem(DemRow::ExactYade)).unwrap_or(f64::NAN)
                     );
                 }
             }
@@ -394,7 +400,7 @@ fn main() -> Result<()> {
             };
             let command = std::env::args().collect::<Vec<_>>().join(" ");
             let start = std::time::Instant::now();
-            let written = report::write(&scene, &out, !no_cache, true, &command)
+            let written = report::write(&scene, &out, !no_cache, &Bars::default(), &command)
                 .with_context(|| format!("report of scene {}", scene.source.display()))?;
             println!(
                 "report written to {} ({} jobs computed, {} from the cache, {} live DEM probes, {:.1} s)",
@@ -406,6 +412,61 @@ fn main() -> Result<()> {
             );
             Ok(())
         }
+    }
+}
+
+/// Progress drawn on stderr with indicatif: a bar for a task of known length, a spinner otherwise.
+#[derive(Default)]
+struct Bars {
+    bar: std::sync::RwLock<Option<indicatif::ProgressBar>>,
+}
+
+impl Progress for Bars {
+    fn start(&self, label: &str, len: u64) {
+        use indicatif::{ProgressBar, ProgressStyle};
+        let (bar, template) = if len == 0 {
+            (ProgressBar::new_spinner(), "  {prefix} {spinner} {elapsed} {msg}")
+        } else {
+            (
+                ProgressBar::new(len),
+                "  {prefix} [{bar:40}] {pos}/{len}, {elapsed}, eta {eta} {msg}",
+            )
+        };
+        bar.set_style(
+            ProgressStyle::with_template(template)
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_prefix(label.to_string());
+        bar.enable_steady_tick(std::time::Duration::from_millis(250));
+        *self.bar.write().expect("unpoisoned") = Some(bar);
+    }
+    fn step(&self) {
+        if let Some(bar) = &*self.bar.read().expect("unpoisoned") {
+            bar.inc(1);
+        }
+    }
+    fn message(&self, text: &str) {
+        if let Some(bar) = &*self.bar.read().expect("unpoisoned") {
+            bar.set_message(text.to_string());
+        }
+    }
+    fn finish(&self) {
+        if let Some(bar) = self.bar.write().expect("unpoisoned").take() {
+            bar.finish_and_clear();
+        }
+    }
+    fn note(&self, text: &str) {
+        eprintln!("{text}");
+    }
+}
+
+/// Bars on stderr, or nothing (`--json` keeps the terminal for the output).
+fn progress(show: bool) -> Box<dyn Progress> {
+    if show {
+        Box::new(Bars::default())
+    } else {
+        Box::new(Silent)
     }
 }
 
@@ -481,7 +542,14 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         let sha = dem::assembly_hash(&args.assembly)?;
         let net = Network::from_assembly(&assembly);
         let slice =
-            lafield::estimate::partition::compute(&net, &sha, args.kt_kn[0], &shells, (i, n), !args.json);
+            lafield::estimate::partition::compute(
+            &net,
+            &sha,
+            args.kt_kn[0],
+            &shells,
+            (i, n),
+            progress(!args.json).as_ref(),
+        );
         lafield::estimate::partition::write(&slice, out)?;
         println!(
             "slice {i}/{n}: centres {}..{} of {}, shells {:?}, written to {}",
@@ -526,14 +594,14 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         ConventionArg::Yade => lafield::model::contact::Convention::Yade,
     };
     let mut predictions = Vec::new();
+    let bars = progress(!args.json);
     for &kt_kn in &args.kt_kn {
         let mut options = PredictOptions::new(kt_kn, shells.clone());
         options.exact = !args.no_exact;
         options.exact_options.tolerance = args.tolerance;
-        options.progress = !args.json;
         options.convention = convention;
         options.prestress = prestress.clone();
-        let p = predict::predict(&network, &options).with_context(|| {
+        let p = predict::predict_with_progress(&network, &options, bars.as_ref()).with_context(|| {
             format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display())
         })?;
         if !args.json {
@@ -637,7 +705,7 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
 }
 
 fn run_generate(args: &GenerateArgs) -> Result<()> {
-    if let EngineName::Liggghts = args.engine {
+    if let EngineKind::Liggghts = args.engine {
         bail!("packings are generated with YADE (--engine yade); LIGGGHTS probes them");
     }
     let params = lafield::dem::yade::GenerateParams {
@@ -651,7 +719,7 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
     };
     let start = std::time::Instant::now();
     let assembly = Yade::default()
-        .generate(&params, &args.out, true)
+        .generate(&params, &args.out, &Bars::default())
         .with_context(|| format!("generating {} with YADE", args.out.display()))?;
     let s = network::statistics(&assembly);
     println!(
@@ -669,20 +737,12 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
 }
 
 fn run_probe(args: &ProbeArgs) -> Result<()> {
-    let engine: Box<dyn Engine> = match args.engine {
-        EngineName::Yade => Box::new(Yade::default()),
-        EngineName::Liggghts => Box::new(Liggghts {
-            mpi: args.mpi,
-            ..Liggghts::default()
-        }),
-    };
-    let mut request = ProbeRequest::defaults(engine.name(), args.kt_kn, args.strain);
-    if let EngineName::Yade = args.engine {
-        request
-            .options
-            .insert("avoid_granular_ratcheting".into(), json!(!args.no_agr));
+    let engine = args.engine.engine_with_mpi(args.mpi);
+    let mut request = ProbeRequest::defaults(args.engine, args.kt_kn, args.strain);
+    if let EngineKind::Yade = args.engine {
+        request.options.avoid_granular_ratcheting = Some(!args.no_agr);
         if args.prestress {
-            request.options.insert("mode".into(), json!("prestress"));
+            request.options.mode = Some(ProbeMode::Prestress);
         }
     } else if args.prestress {
         bail!(
@@ -696,7 +756,7 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         let value: f64 = value
             .parse()
             .with_context(|| format!("--set `{item}`: `{value}` is not a number"))?;
-        request.options.insert(name.to_string(), json!(value));
+        request.options.set(name, value)?;
     }
     request.paths = match args.paths {
         PathsArg::Kg => Paths::KG,

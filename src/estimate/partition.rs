@@ -78,7 +78,7 @@ pub fn compute(
     kt_kn: f64,
     shells: &[usize],
     (part, parts): (usize, usize),
-    progress: bool,
+    progress: &dyn crate::progress::Progress,
 ) -> Slice {
     let law = ContactLaw::with_ratio(kt_kn);
     let elements = contact::elements(network, &law);
@@ -86,7 +86,15 @@ pub fn compute(
     let shells = shells
         .iter()
         .map(|&m| {
-            let s = laf::solve_centres(network, &elements, &law, m, centres.clone(), progress);
+            let s = laf::solve_centres(
+                network,
+                &elements,
+                &law,
+                m,
+                centres.clone(),
+                faer::Par::rayon(0),
+                progress,
+            );
             SliceShell {
                 m,
                 field: s.field.iter().map(|u| u.as_slice().to_vec()).collect(),
@@ -214,7 +222,7 @@ pub fn merge(
                 .flat_map(|p| p.condition_checks.iter().cloned())
                 .collect(),
         };
-        let mut rows = predict::rows("laf", Some(m), &pair, factor, merged.seconds);
+        let mut rows = predict::rows(crate::estimate::method::Method::Laf, Some(m), &pair, factor, merged.seconds);
         // The same flag as one run's (`predict::laf_warning`), so that a merge is identical to it.
         for e in &mut rows {
             e.warning = predict::laf_warning(network, first.kt_kn);
