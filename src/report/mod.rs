@@ -11,11 +11,14 @@ use std::path::{Path, PathBuf};
 use crate::model::network::Statistics;
 use crate::report::scene::Scene;
 
+pub mod claims;
 pub mod compute;
 pub mod figures;
+pub mod paper;
 pub mod plots;
 pub mod scene;
 pub mod sections;
+pub mod summary;
 
 pub use compute::{Results, RunOptions};
 

@@ -816,6 +816,7 @@ pub fn markdown(scene: &Scene, results: &Results, figures: &[&str], command: &st
          energy-based estimates (Eq. 4 and Eq. 15); the energy-based one bounds the exact modulus from above.\n\n",
         scene.title
     );
+    out.push_str(&super::summary::section(scene, results));
     out.push_str(&assemblies_section(results));
     out.push_str(&shell_section(scene, results, fig("fig3")));
     out.push_str(&coordination_section(scene, results, fig("fig4")));
@@ -825,13 +826,23 @@ pub fn markdown(scene: &Scene, results: &Results, figures: &[&str], command: &st
     out.push_str(&speed_section(scene, results, fig("speed")));
     out.push_str(&truth_section(scene, results));
     out.push_str(&reproduce_section(scene, results, command));
+    out.push_str(&super::paper::section(scene, results));
+    out.push_str(&super::claims::section(scene, results));
     out
 }
 
-/// The Markdown without its timing section: what two runs of one scene must agree on byte for byte.
+/// The Markdown without its timing sections: what two runs of one scene must agree on byte for byte.
 pub fn without_timing(markdown: &str) -> String {
-    match (markdown.find(TIMING_BEGIN), markdown.find(TIMING_END)) {
-        (Some(b), Some(e)) if e > b => format!("{}{}", &markdown[..b], &markdown[e..]),
-        _ => markdown.to_string(),
+    let mut out = String::new();
+    let mut rest = markdown;
+    // Every block (the summary has one, the speed section another), each cut to its end marker.
+    while let (Some(b), Some(e)) = (rest.find(TIMING_BEGIN), rest.find(TIMING_END)) {
+        if e < b {
+            break;
+        }
+        out.push_str(&rest[..b]);
+        rest = &rest[e + TIMING_END.len()..];
     }
+    out.push_str(rest);
+    out
 }
