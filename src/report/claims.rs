@@ -746,9 +746,11 @@ fn below_seven(b: &Basis) -> Claim {
         "every m = 3 stress-based |deviation| (every kt/kn, every paper-like packing) below {SECTION7_PERCENT} %, G of \
          the lowest-Z packing excepted"
     );
-    let Some(&loosest) = b.set.first() else {
-        return not_measurable(section, claim, rule, "no paper-like packing");
-    };
+    // The exception names the loosest of several packings.
+    if b.set.len() < 2 {
+        return not_measurable(section, claim, rule, "fewer than two paper-like packings");
+    }
+    let loosest = b.set[0];
     let mut worst: Option<(f64, String)> = None;
     for &a in &b.set {
         for kt in b.scene.ratios(a) {

@@ -225,7 +225,11 @@ pub fn compare(scene: &Scene, results: &Results) -> Option<Comparison> {
         );
     }
     // Fig. 4: over Z at kt/kn = 0.8; all paper-like packings, and without the equal-Z one.
+    // A range over Z needs two packings at least.
     let over_z = |set: &[usize], g: bool| {
+        if set.len() < 2 {
+            return None;
+        }
         range(
             set.iter()
                 .filter_map(|&a| laf_deviation(results, a, kt, 3, "stress", g)),
@@ -454,7 +458,7 @@ fn explain(results: &Results, equal: Option<usize>, d: f64) -> String {
         ),
         None => format!(
             "not Z (the packing is at the paper's Z); {sample}the paper's DEM convention (no DEM probe of this \
-             packing here to size it) remain, unexplained here"
+             packing here to size it) remain open, unexplained here"
         ),
     }
 }
