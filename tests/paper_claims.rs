@@ -29,7 +29,7 @@ fn run() -> &'static (tempfile::TempDir, Results, String) {
             &scene,
             &RunOptions {
                 cache: None,
-                progress: false,
+                progress: &lafield::progress::Silent,
             },
         )
         .expect("the default scene runs");

@@ -9,6 +9,7 @@
 
 use std::fmt::Write as _;
 
+use crate::estimate::method::{Basis, Method};
 use crate::report::scene::{Scene, Truth};
 
 use super::compute::Results;
@@ -109,7 +110,7 @@ fn modulus(g: bool) -> &'static str {
 }
 
 /// The packings and references the claims are decided on.
-struct Basis<'a> {
+struct Evidence<'a> {
     scene: &'a Scene,
     results: &'a Results,
     /// The paper-like packings, by Z.
@@ -120,7 +121,7 @@ struct Basis<'a> {
     sweep: Option<usize>,
 }
 
-impl<'a> Basis<'a> {
+impl<'a> Evidence<'a> {
     fn new(scene: &'a Scene, results: &'a Results) -> Self {
         let set = paper::candidates(scene, results);
         let nearest = |pool: &mut dyn Iterator<Item = usize>| {
@@ -132,7 +133,7 @@ impl<'a> Basis<'a> {
         };
         let reference = nearest(&mut set.iter().copied());
         let sweep = nearest(&mut set.iter().copied().filter(|&a| scene.ratios(a).len() >= 2));
-        Basis {
+        Evidence {
             scene,
             results,
             set,
@@ -152,7 +153,7 @@ impl<'a> Basis<'a> {
     /// The LAF shell orders computed on `a` at kt/kn, ascending.
     fn orders(&self, a: usize, kt: f64) -> Vec<usize> {
         (1..=12)
-            .filter(|&m| laf_deviation(self.results, a, kt, m, "stress", false).is_some())
+            .filter(|&m| laf_deviation(self.results, a, kt, m, Basis::Stress, false).is_some())
             .collect()
     }
 }
@@ -167,7 +168,7 @@ fn not_measurable(section: &'static str, claim: &'static str, rule: String, why:
     }
 }
 
-fn closer_with_m(b: &Basis) -> Claim {
+fn closer_with_m(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.1, 6.2",
         "The LAF predictions of K and G get closer to the truth with increasing shell order m, for every Z.",
@@ -179,7 +180,7 @@ fn closer_with_m(b: &Basis) -> Claim {
     let mut failures = Vec::new();
     for &a in &b.set {
         let ms = b.orders(a, PAPER_KT_KN);
-        for basis in ["stress", "energy"] {
+        for basis in Basis::BOTH {
             for g in [false, true] {
                 let d: Vec<f64> = ms
                     .iter()
@@ -208,7 +209,7 @@ fn closer_with_m(b: &Basis) -> Claim {
         let ms = b.orders(r, PAPER_KT_KN);
         let d: Vec<f64> = ms
             .iter()
-            .filter_map(|&m| laf_deviation(b.results, r, PAPER_KT_KN, m, "stress", true))
+            .filter_map(|&m| laf_deviation(b.results, r, PAPER_KT_KN, m, Basis::Stress, true))
             .collect();
         let _ = write!(
             measured,
@@ -231,7 +232,7 @@ fn closer_with_m(b: &Basis) -> Claim {
     }
 }
 
-fn energy_above(b: &Basis) -> Claim {
+fn energy_above(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.1",
         "The energy-based prediction is always larger than the true modulus (a rigorous upper bound).",
@@ -245,7 +246,7 @@ fn energy_above(b: &Basis) -> Claim {
         for kt in b.scene.ratios(a) {
             for m in b.orders(a, kt) {
                 for g in [false, true] {
-                    if let Some(d) = signed_deviation(b.results, a, kt, "laf", Some(m), "energy", g)
+                    if let Some(d) = signed_deviation(b.results, a, kt, Method::Laf, Some(m), Basis::Energy, g)
                     {
                         values.push(d);
                     }
@@ -269,7 +270,7 @@ fn energy_above(b: &Basis) -> Claim {
     }
 }
 
-fn stress_slightly_below(b: &Basis) -> Claim {
+fn stress_slightly_below(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.1",
         "The stress-based prediction may fall slightly below the true value (Fig. 3, G at m = 4).",
@@ -282,7 +283,7 @@ fn stress_slightly_below(b: &Basis) -> Claim {
         .set
         .iter()
         .copied()
-        .filter(|&a| laf_deviation(b.results, a, PAPER_KT_KN, 4, "stress", true).is_some())
+        .filter(|&a| laf_deviation(b.results, a, PAPER_KT_KN, 4, Basis::Stress, true).is_some())
         .collect();
     let Some(r) = with4.iter().copied().min_by(|&x, &y| {
         (z_of(b.results, x) - PAPER_Z)
@@ -291,7 +292,7 @@ fn stress_slightly_below(b: &Basis) -> Claim {
     }) else {
         return not_measurable(section, claim, rule, "no paper-like packing with m = 4");
     };
-    let d = |a: usize| signed_deviation(b.results, a, PAPER_KT_KN, "laf", Some(4), "stress", true);
+    let d = |a: usize| signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(4), Basis::Stress, true);
     let dr = d(r).unwrap_or(f64::NAN);
     let all: Vec<String> = with4
         .iter()
@@ -306,7 +307,7 @@ fn stress_slightly_below(b: &Basis) -> Claim {
     }
 }
 
-fn gap_smaller_for_k(b: &Basis) -> Claim {
+fn gap_smaller_for_k(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.1",
         "The difference between the stress- and energy-based estimates is smaller for K than for G.",
@@ -316,8 +317,8 @@ fn gap_smaller_for_k(b: &Basis) -> Claim {
         .to_string();
     let gap = |a: usize, m: usize, g: bool| {
         Some(
-            signed_deviation(b.results, a, PAPER_KT_KN, "laf", Some(m), "energy", g)?
-                - signed_deviation(b.results, a, PAPER_KT_KN, "laf", Some(m), "stress", g)?,
+            signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(m), Basis::Energy, g)?
+                - signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(m), Basis::Stress, g)?,
         )
         .map(f64::abs)
     };
@@ -358,7 +359,7 @@ fn gap_smaller_for_k(b: &Basis) -> Claim {
     }
 }
 
-fn stress_closer(b: &Basis) -> Claim {
+fn stress_closer(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.1, 7",
         "The stress-based estimate is generally closer to the true modulus than the energy-based one.",
@@ -370,8 +371,8 @@ fn stress_closer(b: &Basis) -> Claim {
         for kt in b.scene.ratios(a) {
             for m in b.orders(a, kt) {
                 for g in [false, true] {
-                    let s = laf_deviation(b.results, a, kt, m, "stress", g);
-                    let e = laf_deviation(b.results, a, kt, m, "energy", g);
+                    let s = laf_deviation(b.results, a, kt, m, Basis::Stress, g);
+                    let e = laf_deviation(b.results, a, kt, m, Basis::Energy, g);
                     if let (Some(s), Some(e)) = (s, e) {
                         checked += 1;
                         if s >= e {
@@ -408,7 +409,7 @@ fn stress_closer(b: &Basis) -> Claim {
     }
 }
 
-fn denser_more_accurate(b: &Basis) -> Claim {
+fn denser_more_accurate(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.2, 7",
         "Predictions are more accurate for denser assemblies, with higher Z.",
@@ -428,7 +429,7 @@ fn denser_more_accurate(b: &Basis) -> Claim {
             .filter_map(|&a| {
                 Some((
                     z_of(b.results, a),
-                    laf_deviation(b.results, a, PAPER_KT_KN, 3, "stress", g)?,
+                    laf_deviation(b.results, a, PAPER_KT_KN, 3, Basis::Stress, g)?,
                 ))
             })
             .collect();
@@ -467,7 +468,7 @@ fn relative_range(values: &[f64]) -> f64 {
     hi / lo - 1.0
 }
 
-fn truth_values(b: &Basis, a: usize, g: bool) -> Vec<(f64, f64)> {
+fn truth_values(b: &Evidence, a: usize, g: bool) -> Vec<(f64, f64)> {
     b.scene
         .ratios(a)
         .into_iter()
@@ -479,7 +480,7 @@ fn truth_values(b: &Basis, a: usize, g: bool) -> Vec<(f64, f64)> {
         .collect()
 }
 
-fn true_k_weak(b: &Basis) -> Claim {
+fn true_k_weak(b: &Evidence) -> Claim {
     let (section, claim) = ("6.3", "The true bulk modulus depends weakly on kt/kn.");
     let rule = format!(
         "on the packing nearest Z = {PAPER_Z} with a kt/kn sweep: the true K's relative change over the sweep is \
@@ -509,7 +510,7 @@ fn true_k_weak(b: &Basis) -> Claim {
     }
 }
 
-fn sweep_label(b: &Basis, a: usize) -> String {
+fn sweep_label(b: &Evidence, a: usize) -> String {
     let r = b.scene.ratios(a);
     format!(
         "{}–{}",
@@ -518,7 +519,7 @@ fn sweep_label(b: &Basis, a: usize) -> String {
     )
 }
 
-fn uniform_k_constant(b: &Basis) -> Claim {
+fn uniform_k_constant(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.3",
         "The uniform-strain bulk modulus does not depend on kt/kn (Eq. 29).",
@@ -534,7 +535,7 @@ fn uniform_k_constant(b: &Basis) -> Claim {
             .into_iter()
             .filter_map(|kt| {
                 b.results
-                    .row(&b.results.assemblies[a].name, kt, "uniform", None, "stress")
+                    .row(&b.results.assemblies[a].name, kt, Method::Uniform, None, Basis::Stress)
                     .map(|r| r.k)
             })
             .collect();
@@ -558,7 +559,7 @@ fn uniform_k_constant(b: &Basis) -> Claim {
     }
 }
 
-fn laf_captures_k(b: &Basis) -> Claim {
+fn laf_captures_k(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.3",
         "The LAF captures the weak dependence of the bulk modulus on kt/kn.",
@@ -575,8 +576,8 @@ fn laf_captures_k(b: &Basis) -> Claim {
     let name = &b.results.assemblies[r].name;
     let change = |f: &dyn Fn(f64) -> Option<f64>| Some(f(hi)? / f(lo)? - 1.0);
     let truth = change(&|k| b.results.truth(r, k, Truth::Exact).map(|t| t.k));
-    let est = |basis: &str| change(&|k| b.results.row(name, k, "laf", Some(3), basis).map(|x| x.k));
-    let (Some(t), Some(s), Some(e)) = (truth, est("stress"), est("energy")) else {
+    let est = |basis: Basis| change(&|k| b.results.row(name, k, Method::Laf, Some(3), basis).map(|x| x.k));
+    let (Some(t), Some(s), Some(e)) = (truth, est(Basis::Stress), est(Basis::Energy)) else {
         return not_measurable(
             section,
             claim,
@@ -600,7 +601,7 @@ fn laf_captures_k(b: &Basis) -> Claim {
     }
 }
 
-fn uniform_g_significant(b: &Basis) -> Claim {
+fn uniform_g_significant(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.3",
         "The difference between the true shear modulus and the uniform-strain one is quite significant.",
@@ -616,7 +617,7 @@ fn uniform_g_significant(b: &Basis) -> Claim {
         .scene
         .ratios(r)
         .into_iter()
-        .filter_map(|k| signed_deviation(b.results, r, k, "uniform", None, "stress", true))
+        .filter_map(|k| signed_deviation(b.results, r, k, Method::Uniform, None, Basis::Stress, true))
         .collect();
     if d.is_empty() {
         return not_measurable(section, claim, rule, "no uniform-strain estimate");
@@ -635,7 +636,7 @@ fn uniform_g_significant(b: &Basis) -> Claim {
     }
 }
 
-fn lower_kt_more_accurate(b: &Basis) -> Claim {
+fn lower_kt_more_accurate(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.3",
         "Slightly more accurate predictions at lower kt/kn (Z = 5.52).",
@@ -654,7 +655,7 @@ fn lower_kt_more_accurate(b: &Basis) -> Claim {
             .scene
             .ratios(r)
             .into_iter()
-            .filter_map(|k| Some((k, laf_deviation(b.results, r, k, 3, "stress", g)?)))
+            .filter_map(|k| Some((k, laf_deviation(b.results, r, k, 3, Basis::Stress, g)?)))
             .collect();
         let s = slope(&pts);
         held &= s.is_some_and(|s| s > 0.0);
@@ -686,7 +687,7 @@ fn lower_kt_more_accurate(b: &Basis) -> Claim {
     }
 }
 
-fn insensitive_to_kt(b: &Basis) -> Claim {
+fn insensitive_to_kt(b: &Evidence) -> Claim {
     let (section, claim) = (
         "7",
         "The accuracy is not very sensitive to kt/kn (less than to Z).",
@@ -713,13 +714,13 @@ fn insensitive_to_kt(b: &Basis) -> Claim {
             b.scene
                 .ratios(r)
                 .into_iter()
-                .filter_map(|k| laf_deviation(b.results, r, k, 3, "stress", g))
+                .filter_map(|k| laf_deviation(b.results, r, k, 3, Basis::Stress, g))
                 .collect(),
         );
         let z = spread(
             b.set
                 .iter()
-                .filter_map(|&a| laf_deviation(b.results, a, PAPER_KT_KN, 3, "stress", g))
+                .filter_map(|&a| laf_deviation(b.results, a, PAPER_KT_KN, 3, Basis::Stress, g))
                 .collect(),
         );
         held &= kt < z;
@@ -737,7 +738,7 @@ fn insensitive_to_kt(b: &Basis) -> Claim {
     }
 }
 
-fn below_seven(b: &Basis) -> Claim {
+fn below_seven(b: &Evidence) -> Claim {
     let (section, claim) = (
         "7",
         "At m = 3, K and G are predicted within 7 %, except the shear modulus of the loosest assembly.",
@@ -758,7 +759,7 @@ fn below_seven(b: &Basis) -> Claim {
                 if g && a == loosest {
                     continue;
                 }
-                if let Some(d) = laf_deviation(b.results, a, kt, 3, "stress", g)
+                if let Some(d) = laf_deviation(b.results, a, kt, 3, Basis::Stress, g)
                     && worst.as_ref().is_none_or(|w| d > w.0)
                 {
                     worst = Some((d, format!("{} {} kt/kn {kt}", b.name(a), modulus(g))));
@@ -773,7 +774,7 @@ fn below_seven(b: &Basis) -> Claim {
         .scene
         .ratios(loosest)
         .into_iter()
-        .filter_map(|k| laf_deviation(b.results, loosest, k, 3, "stress", true))
+        .filter_map(|k| laf_deviation(b.results, loosest, k, 3, Basis::Stress, true))
         .fold(f64::NEG_INFINITY, f64::max);
     Claim {
         section,
@@ -784,7 +785,7 @@ fn below_seven(b: &Basis) -> Claim {
     }
 }
 
-fn three_d_faster(b: &Basis) -> Claim {
+fn three_d_faster(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.4",
         "The 3D field converges faster in m than the 2D one (G: 29, 12, 4 % in 3D against 23, 16, 11 % in 2D).",
@@ -798,7 +799,7 @@ fn three_d_faster(b: &Basis) -> Claim {
     let Some(r) = b.reference else {
         return not_measurable(section, claim, rule, "no paper-like packing");
     };
-    let d = |m| laf_deviation(b.results, r, PAPER_KT_KN, m, "stress", true);
+    let d = |m| laf_deviation(b.results, r, PAPER_KT_KN, m, Basis::Stress, true);
     let (Some(d1), Some(d3)) = (d(1), d(3)) else {
         return not_measurable(section, claim, rule, "no LAF m = 1 and 3");
     };
@@ -816,7 +817,7 @@ fn three_d_faster(b: &Basis) -> Claim {
     }
 }
 
-fn three_d_as_effective(b: &Basis) -> Claim {
+fn three_d_as_effective(b: &Evidence) -> Claim {
     let (section, claim) = (
         "6.4",
         "The LAF is at least as effective in 3D as in 2D (m = 3: 4 % against 11 %).",
@@ -829,7 +830,7 @@ fn three_d_as_effective(b: &Basis) -> Claim {
     let Some(r) = b.reference else {
         return not_measurable(section, claim, rule, "no paper-like packing");
     };
-    let d = |m| laf_deviation(b.results, r, PAPER_KT_KN, m, "stress", true);
+    let d = |m| laf_deviation(b.results, r, PAPER_KT_KN, m, Basis::Stress, true);
     let (Some(d2), Some(d3)) = (d(2), d(3)) else {
         return not_measurable(section, claim, rule, "no LAF m = 2 and 3");
     };
@@ -842,7 +843,7 @@ fn three_d_as_effective(b: &Basis) -> Claim {
     }
 }
 
-fn pressure_densifies(b: &Basis) -> Claim {
+fn pressure_densifies(b: &Evidence) -> Claim {
     let (section, claim) = (
         "5 (Fig. 2)",
         "A higher pressure gives a denser packing: higher Z and higher solid fraction.",
@@ -908,7 +909,7 @@ fn pressure_densifies(b: &Basis) -> Claim {
 
 /// Every claim, in the paper's order.
 pub fn evaluate(scene: &Scene, results: &Results) -> Vec<Claim> {
-    let b = Basis::new(scene, results);
+    let b = Evidence::new(scene, results);
     vec![
         pressure_densifies(&b),
         closer_with_m(&b),

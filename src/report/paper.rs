@@ -10,6 +10,7 @@
 
 use std::fmt::Write as _;
 
+use crate::estimate::method::{Basis, Method};
 use crate::report::scene::{Scene, Truth};
 
 use super::compute::Results;
@@ -80,10 +81,10 @@ pub fn laf_deviation(
     a: usize,
     kt: f64,
     m: usize,
-    basis: &str,
+    basis: Basis,
     g: bool,
 ) -> Option<f64> {
-    signed_deviation(results, a, kt, "laf", Some(m), basis, g).map(f64::abs)
+    signed_deviation(results, a, kt, Method::Laf, Some(m), basis, g).map(f64::abs)
 }
 
 /// Signed deviation in % of an estimator's row from the exact truth (none without either).
@@ -91,16 +92,16 @@ pub fn signed_deviation(
     results: &Results,
     a: usize,
     kt: f64,
-    method: &str,
+    method: Method,
     m: Option<usize>,
-    basis: &str,
+    basis: Basis,
     g: bool,
 ) -> Option<f64> {
     let name = &results.assemblies[a].name;
     let t = results.truth(a, kt, Truth::Exact)?;
     let r = results.row(name, kt, method, m, basis)?;
     let scale = results
-        .row(name, kt, "uniform", None, "stress")
+        .row(name, kt, Method::Uniform, None, Basis::Stress)
         .map_or((1.0, 1.0), |u| (u.k, u.g));
     let d = if g {
         deviation(r.g, t.g, scale.1)
@@ -119,7 +120,7 @@ pub fn candidates(scene: &Scene, results: &Results) -> Vec<usize> {
     };
     let mut v: Vec<usize> = declared
         .into_iter()
-        .filter(|&a| laf_deviation(results, a, PAPER_KT_KN, 3, "stress", true).is_some())
+        .filter(|&a| laf_deviation(results, a, PAPER_KT_KN, 3, Basis::Stress, true).is_some())
         .collect();
     v.sort_by(|&x, &y| z_of(results, x).total_cmp(&z_of(results, y)));
     v
@@ -187,11 +188,11 @@ pub fn compare(scene: &Scene, results: &Results) -> Option<Comparison> {
     });
     let kt = PAPER_KT_KN;
     // A single number on one packing, the same interpolated, as spans.
-    let at = |a: Option<usize>, m: usize, basis: &str, g: bool| {
+    let at = |a: Option<usize>, m: usize, basis: Basis, g: bool| {
         a.and_then(|a| laf_deviation(results, a, kt, m, basis, g))
             .map(|d| (d, d))
     };
-    let interp = |m: usize, basis: &str, g: bool| {
+    let interp = |m: usize, basis: Basis, g: bool| {
         let (b, c) = (below?, above?);
         let (vb, vc) = (
             laf_deviation(results, b, kt, m, basis, g)?,
@@ -201,7 +202,7 @@ pub fn compare(scene: &Scene, results: &Results) -> Option<Comparison> {
         Some((v, v))
     };
     let mut lines = Vec::new();
-    let mut single = |label: String, paper: f64, m: usize, basis: &str, g: bool| {
+    let mut single = |label: String, paper: f64, m: usize, basis: Basis, g: bool| {
         lines.push(Line {
             label,
             paper: (paper, paper),
@@ -210,17 +211,17 @@ pub fn compare(scene: &Scene, results: &Results) -> Option<Comparison> {
             nearest: at(nearest, m, basis, g),
         });
     };
-    single("K, m = 3, stress".into(), PAPER_K_M3.0, 3, "stress", false);
-    single("K, m = 3, energy".into(), PAPER_K_M3.1, 3, "energy", false);
-    single("G, m = 3, stress".into(), PAPER_G_M3.0, 3, "stress", true);
-    single("G, m = 3, energy".into(), PAPER_G_M3.1, 3, "energy", true);
+    single("K, m = 3, stress".into(), PAPER_K_M3.0, 3, Basis::Stress, false);
+    single("K, m = 3, energy".into(), PAPER_K_M3.1, 3, Basis::Energy, false);
+    single("G, m = 3, stress".into(), PAPER_G_M3.0, 3, Basis::Stress, true);
+    single("G, m = 3, energy".into(), PAPER_G_M3.1, 3, Basis::Energy, true);
     for m in 1..=2 {
         // m = 3 of the paper's m-series is the stress-based G above.
         single(
             format!("G, m = {m}, stress (Section 6.4)"),
             PAPER_G_3D[m - 1],
             m,
-            "stress",
+            Basis::Stress,
             true,
         );
     }
@@ -232,7 +233,7 @@ pub fn compare(scene: &Scene, results: &Results) -> Option<Comparison> {
         }
         range(
             set.iter()
-                .filter_map(|&a| laf_deviation(results, a, kt, 3, "stress", g)),
+                .filter_map(|&a| laf_deviation(results, a, kt, 3, Basis::Stress, g)),
         )
     };
     for (g, paper, label) in [
@@ -256,7 +257,7 @@ pub fn compare(scene: &Scene, results: &Results) -> Option<Comparison> {
         }
         range(
             r.into_iter()
-                .filter_map(|k| laf_deviation(results, a, k, 3, "stress", g)),
+                .filter_map(|k| laf_deviation(results, a, k, 3, Basis::Stress, g)),
         )
     };
     let over_kt_interp = |g: bool| {
@@ -273,9 +274,9 @@ pub fn compare(scene: &Scene, results: &Results) -> Option<Comparison> {
         range(common.into_iter().filter_map(|k| {
             Some(interpolate(
                 z_of(results, b),
-                laf_deviation(results, b, k, 3, "stress", g)?,
+                laf_deviation(results, b, k, 3, Basis::Stress, g)?,
                 z_of(results, c),
-                laf_deviation(results, c, k, 3, "stress", g)?,
+                laf_deviation(results, c, k, 3, Basis::Stress, g)?,
             ))
         }))
     };

@@ -4,6 +4,7 @@
 
 use std::fmt::Write as _;
 
+use crate::estimate::method::{Basis, Method};
 use crate::report::scene::{Scene, Truth};
 
 use super::compute::Results;
@@ -179,13 +180,13 @@ fn cost_line(scene: &Scene, results: &Results) -> String {
         let Some(r) = j
             .rows
             .iter()
-            .find(|r| r.method != "uniform-analytical" && r.basis == "stress")
+            .find(|r| r.method != Method::UniformAnalytical && r.basis == Basis::Stress)
         else {
             continue;
         };
         let label = match r.m {
             Some(m) => format!("{} m = {m}", r.method),
-            None => r.method.clone(),
+            None => r.method.to_string(),
         };
         let dg = deviation(r.g, t.g, t.g).map_or("-".into(), |d| format!("{:.2}", 100.0 * d.abs()));
         parts.push(format!("{label} {:.3} s ({dg} %)", j.wall_seconds));
