@@ -28,6 +28,8 @@ pub enum PredictError {
         "the {0:?} convention gives a non-symmetric stiffness: shells (and energy bounds) need a symmetric one; use --shells none"
     )]
     AsymmetricShells(crate::model::contact::Convention),
+    #[error("cancelled (interrupted between solves)")]
+    Cancelled,
     #[error(
         "the exact solve did not converge: relative residual {residual:.3e} after {iterations} iterations (target {target:.1e})"
     )]

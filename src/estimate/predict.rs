@@ -31,6 +31,9 @@ pub struct PredictOptions {
     /// network's contacts in units of kn (force / kn), and the lever arm.
     pub prestress: Option<(Vec<nalgebra::Vector3<f64>>, crate::estimate::prestress::LeverArm)>,
     pub progress: bool,
+    /// Checked before the exact solve and before each shell order: once set, `predict` stops with
+    /// `PredictError::Cancelled` (the Python bindings set it on Ctrl-C).
+    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl PredictOptions {
@@ -45,6 +48,7 @@ impl PredictOptions {
             convention: Convention::Paper,
             prestress: None,
             progress: false,
+            cancel: None,
         }
     }
 }
@@ -224,8 +228,17 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
         start.elapsed().as_secs_f64(),
     ));
 
+    let cancelled = || {
+        options
+            .cancel
+            .as_ref()
+            .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed))
+    };
     let mut exact_report = None;
     if options.exact {
+        if cancelled() {
+            return Err(PredictError::Cancelled);
+        }
         let start = Instant::now();
         let solution = exact::solve(network, &elements, &options.exact_options)?;
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
@@ -259,6 +272,9 @@ pub fn predict(network: &Network, options: &PredictOptions) -> Result<Prediction
     let mut shells = Vec::new();
     let warning = laf_warning(network, options.kt_kn);
     for &m in &options.shells {
+        if cancelled() {
+            return Err(PredictError::Cancelled);
+        }
         let start = Instant::now();
         let solution = laf::solve(network, &elements, &law, m, options.progress);
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);

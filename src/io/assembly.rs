@@ -211,7 +211,8 @@ fn read_meta(path: &Path) -> Result<(Matrix3<f64>, Map<String, Value>), Assembly
         path: path.to_path_buf(),
         message: message.to_string(),
     };
-    let cell_value = meta.remove("cell").ok_or_else(|| {
+    // shift_remove keeps the order of the other keys (remove would swap the last one into its place).
+    let cell_value = meta.shift_remove("cell").ok_or_else(|| {
         bad("is missing: give the 3×3 cell matrix H, row-major, columns = cell vectors")
     })?;
     let rows = cell_value
@@ -232,6 +233,12 @@ fn read_meta(path: &Path) -> Result<(Matrix3<f64>, Map<String, Value>), Assembly
             cell[(i, j)] = x;
         }
     }
+    check_cell(path, &cell)?;
+    Ok((cell, meta))
+}
+
+/// Refuses a singular cell.
+fn check_cell(path: &Path, cell: &Matrix3<f64>) -> Result<(), AssemblyError> {
     let det = cell.determinant();
     // Relative to the product of the column lengths, so the test does not depend on the unit of length.
     let scale: f64 = (0..3).map(|j| cell.column(j).norm()).product();
@@ -241,7 +248,7 @@ fn read_meta(path: &Path) -> Result<(Matrix3<f64>, Map<String, Value>), Assembly
             det,
         });
     }
-    Ok((cell, meta))
+    Ok(())
 }
 
 /// A CSV file with its header resolved: column positions of the required names, the extra columns.
@@ -346,28 +353,7 @@ fn read_particles(path: &Path) -> Result<(Vec<Particle>, ExtraColumns), Assembly
         for (k, slot) in v.iter_mut().enumerate() {
             *slot = parse_f64(&table.path, line, PARTICLE_COLUMNS[k + 1], field(k + 1))?;
         }
-        if v[3] <= 0.0 {
-            return Err(AssemblyError::NonPositiveRadius {
-                path: table.path.clone(),
-                line,
-                id,
-                radius: v[3],
-            });
-        }
-        if let Some(&first) = first_line.get(&id) {
-            return Err(AssemblyError::DuplicateParticle {
-                path: table.path.clone(),
-                line,
-                id,
-                first_line: first,
-            });
-        }
-        first_line.insert(id, line);
-        particles.push(Particle {
-            id,
-            position: Vector3::new(v[0], v[1], v[2]),
-            radius: v[3],
-        });
+        particles.push(check_particle(&table.path, line, id, v, &mut first_line)?);
         extra
             .rows
             .push(table.extra.iter().map(|&i| record[i].to_string()).collect());
@@ -378,6 +364,38 @@ fn read_particles(path: &Path) -> Result<(Vec<Particle>, ExtraColumns), Assembly
         });
     }
     Ok((particles, extra))
+}
+
+/// The checks of one particle row (`v` = x, y, z, radius, already finite).
+fn check_particle(
+    path: &Path,
+    line: u64,
+    id: i64,
+    v: [f64; 4],
+    first_line: &mut HashMap<i64, u64>,
+) -> Result<Particle, AssemblyError> {
+    if v[3] <= 0.0 {
+        return Err(AssemblyError::NonPositiveRadius {
+            path: path.to_path_buf(),
+            line,
+            id,
+            radius: v[3],
+        });
+    }
+    if let Some(&first) = first_line.get(&id) {
+        return Err(AssemblyError::DuplicateParticle {
+            path: path.to_path_buf(),
+            line,
+            id,
+            first_line: first,
+        });
+    }
+    first_line.insert(id, line);
+    Ok(Particle {
+        id,
+        position: Vector3::new(v[0], v[1], v[2]),
+        radius: v[3],
+    })
 }
 
 fn read_contacts(
@@ -408,74 +426,178 @@ fn read_contacts(
         for (k, s) in shift.iter_mut().enumerate() {
             *s = parse_int(&table.path, line, CONTACT_COLUMNS[k + 2], field(k + 2))?;
         }
-        let lookup = |id: i64| {
-            index
-                .get(&id)
-                .copied()
-                .ok_or_else(|| AssemblyError::UnknownParticle {
-                    path: table.path.clone(),
-                    line,
-                    p: pid,
-                    q: qid,
-                    id,
-                })
-        };
-        let p = lookup(pid)?;
-        let q = lookup(qid)?;
-        if p == q {
-            return Err(AssemblyError::SelfContact {
-                path: table.path.clone(),
-                line,
-                id: pid,
-                shift,
-            });
-        }
-        // (p, q, s) and (q, p, −s) are the same contact.
-        let key = if p < q {
-            (p, q, shift)
-        } else {
-            (q, p, [-shift[0], -shift[1], -shift[2]])
-        };
-        if let Some(&first_line) = seen.get(&key) {
-            return Err(AssemblyError::DuplicateContact {
-                path: table.path.clone(),
-                line,
-                p: pid,
-                q: qid,
-                shift,
-                first_line,
-            });
-        }
-        seen.insert(key, line);
-        let l = branch_vector(&particles[p].position, &particles[q].position, cell, shift);
-        let length = l.norm();
-        let reach = particles[p].radius + particles[q].radius;
-        if length == 0.0 {
-            return Err(AssemblyError::ZeroBranch {
-                path: table.path.clone(),
-                line,
-                p: pid,
-                q: qid,
-            });
-        }
-        if length - reach > options.touch_tolerance * reach {
-            return Err(AssemblyError::NotTouching {
-                path: table.path.clone(),
-                line,
-                p: pid,
-                q: qid,
-                gap: length - reach,
-                length,
-                reach,
-                tolerance: options.touch_tolerance,
-            });
-        }
-        contacts.push(Contact { p, q, shift });
+        let contact = check_contact(
+            &table.path,
+            line,
+            (pid, qid, shift),
+            &index,
+            particles,
+            cell,
+            options,
+            &mut seen,
+        )?;
+        contacts.push(contact);
         extra
             .rows
             .push(table.extra.iter().map(|&i| record[i].to_string()).collect());
     }
     Ok((contacts, extra))
+}
+
+/// The checks of one contact row `(p id, q id, shift)`: known ids, no self-contact, no duplicate (either
+/// orientation, `seen` maps each to its first line), a non-zero branch vector, touching particles.
+#[allow(clippy::too_many_arguments)]
+fn check_contact(
+    path: &Path,
+    line: u64,
+    (pid, qid, shift): (i64, i64, [i32; 3]),
+    index: &HashMap<i64, usize>,
+    particles: &[Particle],
+    cell: &Matrix3<f64>,
+    options: ReadOptions,
+    seen: &mut HashMap<(usize, usize, [i32; 3]), u64>,
+) -> Result<Contact, AssemblyError> {
+    let lookup = |id: i64| {
+        index
+            .get(&id)
+            .copied()
+            .ok_or_else(|| AssemblyError::UnknownParticle {
+                path: path.to_path_buf(),
+                line,
+                p: pid,
+                q: qid,
+                id,
+            })
+    };
+    let p = lookup(pid)?;
+    let q = lookup(qid)?;
+    if p == q {
+        return Err(AssemblyError::SelfContact {
+            path: path.to_path_buf(),
+            line,
+            id: pid,
+            shift,
+        });
+    }
+    // (p, q, s) and (q, p, −s) are the same contact.
+    let key = if p < q {
+        (p, q, shift)
+    } else {
+        (q, p, [-shift[0], -shift[1], -shift[2]])
+    };
+    if let Some(&first_line) = seen.get(&key) {
+        return Err(AssemblyError::DuplicateContact {
+            path: path.to_path_buf(),
+            line,
+            p: pid,
+            q: qid,
+            shift,
+            first_line,
+        });
+    }
+    seen.insert(key, line);
+    let l = branch_vector(&particles[p].position, &particles[q].position, cell, shift);
+    let length = l.norm();
+    let reach = particles[p].radius + particles[q].radius;
+    if length == 0.0 {
+        return Err(AssemblyError::ZeroBranch {
+            path: path.to_path_buf(),
+            line,
+            p: pid,
+            q: qid,
+        });
+    }
+    if length - reach > options.touch_tolerance * reach {
+        return Err(AssemblyError::NotTouching {
+            path: path.to_path_buf(),
+            line,
+            p: pid,
+            q: qid,
+            gap: length - reach,
+            length,
+            reach,
+            tolerance: options.touch_tolerance,
+        });
+    }
+    Ok(Contact { p, q, shift })
+}
+
+/// In-memory rows of an assembly, for `Assembly::from_rows` (the Python bindings build these from arrays).
+#[derive(Clone, Copy, Debug)]
+pub struct Rows<'a> {
+    /// `(id, [x, y, z, radius])` per particle.
+    pub particles: &'a [(i64, [f64; 4])],
+    /// `(p id, q id, shift of q)` per contact.
+    pub contacts: &'a [(i64, i64, [i32; 3])],
+    pub cell: Matrix3<f64>,
+}
+
+impl Assembly {
+    /// Builds an assembly from in-memory rows with the reader's checks and messages. A rejection names the
+    /// array (`particles`, `contacts`, `cell`) in place of the file and the 0-based row in place of the line.
+    pub fn from_rows(rows: Rows<'_>, options: ReadOptions) -> Result<Self, AssemblyError> {
+        let cell_path = Path::new("cell");
+        for (i, row) in rows.cell.row_iter().enumerate() {
+            for (j, x) in row.iter().enumerate() {
+                if !x.is_finite() {
+                    return Err(AssemblyError::BadCell {
+                        path: cell_path.to_path_buf(),
+                        message: format!("entry [{i}][{j}] = {x:?} is not a finite number"),
+                    });
+                }
+            }
+        }
+        check_cell(cell_path, &rows.cell)?;
+        let path = Path::new("particles");
+        let mut first_line = HashMap::new();
+        let mut particles = Vec::with_capacity(rows.particles.len());
+        for (i, &(id, v)) in rows.particles.iter().enumerate() {
+            let line = i as u64;
+            for (k, value) in v.iter().enumerate() {
+                if !value.is_finite() {
+                    return Err(AssemblyError::NotFinite {
+                        path: path.to_path_buf(),
+                        line,
+                        column: PARTICLE_COLUMNS[k + 1].to_string(),
+                        value: format!("{value:?}"),
+                    });
+                }
+            }
+            particles.push(check_particle(path, line, id, v, &mut first_line)?);
+        }
+        if particles.is_empty() {
+            return Err(AssemblyError::NoParticles {
+                path: path.to_path_buf(),
+            });
+        }
+        let path = Path::new("contacts");
+        let index: HashMap<i64, usize> = particles
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (p.id, i))
+            .collect();
+        let mut seen = HashMap::new();
+        let mut contacts = Vec::with_capacity(rows.contacts.len());
+        for (i, &row) in rows.contacts.iter().enumerate() {
+            contacts.push(check_contact(
+                path, i as u64, row, &index, &particles, &rows.cell, options, &mut seen,
+            )?);
+        }
+        // One (empty) row of extra columns per particle and contact, as the reader gives, so that an
+        // assembly from rows equals the one read back from its files.
+        let empty = |n: usize| ExtraColumns {
+            names: Vec::new(),
+            rows: vec![Vec::new(); n],
+        };
+        Ok(Self {
+            particle_extra: empty(particles.len()),
+            contact_extra: empty(contacts.len()),
+            particles,
+            contacts,
+            cell: rows.cell,
+            meta: Map::new(),
+        })
+    }
 }
 
 impl Assembly {
