@@ -21,6 +21,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -33,8 +34,8 @@ from yade import utils
 import lafield
 import lafield.yade
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(os.path.dirname(HERE))
+# Inside `yade -x`, __file__ is YADE's own: paths are relative to the working directory (the repository root).
+DEFAULT_CLI = shutil.which("lafield-validate") or os.path.join("target", "release", "lafield-validate")
 
 
 def parse():
@@ -46,9 +47,9 @@ def parse():
     ap.add_argument("--kt-kn", type=float, default=0.8)
     ap.add_argument("--friction", type=float, default=0.3)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--out", default=os.path.join(HERE, "out"))
+    ap.add_argument("--out", default=os.path.join("python", "examples", "out"))
     ap.add_argument("--probe", action="store_true", help="YADE frozen probe of the last state, for the cost")
-    ap.add_argument("--cli", default=os.path.join(ROOT, "target", "release", "lafield-validate"))
+    ap.add_argument("--cli", default=DEFAULT_CLI, help="lafield-validate, for --probe")
     return ap.parse_args(sys.argv[1:])
 
 
@@ -115,7 +116,11 @@ def main():
         t0 = time.perf_counter()
         a = lafield.yade.from_scene(O)
         t1 = time.perf_counter()
-        pred = lafield.predict(a, kt_kn=args.kt_kn, shells=(3,), exact=True)
+        try:
+            pred = lafield.predict(a, kt_kn=args.kt_kn, shells=(3,), exact=True)
+        except ValueError as e:  # a loose transient state: no load-bearing network yet
+            print("SKIP step=%d p=%.3e: %s" % (O.iter, p, e))
+            continue
         t2 = time.perf_counter()
         ex, laf3 = pred.get("exact"), pred.get("laf", 3)
         row = {
@@ -179,7 +184,6 @@ def probe(assembly, row, args):
     state = os.path.join(args.out, "last-state")
     # The probe cache lives in the assembly directory: start from a fresh copy so the probe really runs.
     if os.path.isdir(os.path.join(state, "probes")):
-        import shutil
         shutil.rmtree(os.path.join(state, "probes"))
     assembly.write(state)
     t0 = time.perf_counter()

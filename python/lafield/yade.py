@@ -30,7 +30,7 @@ def from_scene(O: Any, forces: bool = False, kn: Optional[float] = None, kt: Opt
     Args:
         O: YADE's ``Omega`` (the ``O`` of a YADE script).
         forces: also export each contact's force (on id1 by id2, ``-(normalForce + shearForce)``) and overlap
-            (``penetrationDepth``) as the ``fx, fy, fz, overlap`` columns, and ``kn``/``kt`` in the meta,
+            (``R1 + R2 - |l|`` at the current positions) as the ``fx, fy, fz, overlap`` columns, and ``kn``/``kt`` in the meta,
             for ``prestress="columns"``.
         kn, kt: the contact stiffnesses to record in the meta; by default the (common) ``phys.kn`` and
             ``phys.ks`` of the contacts (``ValueError`` if they differ from contact to contact).
@@ -70,13 +70,14 @@ def from_scene(O: Any, forces: bool = False, kn: Optional[float] = None, kt: Opt
             continue
         s = np.array(list(I.cellDist), dtype=np.int64) + ki[b] - ki[a]
         l = wrapped[b] + H.dot(s) - wrapped[a]
-        if np.linalg.norm(l) > rad[a] + rad[b]:
+        overlap = rad[a] + rad[b] - np.linalg.norm(l)
+        if overlap < 0:
             continue
         pairs.append((I.id1, I.id2))
         shifts.append(s)
         if forces:
             f.append(-np.array(I.phys.normalForce + I.phys.shearForce, dtype=float))
-            ov.append(float(I.geom.penetrationDepth))
+            ov.append(float(overlap))
             kns.add(float(I.phys.kn))
             kts.add(float(I.phys.ks))
     contacts = np.array(pairs, dtype=np.int64).reshape(-1, 2)

@@ -30,6 +30,11 @@ def forces(a):
 
 same = all(np.array_equal(getattr(scene, k), getattr(written, k))
            for k in ("ids", "positions", "radii", "contacts", "shifts", "cell"))
+diff = [k for k in ("ids", "positions", "radii", "contacts", "shifts", "cell")
+        if not np.array_equal(getattr(scene, k), getattr(written, k))]
+if not np.array_equal(forces(scene), forces(written)):
+    diff.append("forces")
+print("DIFFERENT", diff)
 res = {
     "same_assembly": bool(same and np.array_equal(forces(scene), forces(written))),
     "kn": [scene.meta.get("kn"), written.meta.get("kn")],
