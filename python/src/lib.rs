@@ -27,7 +27,9 @@ use pyo3::types::{PyDict, PyList};
 /// everything else is bad input, `ValueError`, with the library's message (file or array, line or row, id).
 fn assembly_err(e: AssemblyError) -> PyErr {
     match e {
-        AssemblyError::Read { .. } | AssemblyError::Write { .. } => PyOSError::new_err(e.to_string()),
+        AssemblyError::Read { .. } | AssemblyError::Write { .. } => {
+            PyOSError::new_err(e.to_string())
+        }
         _ => PyValueError::new_err(e.to_string()),
     }
 }
@@ -97,11 +99,19 @@ fn array1<'py>(
     let np = py.import("numpy")?;
     let arr = np.call_method1("asarray", (obj,))?;
     let kind: String = arr.getattr("dtype")?.getattr("kind")?.extract()?;
-    let allowed: &[&str] = if dtype == "int64" { &["i", "u"] } else { &["f", "i", "u"] };
+    let allowed: &[&str] = if dtype == "int64" {
+        &["i", "u"]
+    } else {
+        &["f", "i", "u"]
+    };
     if !allowed.contains(&kind.as_str()) {
         return Err(PyValueError::new_err(format!(
             "{name} must be an array of {} (got dtype {})",
-            if dtype == "int64" { "integers" } else { "real numbers" },
+            if dtype == "int64" {
+                "integers"
+            } else {
+                "real numbers"
+            },
             arr.getattr("dtype")?.str()?
         )));
     }
@@ -121,7 +131,11 @@ fn tuple(shape: &[usize]) -> String {
         [n] => format!("({n},)"),
         _ => format!(
             "({})",
-            shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")
+            shape
+                .iter()
+                .map(|n| n.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     }
 }
@@ -158,9 +172,15 @@ fn run_released<T: Send>(
             out
         });
         loop {
-            let done = py.detach(|| match rx.lock().expect("never poisoned").recv_timeout(Duration::from_millis(50)) {
-                Ok(()) | Err(mpsc::RecvTimeoutError::Disconnected) => true,
-                Err(mpsc::RecvTimeoutError::Timeout) => false,
+            let done = py.detach(|| {
+                match rx
+                    .lock()
+                    .expect("never poisoned")
+                    .recv_timeout(Duration::from_millis(50))
+                {
+                    Ok(()) | Err(mpsc::RecvTimeoutError::Disconnected) => true,
+                    Err(mpsc::RecvTimeoutError::Timeout) => false,
+                }
             });
             if done {
                 break;
@@ -171,8 +191,9 @@ fn run_released<T: Send>(
                 return Err(interrupt);
             }
         }
-        py.detach(|| handle.join())
-            .map_err(|_| PyRuntimeError::new_err("lafield: the solver panicked (a bug: please report it)"))
+        py.detach(|| handle.join()).map_err(|_| {
+            PyRuntimeError::new_err("lafield: the solver panicked (a bug: please report it)")
+        })
     })
 }
 
@@ -219,7 +240,10 @@ impl PyAssembly {
             let mut shift = [0i32; 3];
             for (d, slot) in shift.iter_mut().enumerate() {
                 *slot = i32::try_from(s[d]).map_err(|_| {
-                    PyValueError::new_err(format!("shifts[{k}][{d}] = {} does not fit in i32", s[d]))
+                    PyValueError::new_err(format!(
+                        "shifts[{k}][{d}] = {} does not fit in i32",
+                        s[d]
+                    ))
                 })?;
             }
             rows.push((pq[0], pq[1], shift));
@@ -299,7 +323,10 @@ impl PyAssembly {
     /// Particle, contact, rattler, coordination, solid-fraction and fabric statistics (`stats --json`).
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let s = network::statistics(&self.inner);
-        from_json(py, &serde_json::to_string(&s).expect("statistics serialise"))
+        from_json(
+            py,
+            &serde_json::to_string(&s).expect("statistics serialise"),
+        )
     }
 
     /// The non-rattler network as an assembly (rattlers removed iteratively; extra columns kept).
@@ -367,7 +394,10 @@ impl PyAssembly {
     /// The keys of meta.json other than `cell`.
     #[getter]
     fn meta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        from_json(py, &serde_json::Value::Object(self.inner.meta.clone()).to_string())
+        from_json(
+            py,
+            &serde_json::Value::Object(self.inner.meta.clone()).to_string(),
+        )
     }
 
     /// The extra contact columns (e.g. `fx`, `fy`, `fz`, `overlap`) as strings, by name.
@@ -464,9 +494,12 @@ fn prestress_forces(
                 "prestress needs the `kn` of meta.json (the stiffness the forces were made with)",
             )
         })?;
-    let forces =
-        prestress::reference_forces(assembly, network, source, kn).map_err(PyValueError::new_err)?;
-    Ok((forces.into_iter().map(|f| f / kn).collect(), lever(lever_name)?))
+    let forces = prestress::reference_forces(assembly, network, source, kn)
+        .map_err(PyValueError::new_err)?;
+    Ok((
+        forces.into_iter().map(|f| f / kn).collect(),
+        lever(lever_name)?,
+    ))
 }
 
 /// Every estimator on the non-rattler network; returns the `predict --json` object as a dict.
@@ -555,8 +588,13 @@ fn fields<'py>(
         out.set_item("exact", to_array(&solution.field).into_pyarray(py))?;
     }
     for m in shells {
-        let solution = run_released(py, &cancel, || laf::solve(&network, &elements, &law, m, false))?;
-        out.set_item(format!("laf-{m}"), to_array(&solution.field).into_pyarray(py))?;
+        let solution = run_released(py, &cancel, || {
+            laf::solve(&network, &elements, &law, m, false)
+        })?;
+        out.set_item(
+            format!("laf-{m}"),
+            to_array(&solution.field).into_pyarray(py),
+        )?;
     }
     Ok(out)
 }

@@ -15,12 +15,13 @@ def test_shapes_and_ids():
     for key in ("exact", "laf-1", "laf-3"):
         assert f[key].shape == (6, n, 6)
         assert np.all(np.isfinite(f[key]))
-    # A disordered packing has genuine fluctuations, and the LAF approximates the exact ones.
-    exact, laf3 = f["exact"], f["laf-3"]
+    # A disordered packing has genuine fluctuations, and larger shells approach the exact field
+    # (measured: relative distance 0.78 at m = 1, 0.32 at m = 3 on this fixture).
+    exact = f["exact"]
     assert np.abs(exact).max() > 1e-3
-    err = np.linalg.norm(laf3 - exact) / np.linalg.norm(exact)
     err1 = np.linalg.norm(f["laf-1"] - exact) / np.linalg.norm(exact)
-    assert err < 1.0
+    err3 = np.linalg.norm(f["laf-3"] - exact) / np.linalg.norm(exact)
+    assert err3 < 0.5 * err1 < 0.5
 
 
 def test_perfect_lattice_deforms_affinely():
