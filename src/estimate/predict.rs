@@ -34,6 +34,9 @@ pub struct PredictOptions {
     pub prestress: Option<(Vec<nalgebra::Vector3<f64>>, crate::estimate::prestress::LeverArm)>,
     /// Parallelism of the LAF shells (`Par::Seq` or `Par::rayon(n)`, 0: every thread of rayon's pool).
     pub par: faer::Par,
+    /// Checked before the exact solve and before each shell order: once set, `predict` stops with
+    /// `PredictError::Cancelled` (the Python bindings set it on Ctrl-C).
+    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl PredictOptions {
@@ -48,6 +51,7 @@ impl PredictOptions {
             convention: Convention::Paper,
             prestress: None,
             par: faer::Par::rayon(0),
+            cancel: None,
         }
     }
 }
@@ -236,8 +240,17 @@ pub fn predict_with_progress(
         start.elapsed().as_secs_f64(),
     ));
 
+    let cancelled = || {
+        options
+            .cancel
+            .as_ref()
+            .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed))
+    };
     let mut exact_report = None;
     if options.exact {
+        if cancelled() {
+            return Err(PredictError::Cancelled);
+        }
         let start = Instant::now();
         let solution = exact::solve(network, &elements, &options.exact_options)?;
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
@@ -271,6 +284,9 @@ pub fn predict_with_progress(
     let mut shells = Vec::new();
     let warning = laf_warning(network, options.kt_kn);
     for &m in &options.shells {
+        if cancelled() {
+            return Err(PredictError::Cancelled);
+        }
         let start = Instant::now();
         let solution = laf::solve(network, &elements, &law, m, options.par, progress);
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
