@@ -135,7 +135,10 @@ fn equal_z_table_snapshot_beside_its_recomputation() {
         let i = pick(below, m, basis, g)
             + (pick(above, m, basis, g) - pick(below, m, basis, g)) * (PAPER_Z - zb) / (za - zb);
         assert!(close(l.interpolated.unwrap().0, i), "{label}");
-        assert!(close(l.nearest.unwrap().0, pick(c.nearest.unwrap(), m, basis, g)));
+        assert!(close(
+            l.nearest.unwrap().0,
+            pick(c.nearest.unwrap(), m, basis, g)
+        ));
         assert_eq!(
             paper::difference(l.paper, l.equal_z),
             Some(e - l.paper.0),
@@ -155,7 +158,11 @@ fn equal_z_table_snapshot_beside_its_recomputation() {
     assert!(pick(eq, 1, "stress", true) > pick(eq, 2, "stress", true));
     assert!(pick(eq, 2, "stress", true) > pick(eq, 3, "stress", true));
     // The Fig. 5 range at equal Z over the fixture's five ratios, recomputed.
-    let l = c.lines.iter().find(|l| l.label.contains("Fig. 5") && l.label.starts_with('G')).unwrap();
+    let l = c
+        .lines
+        .iter()
+        .find(|l| l.label.contains("Fig. 5") && l.label.starts_with('G'))
+        .unwrap();
     let v: Vec<f64> = [0.2, 0.4, 0.6, 0.8, 1.0]
         .iter()
         .map(|&k| dev[&key(&name(eq), k, "laf", 3, "stress")].2.abs())
@@ -170,7 +177,9 @@ fn equal_z_table_snapshot_beside_its_recomputation() {
     let within = c
         .lines
         .iter()
-        .filter(|l| paper::difference(l.paper, l.equal_z).is_some_and(|d| d.abs() <= AGREEMENT_POINTS))
+        .filter(|l| {
+            paper::difference(l.paper, l.equal_z).is_some_and(|d| d.abs() <= AGREEMENT_POINTS)
+        })
         .count();
     assert!(md.contains(&format!(
         "At equal Z, {within} of the paper's {} numbers are within",
@@ -190,7 +199,13 @@ fn claims_table_snapshot_beside_verdicts_recomputed_from_the_deviations() {
             .unwrap_or_else(|| panic!("no claim {starts}"))
             .verdict
     };
-    let of = |b: bool| if b { Verdict::Held } else { Verdict::Contradicted };
+    let of = |b: bool| {
+        if b {
+            Verdict::Held
+        } else {
+            Verdict::Contradicted
+        }
+    };
     let dev = exact_deviations(dir.path());
     // The paper-like packings: the coordination figure's.
     let set: Vec<String> = paper::candidates(&scene, results)
@@ -198,7 +213,8 @@ fn claims_table_snapshot_beside_verdicts_recomputed_from_the_deviations() {
         .map(|a| results.assemblies[a].name.clone())
         .collect();
     assert_eq!(set.len(), 8);
-    let laf = |a: &str, kt: f64, m: usize, basis: &str| dev.get(&key(a, kt, "laf", m, basis)).copied();
+    let laf =
+        |a: &str, kt: f64, m: usize, basis: &str| dev.get(&key(a, kt, "laf", m, basis)).copied();
 
     // Energy-based above the truth: every energy row of the paper-like packings, at every kt/kn.
     let energy: Vec<f64> = dev
@@ -225,15 +241,30 @@ fn claims_table_snapshot_beside_verdicts_recomputed_from_the_deviations() {
             }
         }
     }
-    assert_eq!(verdict("The LAF predictions of K and G get closer"), of(shrink));
+    assert_eq!(
+        verdict("The LAF predictions of K and G get closer"),
+        of(shrink)
+    );
 
     // Stress-based closer than energy-based in every case.
     let mut closer = true;
-    for (k, v) in dev.iter().filter(|(k, _)| set.contains(&k.0) && k.2 == "laf" && k.4 == "stress") {
-        let e = dev[&(k.0.clone(), k.1.clone(), k.2.clone(), k.3.clone(), "energy".into())];
+    for (k, v) in dev
+        .iter()
+        .filter(|(k, _)| set.contains(&k.0) && k.2 == "laf" && k.4 == "stress")
+    {
+        let e = dev[&(
+            k.0.clone(),
+            k.1.clone(),
+            k.2.clone(),
+            k.3.clone(),
+            "energy".into(),
+        )];
         closer &= v.1.abs() < e.1.abs() && v.2.abs() < e.2.abs();
     }
-    assert_eq!(verdict("The stress-based estimate is generally closer"), of(closer));
+    assert_eq!(
+        verdict("The stress-based estimate is generally closer"),
+        of(closer)
+    );
 
     // Denser is more accurate: the sign of the least-squares slope of |d| (m = 3, stress) against Z.
     let mut denser = true;
@@ -253,7 +284,10 @@ fn claims_table_snapshot_beside_verdicts_recomputed_from_the_deviations() {
         let cov: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
         denser &= cov < 0.0;
     }
-    assert_eq!(verdict("Predictions are more accurate for denser"), of(denser));
+    assert_eq!(
+        verdict("Predictions are more accurate for denser"),
+        of(denser)
+    );
 
     // At the paper's Z (the fixture with the sweep): lower kt/kn more accurate, slope sign per modulus.
     let eq = "yade-p5.1e-3-2000";
@@ -268,10 +302,17 @@ fn claims_table_snapshot_beside_verdicts_recomputed_from_the_deviations() {
             })
             .collect();
         let (mx, my) = (0.6, ys.iter().sum::<f64>() / 5.0);
-        let cov: f64 = ratios.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum();
+        let cov: f64 = ratios
+            .iter()
+            .zip(&ys)
+            .map(|(x, y)| (x - mx) * (y - my))
+            .sum();
         lower &= cov > 0.0;
     }
-    assert_eq!(verdict("Slightly more accurate predictions at lower"), of(lower));
+    assert_eq!(
+        verdict("Slightly more accurate predictions at lower"),
+        of(lower)
+    );
 
     // G stress at m = 4 slightly below the truth on the packing at the paper's Z.
     let d4 = laf(eq, 0.8, 4, "stress").unwrap().2;
@@ -285,7 +326,10 @@ fn claims_table_snapshot_beside_verdicts_recomputed_from_the_deviations() {
         laf(eq, 0.8, 1, "stress").unwrap().2.abs(),
         laf(eq, 0.8, 3, "stress").unwrap().2.abs(),
     );
-    assert_eq!(verdict("The 3D field converges faster"), of(d3 / d1 < 11.0 / 23.0));
+    assert_eq!(
+        verdict("The 3D field converges faster"),
+        of(d3 / d1 < 11.0 / 23.0)
+    );
 
     // Every verdict is printed as computed, and the count in the heading's paragraph and the summary agree.
     let (h, c, n) = claims::counts(&all);
@@ -297,15 +341,22 @@ fn claims_table_snapshot_beside_verdicts_recomputed_from_the_deviations() {
             + table.matches("**not measurable here**").count(),
         all.len()
     );
-    assert!(table.contains(&format!("{h} held, {c} contradicted, {n} not measurable here")));
-    assert!(md.contains(&format!("{h} held, {c} contradicted, {n} not measurable here — [section 11]")));
+    assert!(table.contains(&format!(
+        "{h} held, {c} contradicted, {n} not measurable here"
+    )));
+    assert!(md.contains(&format!(
+        "{h} held, {c} contradicted, {n} not measurable here — [section 11]"
+    )));
 }
 
 #[test]
 fn the_report_opens_with_a_summary_whose_links_reach_headings() {
     let (_, _, md) = run();
     let s = md.find("## Summary").expect("a summary");
-    assert!(s < md.find("## 1. Assemblies").unwrap(), "the summary comes first");
+    assert!(
+        s < md.find("## 1. Assemblies").unwrap(),
+        "the summary comes first"
+    );
     let summary = section(md, "## Summary", "## 1. ");
     let anchors: Vec<String> = md
         .lines()
@@ -319,6 +370,9 @@ fn the_report_opens_with_a_summary_whose_links_reach_headings() {
         .collect();
     assert_eq!(links.len(), 4, "{summary}");
     for l in links {
-        assert!(anchors.iter().any(|a| a == l), "link #{l} reaches no heading");
+        assert!(
+            anchors.iter().any(|a| a == l),
+            "link #{l} reaches no heading"
+        );
     }
 }

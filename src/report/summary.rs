@@ -90,9 +90,11 @@ fn paper_line(scene: &Scene, results: &Results) -> String {
         .iter()
         .filter(|l| difference(l.paper, pick(l)).is_some_and(|d| d.abs() <= AGREEMENT_POINTS))
         .count();
+    let measured = c.lines.iter().filter(|l| pick(l).is_some()).count();
     format!(
         "- **The paper's numbers, ours {which}** (% deviation from the exact truth; the paper's in brackets): {}. \
-         {within} of the paper's {} numbers (with the ranges of Figs. 4 and 5) within {AGREEMENT_POINTS} points — {}.\n",
+         {within} of the paper's {} numbers (with the ranges of Figs. 4 and 5; {measured} measured here) within \
+         {AGREEMENT_POINTS} points — {}.\n",
         parts.join("; "),
         c.lines.len(),
         link("section 10", paper::HEADING)
