@@ -315,11 +315,9 @@ fn gap_smaller_for_k(b: &Basis) -> Claim {
                 kt/kn = 0.8"
         .to_string();
     let gap = |a: usize, m: usize, g: bool| {
-        Some(
-            signed_deviation(b.results, a, PAPER_KT_KN, "laf", Some(m), "energy", g)?
-                - signed_deviation(b.results, a, PAPER_KT_KN, "laf", Some(m), "stress", g)?,
-        )
-        .map(f64::abs)
+        let e = signed_deviation(b.results, a, PAPER_KT_KN, "laf", Some(m), "energy", g)?;
+        let s = signed_deviation(b.results, a, PAPER_KT_KN, "laf", Some(m), "stress", g)?;
+        Some((e - s).abs())
     };
     let mut checked = 0;
     let mut failures = Vec::new();
