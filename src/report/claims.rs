@@ -316,11 +316,9 @@ fn gap_smaller_for_k(b: &Evidence) -> Claim {
                 kt/kn = 0.8"
         .to_string();
     let gap = |a: usize, m: usize, g: bool| {
-        Some(
-            signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(m), Basis::Energy, g)?
-                - signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(m), Basis::Stress, g)?,
-        )
-        .map(f64::abs)
+        let e = signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(m), Basis::Energy, g)?;
+        let s = signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(m), Basis::Stress, g)?;
+        Some((e - s).abs())
     };
     let mut checked = 0;
     let mut failures = Vec::new();
