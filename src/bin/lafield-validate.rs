@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
-use lafield::io::assembly::Assembly;
+use lafield::io::assembly::{Assembly, GapReport, MaxGap, ReadOptions};
 use lafield::dem::{self, Engine, Paths, ProbeRequest, liggghts::Liggghts, yade::Yade};
 use lafield::model::network::{self, Network};
 use lafield::estimate::predict::{self, AssemblySummary, PredictOptions};
@@ -30,6 +30,10 @@ enum Command {
     Stats {
         #[arg(long)]
         assembly: PathBuf,
+        /// Largest gap a listed contact may show and still touch (absolute, the file's unit of length);
+        /// default: the precision the file was written with, detected from its digits.
+        #[arg(long)]
+        max_gap: Option<f64>,
         #[arg(long)]
         json: bool,
     },
@@ -99,6 +103,10 @@ enum Command {
 struct PredictArgs {
     #[arg(long)]
     assembly: PathBuf,
+    /// Largest gap a listed contact may show and still touch (absolute, the file's unit of length);
+    /// default: the precision the file was written with, detected from its digits.
+    #[arg(long)]
+    max_gap: Option<f64>,
     /// One or more stiffness ratios kt/kn (comma-separated or repeated); the assembly is read once.
     #[arg(long, default_value = "0.8", value_delimiter = ',')]
     kt_kn: Vec<f64>,
@@ -284,7 +292,11 @@ struct SynthArgs {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Stats { assembly, json } => stats(&assembly, json),
+        Command::Stats {
+            assembly,
+            max_gap,
+            json,
+        } => stats(&assembly, max_gap, json),
         Command::Predict(args) => run_predict(&args),
         Command::Synth(args) => run_synth(&args),
         Command::Generate(args) => run_generate(&args),
@@ -413,13 +425,47 @@ fn read(dir: &Path) -> Result<Assembly> {
     Assembly::read(dir).with_context(|| format!("reading assembly {}", dir.display()))
 }
 
-fn stats(dir: &Path, as_json: bool) -> Result<()> {
-    let assembly = read(dir)?;
+/// Reads with the limited-precision allowance and says on stderr which gaps it accepted.
+fn read_gaps(dir: &Path, max_gap: Option<f64>) -> Result<(Assembly, GapReport)> {
+    let options = ReadOptions {
+        max_gap: max_gap.map_or(MaxGap::Detect, MaxGap::Absolute),
+        ..ReadOptions::default()
+    };
+    let (a, gaps) = Assembly::read_reporting(dir, options)
+        .with_context(|| format!("reading assembly {}", dir.display()))?;
+    if gaps.accepted > 0 {
+        eprintln!("{}: {}", dir.display(), gap_line(&gaps));
+    }
+    Ok((a, gaps))
+}
+
+fn gap_line(g: &GapReport) -> String {
+    let why = match (g.significant_digits, g.max_gap) {
+        (Some(d), _) => format!("the file's {d} significant digits"),
+        (None, Some(m)) => format!("max_gap {m:e} ({})", g.source),
+        _ => "full precision".to_string(),
+    };
+    format!(
+        "{} listed contacts with gaps up to {:.3e} accepted as touching (limited precision: {why}; set --max-gap to change)",
+        g.accepted, g.largest_gap
+    )
+}
+
+fn stats(dir: &Path, max_gap: Option<f64>, as_json: bool) -> Result<()> {
+    let (assembly, gaps) = read_gaps(dir, max_gap)?;
     let s = network::statistics(&assembly);
     if as_json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
+        let mut v = serde_json::to_value(&s)?;
+        // Only when something was accepted, so that the output of full-precision files is unchanged.
+        if gaps.accepted > 0 {
+            v["accepted_gaps"] = serde_json::to_value(&gaps)?;
+        }
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         print!("{}", report::statistics_table(&s));
+        if gaps.accepted > 0 {
+            println!("{}", gap_line(&gaps));
+        }
     }
     Ok(())
 }
@@ -471,7 +517,7 @@ fn parse_shells(text: &str) -> Result<Vec<usize>> {
 }
 
 fn run_predict(args: &PredictArgs) -> Result<()> {
-    let assembly = read(&args.assembly)?;
+    let (assembly, _) = read_gaps(&args.assembly, args.max_gap)?;
     let shells = parse_shells(&args.shells)?;
     if let (Some(part), Some(out)) = (&args.partition, &args.out) {
         let (i, n) = lafield::estimate::partition::parse(part)?;

@@ -10,6 +10,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector3};
 use serde_json::{Map, Value};
 
+use crate::io::precision;
+
 
 /// One sphere: its id in the files, centre `X_p` and radius `R_p`.
 #[derive(Clone, Debug, PartialEq)]
@@ -52,14 +54,42 @@ pub struct ReadOptions {
     /// Largest accepted gap `|l| − (R_p + R_q)`, relative to `R_p + R_q`. Files written with exact floats
     /// reproduce touching lattices to ~1e-16; 1e-9 leaves room for data written with ~10 digits.
     pub touch_tolerance: f64,
+    /// Largest gap a listed contact may show beyond that, for files written with limited precision.
+    pub max_gap: MaxGap,
 }
 
 impl Default for ReadOptions {
     fn default() -> Self {
         Self {
             touch_tolerance: 1e-9,
+            max_gap: MaxGap::Detect,
         }
     }
+}
+
+/// Where the largest accepted gap of a listed contact comes from (`io::precision`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MaxGap {
+    /// `meta.json`'s `"max_gap"` if present (importers that transform coordinates record it), else the
+    /// precision of `particles.csv` detected from its digits, else none (full precision).
+    Detect,
+    /// Given by the user, absolute (the file's unit of length); 0 keeps only the relative tolerance.
+    Absolute(f64),
+}
+
+/// How the largest accepted gap was decided, and what it let through.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct GapReport {
+    /// `"full-precision"`, `"digits"` (detected), `"meta"` (meta.json `max_gap`) or `"given"`.
+    pub source: &'static str,
+    /// Significant digits of `particles.csv` when they limit the precision.
+    pub significant_digits: Option<u32>,
+    /// The absolute bound when one number applies to every contact (`meta`, `given`).
+    pub max_gap: Option<f64>,
+    /// Listed contacts whose gap exceeds the relative tolerance but was accepted as rounding.
+    pub accepted: usize,
+    /// The largest such gap (0 when none).
+    pub largest_gap: f64,
 }
 
 const PARTICLE_COLUMNS: [&str; 5] = ["id", "x", "y", "z", "radius"];
@@ -73,20 +103,33 @@ impl Assembly {
 
     /// Reads and validates an assembly directory.
     pub fn read_with(dir: &Path, options: ReadOptions) -> Result<Self, AssemblyError> {
+        Self::read_reporting(dir, options).map(|(a, _)| a)
+    }
+
+    /// Reads and validates an assembly directory, and says which gaps it accepted as rounding.
+    pub fn read_reporting(
+        dir: &Path,
+        options: ReadOptions,
+    ) -> Result<(Self, GapReport), AssemblyError> {
         let meta_path = dir.join("meta.json");
         let (cell, meta) = read_meta(&meta_path)?;
         let particles_path = dir.join("particles.csv");
-        let (particles, particle_extra) = read_particles(&particles_path)?;
+        let (particles, particle_extra, written) = read_particles(&particles_path)?;
+        let allowance = Allowance::decide(options.max_gap, &meta, &written, &meta_path)?;
         let contacts_path = dir.join("contacts.csv");
-        let (contacts, contact_extra) = read_contacts(&contacts_path, &particles, &cell, options)?;
-        Ok(Self {
-            particles,
-            contacts,
-            cell,
-            meta,
-            particle_extra,
-            contact_extra,
-        })
+        let (contacts, contact_extra, report) =
+            read_contacts(&contacts_path, &particles, &cell, options, &allowance)?;
+        Ok((
+            Self {
+                particles,
+                contacts,
+                cell,
+                meta,
+                particle_extra,
+                contact_extra,
+            },
+            report,
+        ))
     }
 
     /// Writes the three files into `dir` (created if missing) with shortest round-trip floats.
@@ -329,7 +372,91 @@ fn parse_int<T: std::str::FromStr>(
     })
 }
 
-fn read_particles(path: &Path) -> Result<(Vec<Particle>, ExtraColumns), AssemblyError> {
+/// The extra gap a listed contact may show, beyond the relative tolerance.
+enum Allowance {
+    None,
+    Absolute(f64, &'static str),
+    /// Per particle: rounding error of each coordinate and of the radius, from the file's digits.
+    Rounding(u32, Vec<(Vector3<f64>, f64)>),
+}
+
+impl Allowance {
+    fn decide(
+        max_gap: MaxGap,
+        meta: &Map<String, Value>,
+        written: &[[Option<precision::Written>; 4]],
+        meta_path: &Path,
+    ) -> Result<Self, AssemblyError> {
+        let checked = |g: f64, what: &str| {
+            if g.is_finite() && g >= 0.0 {
+                Ok(g)
+            } else {
+                Err(AssemblyError::Json {
+                    path: meta_path.to_path_buf(),
+                    message: format!("{what} = {g} must be a finite number ≥ 0"),
+                })
+            }
+        };
+        if let MaxGap::Absolute(g) = max_gap {
+            return Ok(Allowance::Absolute(checked(g, "--max-gap")?, "given"));
+        }
+        if let Some(v) = meta.get("max_gap") {
+            let g = v.as_f64().unwrap_or(f64::NAN);
+            return Ok(Allowance::Absolute(checked(g, "`max_gap`")?, "meta"));
+        }
+        let mut count = precision::DigitCount::default();
+        for w in written.iter().flatten().flatten() {
+            count.add(*w);
+        }
+        let Some(d) = count.limited() else {
+            return Ok(Allowance::None);
+        };
+        let e = |w: Option<precision::Written>| w.map_or(0.0, |w| precision::rounding(w, d));
+        let errors = written
+            .iter()
+            .map(|w| (Vector3::new(e(w[0]), e(w[1]), e(w[2])), e(w[3])))
+            .collect();
+        Ok(Allowance::Rounding(d, errors))
+    }
+
+    fn gap(&self, p: usize, q: usize, normal: &Vector3<f64>) -> f64 {
+        match self {
+            Allowance::None => 0.0,
+            Allowance::Absolute(g, _) => *g,
+            Allowance::Rounding(_, e) => {
+                precision::gap_bound(normal, &e[p].0, &e[q].0, e[p].1, e[q].1)
+            }
+        }
+    }
+
+    fn report(&self) -> GapReport {
+        match self {
+            Allowance::None => GapReport {
+                source: "full-precision",
+                ..GapReport::default()
+            },
+            Allowance::Absolute(g, source) => GapReport {
+                source,
+                max_gap: Some(*g),
+                ..GapReport::default()
+            },
+            Allowance::Rounding(d, _) => GapReport {
+                source: "digits",
+                significant_digits: Some(*d),
+                ..GapReport::default()
+            },
+        }
+    }
+}
+
+/// The particles, their extra columns, and how each of x, y, z, radius was written (its digits).
+type ParticleRows = (
+    Vec<Particle>,
+    ExtraColumns,
+    Vec<[Option<precision::Written>; 4]>,
+);
+
+fn read_particles(path: &Path) -> Result<ParticleRows, AssemblyError> {
     let mut table = open_table(path, &PARTICLE_COLUMNS)?;
     let mut particles = Vec::new();
     let mut extra = ExtraColumns {
@@ -337,6 +464,7 @@ fn read_particles(path: &Path) -> Result<(Vec<Particle>, ExtraColumns), Assembly
         rows: Vec::new(),
     };
     let mut first_line: HashMap<i64, u64> = HashMap::new();
+    let mut written = Vec::new();
     for record in table.reader.records() {
         let record = record.map_err(|e| csv_error(&table.path, &e))?;
         let line = record.position().map(|p| p.line()).unwrap_or(0);
@@ -363,6 +491,7 @@ fn read_particles(path: &Path) -> Result<(Vec<Particle>, ExtraColumns), Assembly
             });
         }
         first_line.insert(id, line);
+        written.push([1, 2, 3, 4].map(|k| precision::written(field(k))));
         particles.push(Particle {
             id,
             position: Vector3::new(v[0], v[1], v[2]),
@@ -377,7 +506,7 @@ fn read_particles(path: &Path) -> Result<(Vec<Particle>, ExtraColumns), Assembly
             path: table.path.clone(),
         });
     }
-    Ok((particles, extra))
+    Ok((particles, extra, written))
 }
 
 fn read_contacts(
@@ -385,7 +514,9 @@ fn read_contacts(
     particles: &[Particle],
     cell: &Matrix3<f64>,
     options: ReadOptions,
-) -> Result<(Vec<Contact>, ExtraColumns), AssemblyError> {
+    allowance: &Allowance,
+) -> Result<(Vec<Contact>, ExtraColumns, GapReport), AssemblyError> {
+    let mut report = allowance.report();
     let mut table = open_table(path, &CONTACT_COLUMNS)?;
     let index: HashMap<i64, usize> = particles
         .iter()
@@ -458,7 +589,14 @@ fn read_contacts(
                 q: qid,
             });
         }
-        if length - reach > options.touch_tolerance * reach {
+        let gap = length - reach;
+        let strict = options.touch_tolerance * reach;
+        let allowed = allowance.gap(p, q, &(l / length));
+        if gap > strict && gap <= allowed {
+            report.accepted += 1;
+            report.largest_gap = report.largest_gap.max(gap);
+        }
+        if gap > strict.max(allowed) {
             return Err(AssemblyError::NotTouching {
                 path: table.path.clone(),
                 line,
@@ -468,6 +606,7 @@ fn read_contacts(
                 length,
                 reach,
                 tolerance: options.touch_tolerance,
+                allowed,
             });
         }
         contacts.push(Contact { p, q, shift });
@@ -475,7 +614,7 @@ fn read_contacts(
             .rows
             .push(table.extra.iter().map(|&i| record[i].to_string()).collect());
     }
-    Ok((contacts, extra))
+    Ok((contacts, extra, report))
 }
 
 impl Assembly {
@@ -589,7 +728,7 @@ pub enum AssemblyError {
         q: i64,
     },
     #[error(
-        "{path}:{line}: contact {p}-{q}: particles do not touch: gap {gap:.6e} (|l| = {length:?}, R_p + R_q = {reach:?}, tolerance {tolerance:.1e} relative)"
+        "{path}:{line}: contact {p}-{q}: particles do not touch: gap {gap:.6e} (|l| = {length:?}, R_p + R_q = {reach:?}, tolerance {tolerance:.1e} relative, {allowed:.3e} allowed for the file's precision); if the file was written with fewer digits, accept larger gaps with --max-gap (absolute, in the file's unit)"
     )]
     NotTouching {
         path: PathBuf,
@@ -600,6 +739,7 @@ pub enum AssemblyError {
         length: f64,
         reach: f64,
         tolerance: f64,
+        allowed: f64,
     },
     #[error("{path}: invalid JSON: {message}")]
     Json { path: PathBuf, message: String },

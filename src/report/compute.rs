@@ -396,7 +396,13 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
     let mut assemblies = Vec::new();
     let mut networks = Vec::new();
     for spec in &scene.assemblies {
-        let assembly = Assembly::read(&spec.path)?;
+        let options = crate::io::assembly::ReadOptions {
+            max_gap: spec
+                .max_gap
+                .map_or(crate::io::assembly::MaxGap::Detect, crate::io::assembly::MaxGap::Absolute),
+            ..Default::default()
+        };
+        let assembly = Assembly::read_with(&spec.path, options)?;
         let provenance = assembly.meta.get("provenance");
         let pressure = provenance
             .and_then(|p| p.get("pressure_measured"))

@@ -191,6 +191,8 @@ struct RawAssembly {
     name: Spanned<String>,
     path: Spanned<String>,
     generate: Option<GenerateSpec>,
+    /// Largest gap a listed contact may show (`--max-gap`); default: detected from the file's digits.
+    max_gap: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -257,6 +259,8 @@ pub struct SceneAssembly {
     /// Resolved against the scene file's directory.
     pub path: PathBuf,
     pub generate: Option<GenerateSpec>,
+    /// `--max-gap` of this assembly's reader (`io::assembly::MaxGap`); `None`: detected.
+    pub max_gap: Option<f64>,
 }
 
 /// One computation: an estimator (a shell order for LAF) on an assembly at one stiffness ratio.
@@ -401,6 +405,7 @@ impl Scene {
                 name: a.name.get_ref().clone(),
                 path,
                 generate: a.generate.clone(),
+                max_gap: a.max_gap,
             });
         }
         let index = |name: &Spanned<String>| {
