@@ -86,6 +86,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Imports a packing from LIGGGHTS/LAMMPS dumps, a LAMMPS data file or a YADE export into an
+    /// assembly directory (validated, written atomically, with its provenance).
+    Import(ImportArgs),
     /// Runs a scene (default: the bundled one on the bundled fixtures) and writes its report.
     Report {
         /// Scene file (TOML); without it, scenes/default.toml (from disk, else the bundled copy).
@@ -139,6 +142,49 @@ struct PredictArgs {
     /// Print one JSON object instead of tables.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FormatArg {
+    /// LAMMPS/LIGGGHTS `dump custom` text (--atoms), optional `dump local` of pair/gran/local (--contacts).
+    LiggghtsDump,
+    /// LAMMPS `write_data` file of atom_style sphere (--atoms); contacts from geometry.
+    LammpsData,
+    /// The directory written by yade_scripts/export.py (positional DIR).
+    YadeExport,
+}
+
+#[derive(Args)]
+struct ImportArgs {
+    /// Source format.
+    #[arg(long, value_enum)]
+    format: FormatArg,
+    /// yade-export: the directory export.py wrote.
+    dir: Option<PathBuf>,
+    /// liggghts-dump, lammps-data: the atoms file.
+    #[arg(long)]
+    atoms: Option<PathBuf>,
+    /// liggghts-dump: `dump local` of `compute pair/gran/local` (without it: contacts from geometry).
+    #[arg(long)]
+    contacts: Option<PathBuf>,
+    /// The compute's keywords (e.g. `id,force,delta`; `history:N` for N history values); default: the
+    /// compute's own default set.
+    #[arg(long, value_delimiter = ',')]
+    contact_keywords: Vec<String>,
+    /// liggghts-dump: take the box from this `write_data` file (LIGGGHTS writes the dump's box with 6
+    /// digits only, which blurs every periodic contact).
+    #[arg(long = "box")]
+    box_from: Option<PathBuf>,
+    /// Timestep of the frame to import (default: the last frame).
+    #[arg(long)]
+    frame: Option<i64>,
+    /// Largest gap (absolute, the file's unit) a contact may show; in geometric mode it decides the
+    /// pairs within the file's precision of touching (0: only pairs that overlap as written).
+    #[arg(long)]
+    max_gap: Option<f64>,
+    /// The assembly directory to write.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -301,6 +347,7 @@ fn main() -> Result<()> {
         Command::Synth(args) => run_synth(&args),
         Command::Generate(args) => run_generate(&args),
         Command::Probe(args) => run_probe(&args),
+        Command::Import(args) => run_import(&args),
         Command::Bench {
             assembly,
             kt_kn,
@@ -608,6 +655,54 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
             stats.z
         );
     }
+    Ok(())
+}
+
+fn run_import(args: &ImportArgs) -> Result<()> {
+    use lafield::io::import::{self, Format};
+    let (format, source) = match args.format {
+        FormatArg::YadeExport => (
+            Format::YadeExport,
+            args.dir.clone().context("--format yade-export needs the export directory: import --format yade-export DIR --out OUT")?,
+        ),
+        f => (
+            if matches!(f, FormatArg::LiggghtsDump) { Format::LiggghtsDump } else { Format::LammpsData },
+            args.atoms.clone().context("this format needs --atoms FILE")?,
+        ),
+    };
+    let request = import::Request {
+        format,
+        source,
+        contacts: args.contacts.clone(),
+        contact_keywords: args.contact_keywords.clone(),
+        box_from: args.box_from.clone(),
+        frame: args.frame,
+        max_gap: args.max_gap,
+        out: args.out.clone(),
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+    };
+    let o = import::run(&request).with_context(|| format!("importing into {}", args.out.display()))?;
+    let s = &o.summary;
+    if s.accepted_gaps > 0 {
+        eprintln!(
+            "{} contacts with gaps up to {:.3e} accepted as touching (limited precision{}; set --max-gap to change)",
+            s.accepted_gaps,
+            s.largest_gap,
+            s.significant_digits.map_or(String::new(), |d| format!(": {d} significant digits"))
+        );
+    }
+    if s.ambiguous > 0 {
+        eprintln!("{} pairs within the file's precision of touching, decided by --max-gap", s.ambiguous);
+    }
+    let st = network::statistics(&o.assembly);
+    println!(
+        "{}: {} particles, {} contacts, {} rattlers, Z = {:.4}",
+        args.out.display(),
+        st.particles,
+        st.contacts,
+        st.rattlers,
+        st.z
+    );
     Ok(())
 }
 

@@ -150,8 +150,9 @@ impl Liggghts {
     }
 }
 
-/// The data file of `read_data` (layout in liggghts_inputs/README.md): atom-ID = index + 1.
-fn data_file(a: &Assembly) -> Result<String, DemError> {
+/// The data file of `read_data` (layout in liggghts_inputs/README.md): atom-ID = index + 1 (public for the
+/// import tests, which let LIGGGHTS dump a fixture).
+pub fn data_file(a: &Assembly) -> Result<String, DemError> {
     let h = a.cell;
     if (0..3).any(|i| (0..3).any(|j| i != j && h[(i, j)] != 0.0)) {
         return Err(DemError::BadRequest(

@@ -5,3 +5,4 @@ pub mod assembly;
 pub mod atomic;
 pub mod precision;
 pub mod synth;
+pub mod import;
