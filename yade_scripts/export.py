@@ -4,8 +4,10 @@
 
 In your own YADE script, once the packing is where you want it (periodic cell, spheres), add:
 
-    import sys; sys.path.append('/path/to/lafield/yade_scripts')
-    from export import export_assembly; export_assembly('my-packing')
+    exec(open('/path/to/lafield/yade_scripts/export.py').read())
+    export_assembly('my-packing')
+
+(`exec` rather than `import`: YADE's own `yade/export.py` is on the path under the same name.)
 
 What is written (full precision, Python's repr):
   particles.csv  id,x,y,z,radius       every spherical body (wrapped into the cell)
