@@ -169,7 +169,7 @@ pub fn frames<'a>(path: &Path, text: &'a str, kind: &str) -> Result<Vec<Frame<'a
         return Err(malformed(
             path,
             1,
-            format!("no `ITEM: TIMESTEP` frame: not a LAMMPS/LIGGGHTS dump"),
+            "no `ITEM: TIMESTEP` frame: not a LAMMPS/LIGGGHTS dump",
         ));
     }
     Ok(out)

@@ -174,7 +174,7 @@ mod tests {
                 }
             }
         }
-        fast.sort_by(|a, b| (a.p, a.q, a.shift).cmp(&(b.p, b.q, b.shift)));
+        fast.sort_by_key(|a| (a.p, a.q, a.shift));
         slow.sort();
         assert!(slow.len() > 50, "the test needs contacts: {}", slow.len());
         assert_eq!(

@@ -190,7 +190,7 @@ pub fn build(
         if index.insert(id, i).is_some() {
             return Err(invalid(&p.path, format!("atom id {id} appears twice")));
         }
-        if !(p.radius[i] > 0.0) {
+        if p.radius[i].is_nan() || p.radius[i] <= 0.0 {
             return Err(invalid(
                 &p.path,
                 format!("atom {id}: radius {} is not positive", p.radius[i]),
