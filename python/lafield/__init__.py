@@ -16,8 +16,9 @@ between its solves (``KeyboardInterrupt``).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
-from typing import Any, Dict, Iterable, List, Optional, Sequence
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Union
 
 import numpy as np
 
@@ -115,7 +116,7 @@ class Prediction:
 
 
 def predict(
-    assembly: Assembly,
+    assembly: Union[Assembly, str, os.PathLike],
     kt_kn: float = 0.8,
     shells: Iterable[int] = (1, 2, 3),
     exact: bool = True,
@@ -131,7 +132,8 @@ def predict(
     Same computation and numbers as ``lafield-validate predict --json`` on the same assembly.
 
     Args:
-        assembly: an ``Assembly`` (from arrays, ``Assembly.read`` or ``lafield.yade.from_scene``).
+        assembly: an ``Assembly`` (from arrays, ``Assembly.read`` or ``lafield.yade.from_scene``), or the
+            path of an assembly directory, read with ``max_gap``.
         kt_kn: tangential over normal contact stiffness, finite and >= 0.
         shells: LAF shell orders m (each >= 1); empty for none.
         exact: also solve the exact global problem (Eq. 22), which the deviations refer to.
@@ -140,8 +142,9 @@ def predict(
         prestress: ``None``, ``"columns"`` (reference forces from the ``fx, fy, fz`` contact columns) or
             ``"overlaps"`` (``kn δ``, normal only): adds the ``exact-prestressed`` row; needs ``kn`` in
             the assembly's meta.
-        max_gap: pending (the limited-precision reader of the library is not there yet): passing a
-            value raises ``NotImplementedError``.
+        max_gap: the largest gap (absolute) a listed contact may show when ``assembly`` is a path
+            (limited-precision files; ``None``: detected from the file's digits). For an ``Assembly``,
+            give it when the assembly is built or read instead (a value here raises ``ValueError``).
         lever: lever arm of the prestressed solution, ``"mid-overlap"`` or ``"radius"``.
         tolerance: relative residual of the exact solve.
 
@@ -149,8 +152,13 @@ def predict(
         ValueError: bad options, an empty network. RuntimeError: a solve that did not converge.
         KeyboardInterrupt: Ctrl-C (honoured between solves; the GIL is released while solving).
     """
-    if max_gap is not None:
-        raise NotImplementedError("max_gap is pending: the library's reader does not have it yet")
+    if not isinstance(assembly, Assembly):
+        assembly = Assembly.read(os.fspath(assembly), max_gap=max_gap)
+    elif max_gap is not None:
+        raise ValueError(
+            "max_gap applies when an assembly is read or built: use Assembly.read(dir, max_gap=...) "
+            "or Assembly(..., max_gap=...), or pass the directory's path to predict"
+        )
     shells = [int(m) for m in shells]
     raw = _native.predict(
         assembly,

@@ -36,10 +36,11 @@ class Assembly:
         shift of q, branch vector ``l = X_q + H s - X_p``; cell (3, 3) H, its columns the cell vectors;
         ids (N,) (default 0..N-1); forces (M, 3) force on p by q and overlaps (M,), kept as the
         ``fx, fy, fz`` and ``overlap`` contact columns; meta: the other keys of meta.json (e.g. ``kn``);
-        max_gap: pending (``NotImplementedError`` if given)."""
+        max_gap: the largest gap (absolute) a contact may show (arrays: strict rule by default)."""
     @staticmethod
     def read(dir: _Path, max_gap: Optional[float] = None) -> Assembly:
-        """Reads and validates an assembly directory (particles.csv, contacts.csv, meta.json)."""
+        """Reads and validates an assembly directory (particles.csv, contacts.csv, meta.json); max_gap:
+        the largest gap a listed contact may show (default: detected from the file's digits)."""
     def write(self, dir: _Path) -> None:
         """Writes the three files into dir with shortest round-trip floats (read after write is exact)."""
     def stats(self) -> Dict[str, Any]:

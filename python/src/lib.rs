@@ -13,7 +13,7 @@ use lafield::estimate::exact::{self, ExactOptions};
 use lafield::estimate::laf;
 use lafield::estimate::predict::{self as predictor, AssemblySummary, PredictOptions};
 use lafield::estimate::prestress::{self, LeverArm, ReferenceForces};
-use lafield::io::assembly::{Assembly, AssemblyError, ExtraColumns, ReadOptions, Rows};
+use lafield::io::assembly::{Assembly, AssemblyError, ExtraColumns, MaxGap, ReadOptions, Rows};
 use lafield::model::contact::{self, ContactLaw, Convention};
 use lafield::model::network::{self, Network};
 use nalgebra::{Matrix3, Vector3};
@@ -223,7 +223,6 @@ impl PyAssembly {
         meta: Option<&Bound<'_, PyDict>>,
         max_gap: Option<f64>,
     ) -> PyResult<Self> {
-        pending_max_gap(max_gap)?;
         let pos = rows_f64(&array2(py, positions, "positions", "float64", None, 3)?)?;
         let n = pos.len();
         let rad: Vec<f64> = array1(py, radii, "radii", "float64", n)?.extract()?;
@@ -261,7 +260,7 @@ impl PyAssembly {
                 contacts: &rows,
                 cell,
             },
-            ReadOptions::default(),
+            read_options(max_gap),
         )
         .map_err(assembly_err)?;
         let mut extra = ExtraColumns::default();
@@ -309,9 +308,8 @@ impl PyAssembly {
     #[staticmethod]
     #[pyo3(signature = (dir, max_gap=None))]
     fn read(dir: PathBuf, max_gap: Option<f64>) -> PyResult<Self> {
-        pending_max_gap(max_gap)?;
         Ok(Self {
-            inner: Assembly::read(&dir).map_err(assembly_err)?,
+            inner: Assembly::read_with(&dir, read_options(max_gap)).map_err(assembly_err)?,
         })
     }
 
@@ -438,13 +436,12 @@ fn check_finite(name: &str, row: usize, values: &[f64]) -> PyResult<()> {
     }
 }
 
-/// `max_gap` belongs to the reader of issue 13 (limited-precision files), not yet in the library.
-fn pending_max_gap(max_gap: Option<f64>) -> PyResult<()> {
-    match max_gap {
-        None => Ok(()),
-        Some(_) => Err(pyo3::exceptions::PyNotImplementedError::new_err(
-            "max_gap is pending: the library's reader does not have it yet",
-        )),
+/// The reader's options for a user's `max_gap`: `None` detects the precision from the file's digits
+/// (arrays carry none: the strict rule), a number is the largest accepted gap, absolute.
+fn read_options(max_gap: Option<f64>) -> ReadOptions {
+    ReadOptions {
+        max_gap: max_gap.map_or(MaxGap::Detect, MaxGap::Absolute),
+        ..ReadOptions::default()
     }
 }
 

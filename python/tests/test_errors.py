@@ -163,6 +163,24 @@ def test_empty_network():
         lafield.predict(lone)
 
 
-def test_max_gap_is_pending():
-    with pytest.raises(NotImplementedError, match="max_gap is pending"):
-        lafield.predict(lafield.Assembly.read(FIXTURES / "sc-3"), max_gap=1e-6)
+def test_max_gap_reaches_the_reader():
+    sc = FIXTURES / "sc-3"
+    a = lafield.Assembly.read(sc)
+    # A gap of 1e-3 R between two touching spheres: refused by the strict rule, accepted with max_gap.
+    pos = a.positions.copy()
+    c = a.contacts[0]
+    i = int(np.where(a.ids == c[1])[0][0])
+    j = int(np.where(a.ids == c[0])[0][0])
+    l = pos[i] - pos[j]
+    pos[i] = pos[i] + 1e-3 * l / np.linalg.norm(l)
+    others = np.array([k for k in range(len(a.contacts)) if set(a.contacts[k]) & {c[1]} and k != 0])
+    keep = np.array([k for k in range(len(a.contacts)) if k == 0 or k not in set(others.tolist())])
+    args = (pos, a.radii, a.contacts[keep], a.shifts[keep], a.cell)
+    with pytest.raises(ValueError, match="max-gap"):
+        lafield.Assembly(*args, ids=a.ids)
+    b = lafield.Assembly(*args, ids=a.ids, max_gap=2e-3 * float(a.radii[0]) * 2)
+    assert len(b.contacts) == len(keep)
+    with pytest.raises(ValueError, match="max_gap applies when an assembly is read"):
+        lafield.predict(a, max_gap=1e-6)
+    p = lafield.predict(str(sc), shells=(1,), max_gap=0.0)
+    assert p.get("exact").k > 0

@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
-use lafield::io::assembly::Assembly;
+use lafield::io::assembly::{Assembly, GapReport, MaxGap, ReadOptions};
 use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade};
 use lafield::estimate::method::Method;
 use lafield::model::network::{self, Network};
@@ -32,6 +32,10 @@ enum Command {
     Stats {
         #[arg(long)]
         assembly: PathBuf,
+        /// Largest gap a listed contact may show and still touch (absolute, the file's unit of length);
+        /// default: the precision the file was written with, detected from its digits.
+        #[arg(long)]
+        max_gap: Option<f64>,
         #[arg(long)]
         json: bool,
     },
@@ -84,6 +88,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Imports a packing from LIGGGHTS/LAMMPS dumps, a LAMMPS data file or a YADE export into an
+    /// assembly directory (validated, written atomically, with its provenance).
+    Import(ImportArgs),
     /// Runs a scene (default: the bundled one on the bundled fixtures) and writes its report.
     Report {
         /// Scene file (TOML); without it, scenes/default.toml (from disk, else the bundled copy).
@@ -101,6 +108,10 @@ enum Command {
 struct PredictArgs {
     #[arg(long)]
     assembly: PathBuf,
+    /// Largest gap a listed contact may show and still touch (absolute, the file's unit of length);
+    /// default: the precision the file was written with, detected from its digits.
+    #[arg(long)]
+    max_gap: Option<f64>,
     /// One or more stiffness ratios kt/kn (comma-separated or repeated); the assembly is read once.
     #[arg(long, default_value = "0.8", value_delimiter = ',')]
     kt_kn: Vec<f64>,
@@ -133,6 +144,49 @@ struct PredictArgs {
     /// Print one JSON object instead of tables.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FormatArg {
+    /// LAMMPS/LIGGGHTS `dump custom` text (--atoms), optional `dump local` of pair/gran/local (--contacts).
+    LiggghtsDump,
+    /// LAMMPS `write_data` file of atom_style sphere (--atoms); contacts from geometry.
+    LammpsData,
+    /// The directory written by yade_scripts/export.py (positional DIR).
+    YadeExport,
+}
+
+#[derive(Args)]
+struct ImportArgs {
+    /// Source format.
+    #[arg(long, value_enum)]
+    format: FormatArg,
+    /// yade-export: the directory export.py wrote.
+    dir: Option<PathBuf>,
+    /// liggghts-dump, lammps-data: the atoms file.
+    #[arg(long)]
+    atoms: Option<PathBuf>,
+    /// liggghts-dump: `dump local` of `compute pair/gran/local` (without it: contacts from geometry).
+    #[arg(long)]
+    contacts: Option<PathBuf>,
+    /// The compute's keywords (e.g. `id,force,delta`; `history:N` for N history values); default: the
+    /// compute's own default set.
+    #[arg(long, value_delimiter = ',')]
+    contact_keywords: Vec<String>,
+    /// liggghts-dump: take the box from this `write_data` file (LIGGGHTS writes the dump's box with 6
+    /// digits only, which blurs every periodic contact).
+    #[arg(long = "box")]
+    box_from: Option<PathBuf>,
+    /// Timestep of the frame to import (default: the last frame).
+    #[arg(long)]
+    frame: Option<i64>,
+    /// Largest gap (absolute, the file's unit) a contact may show; in geometric mode it decides the
+    /// pairs within the file's precision of touching (0: only pairs that overlap as written).
+    #[arg(long)]
+    max_gap: Option<f64>,
+    /// The assembly directory to write.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -280,11 +334,16 @@ struct SynthArgs {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Stats { assembly, json } => stats(&assembly, json),
+        Command::Stats {
+            assembly,
+            max_gap,
+            json,
+        } => stats(&assembly, max_gap, json),
         Command::Predict(args) => run_predict(&args),
         Command::Synth(args) => run_synth(&args),
         Command::Generate(args) => run_generate(&args),
         Command::Probe(args) => run_probe(&args),
+        Command::Import(args) => run_import(&args),
         Command::Bench {
             assembly,
             kt_kn,
@@ -474,13 +533,47 @@ fn read(dir: &Path) -> Result<Assembly> {
     Assembly::read(dir).with_context(|| format!("reading assembly {}", dir.display()))
 }
 
-fn stats(dir: &Path, as_json: bool) -> Result<()> {
-    let assembly = read(dir)?;
+/// Reads with the limited-precision allowance and says on stderr which gaps it accepted.
+fn read_gaps(dir: &Path, max_gap: Option<f64>) -> Result<(Assembly, GapReport)> {
+    let options = ReadOptions {
+        max_gap: max_gap.map_or(MaxGap::Detect, MaxGap::Absolute),
+        ..ReadOptions::default()
+    };
+    let (a, gaps) = Assembly::read_reporting(dir, options)
+        .with_context(|| format!("reading assembly {}", dir.display()))?;
+    if gaps.accepted > 0 {
+        eprintln!("{}: {}", dir.display(), gap_line(&gaps));
+    }
+    Ok((a, gaps))
+}
+
+fn gap_line(g: &GapReport) -> String {
+    let why = match (g.significant_digits, g.max_gap) {
+        (Some(d), _) => format!("the file's {d} significant digits"),
+        (None, Some(m)) => format!("max_gap {m:e} ({})", g.source),
+        _ => "full precision".to_string(),
+    };
+    format!(
+        "{} listed contacts with gaps up to {:.3e} accepted as touching (limited precision: {why}; set --max-gap to change)",
+        g.accepted, g.largest_gap
+    )
+}
+
+fn stats(dir: &Path, max_gap: Option<f64>, as_json: bool) -> Result<()> {
+    let (assembly, gaps) = read_gaps(dir, max_gap)?;
     let s = network::statistics(&assembly);
     if as_json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
+        let mut v = serde_json::to_value(&s)?;
+        // Only when something was accepted, so that the output of full-precision files is unchanged.
+        if gaps.accepted > 0 {
+            v["accepted_gaps"] = serde_json::to_value(&gaps)?;
+        }
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         print!("{}", report::statistics_table(&s));
+        if gaps.accepted > 0 {
+            println!("{}", gap_line(&gaps));
+        }
     }
     Ok(())
 }
@@ -532,7 +625,7 @@ fn parse_shells(text: &str) -> Result<Vec<usize>> {
 }
 
 fn run_predict(args: &PredictArgs) -> Result<()> {
-    let assembly = read(&args.assembly)?;
+    let (assembly, _) = read_gaps(&args.assembly, args.max_gap)?;
     let shells = parse_shells(&args.shells)?;
     if let (Some(part), Some(out)) = (&args.partition, &args.out) {
         let (i, n) = lafield::estimate::partition::parse(part)?;
@@ -630,6 +723,54 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
             stats.z
         );
     }
+    Ok(())
+}
+
+fn run_import(args: &ImportArgs) -> Result<()> {
+    use lafield::io::import::{self, Format};
+    let (format, source) = match args.format {
+        FormatArg::YadeExport => (
+            Format::YadeExport,
+            args.dir.clone().context("--format yade-export needs the export directory: import --format yade-export DIR --out OUT")?,
+        ),
+        f => (
+            if matches!(f, FormatArg::LiggghtsDump) { Format::LiggghtsDump } else { Format::LammpsData },
+            args.atoms.clone().context("this format needs --atoms FILE")?,
+        ),
+    };
+    let request = import::Request {
+        format,
+        source,
+        contacts: args.contacts.clone(),
+        contact_keywords: args.contact_keywords.clone(),
+        box_from: args.box_from.clone(),
+        frame: args.frame,
+        max_gap: args.max_gap,
+        out: args.out.clone(),
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+    };
+    let o = import::run(&request).with_context(|| format!("importing into {}", args.out.display()))?;
+    let s = &o.summary;
+    if s.accepted_gaps > 0 {
+        eprintln!(
+            "{} contacts with gaps up to {:.3e} accepted as touching (limited precision{}; set --max-gap to change)",
+            s.accepted_gaps,
+            s.largest_gap,
+            s.significant_digits.map_or(String::new(), |d| format!(": {d} significant digits"))
+        );
+    }
+    if s.ambiguous > 0 {
+        eprintln!("{} pairs within the file's precision of touching, decided by --max-gap", s.ambiguous);
+    }
+    let st = network::statistics(&o.assembly);
+    println!(
+        "{}: {} particles, {} contacts, {} rattlers, Z = {:.4}",
+        args.out.display(),
+        st.particles,
+        st.contacts,
+        st.rattlers,
+        st.z
+    );
     Ok(())
 }
 

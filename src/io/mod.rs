@@ -1,5 +1,7 @@
-//! The ways an assembly comes in and goes out: the directory format (read, validated, written) and atomic
-//! writes.
+//! The ways an assembly comes in and goes out: the directory format (read, validated, written), the
+//! precision of limited-precision files, importers of DEM users' files, and atomic writes.
 
 pub mod assembly;
 pub mod atomic;
+pub mod import;
+pub mod precision;
