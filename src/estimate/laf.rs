@@ -14,7 +14,7 @@ use crate::progress::Progress;
 use crate::model::field::Field;
 use crate::model::network::Network;
 use crate::estimate::shell::{Shell, ShellBuilder, ShellGraph};
-use crate::estimate::shell_factor::{BlockFactor, CompactElement, Element, ShellSystem};
+use crate::estimate::shell_factor::{BlockFactor, CompactElement, Element, Kernels, ShellSystem};
 
 /// Relative eigenvalue threshold below which a shell mode counts as a zero (floppy) mode: far above the
 /// ~1e-15 λ_max at which rounding leaves exact zero modes, far below the ~1e-9 λ_max of the softest genuine
@@ -103,6 +103,7 @@ fn solve_shell<E: Element>(
     centre: usize,
     m: usize,
     sampled: bool,
+    kernels: Kernels,
     work: &mut Workspace,
 ) -> CentreSolution {
     work.builder
@@ -110,7 +111,7 @@ fn solve_shell<E: Element>(
     let shell = &work.shell;
     let nd = system.nd;
     let elements = &system.elements;
-    let (centre_field, zero_modes, condition) = match work.factor.solve_centre(shell, system) {
+    let (centre_field, zero_modes, condition) = match work.factor.solve_centre(shell, system, kernels) {
         Some((x, condition)) => (x, None, condition),
         None => {
             // The factorisation met a pivot too small to trust (see `BlockFactor::solve_centre`): the
@@ -324,9 +325,11 @@ pub fn solve_centres(
     let stride = centres.len().div_ceil(CONDITION_CHECKS).max(1);
     let sampled = |p: usize| (p - offset).is_multiple_of(stride);
     let visit = morton_order(network, centres);
+    // Once per solve, not per shell.
+    let kernels = Kernels::detect();
     // Shells run in parallel (or not) as `par` says; inside a shell every faer call is sequential.
     let one = |work: &mut Workspace, p: usize| {
-        let s = solve_shell(&system, p, m, sampled(p), work);
+        let s = solve_shell(&system, p, m, sampled(p), kernels, work);
         progress.step();
         (p, s)
     };
@@ -421,7 +424,7 @@ mod tests {
             "{exact}"
         );
         let (x, bound) = BlockFactor::default()
-            .solve_centre(&shell, &system)
+            .solve_centre(&shell, &system, Kernels::detect())
             .unwrap();
         assert!((bound * (1.0 - c * c) - 1.0).abs() < 1e-10, "{bound}");
         assert!(bound <= exact);
@@ -467,9 +470,10 @@ mod tests {
                         .flat_map(|r| (0..6).map(move |c| (r, c)))
                         .map(|(r, c)| dense[(r, c)].abs())
                         .fold(0.0, f64::max);
-                    for min_degree in [true, false] {
+                    let orders = [true, false].into_iter();
+                    for (min_degree, kernels) in orders.zip([Kernels::detect(), Kernels::plain()]) {
                         let (x, _) = factor
-                            .solve_centre_ordered(&shell, &system, min_degree)
+                            .solve_centre_ordered(&shell, &system, min_degree, kernels)
                             .unwrap();
                         for r in 0..6 {
                             for c in 0..6 {
@@ -495,7 +499,7 @@ mod tests {
         let (shell, system) = two_node_shell(1.0);
         assert!(
             BlockFactor::default()
-                .solve_centre(&shell, &system)
+                .solve_centre(&shell, &system, Kernels::detect())
                 .is_none()
         );
         let (a, _) = assemble_dense(&shell, &system.elements, 6);

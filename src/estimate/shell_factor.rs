@@ -629,9 +629,10 @@ impl BlockFactor {
         &mut self,
         shell: &Shell,
         system: &ShellSystem<E>,
+        kernels: Kernels,
     ) -> Option<(Matrix6<f64>, f64)> {
         let min_degree = shell.inner > 16 && shell.inner.div_ceil(64) <= MIN_DEGREE_WORDS;
-        self.solve_centre_ordered(shell, system, min_degree)
+        self.solve_centre_ordered(shell, system, min_degree, kernels)
     }
 
     /// `solve_centre` with the ordering chosen: bit-set minimum degree, or AMD then the symbolic pass.
@@ -640,6 +641,7 @@ impl BlockFactor {
         shell: &Shell,
         system: &ShellSystem<E>,
         min_degree: bool,
+        kernels: Kernels,
     ) -> Option<(Matrix6<f64>, f64)> {
         if min_degree {
             self.order_min_degree(shell);
@@ -650,11 +652,12 @@ impl BlockFactor {
         // The numeric work is tens of thousands of 6 × 6 block products per shell: compiled for AVX2
         // and FMA when the processor has them (the default target has only SSE2), it runs ≈ 3× faster.
         #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the processor has both features, checked just above.
-            return unsafe { self.numeric_avx2(shell, system) };
+        if let Some(token) = kernels.avx2 {
+            // SAFETY: `numeric_avx2` needs AVX2 and FMA; the token exists only where runtime detection
+            // found both (`Avx2Fma::detect`).
+            return unsafe { self.numeric_avx2(shell, system, token) };
         }
-        self.numeric::<false, E>(shell, system)
+        self.numeric(shell, system, Plain)
     }
 
     /// `numeric` compiled for AVX2 and FMA, with the hand-scheduled block update.
@@ -664,25 +667,27 @@ impl BlockFactor {
         &mut self,
         shell: &Shell,
         system: &ShellSystem<E>,
+        token: Avx2Fma,
     ) -> Option<(Matrix6<f64>, f64)> {
-        self.numeric::<true, E>(shell, system)
+        self.numeric(shell, system, token)
     }
 
-    /// Assembly, factorisation and the centre's solution; `AVX2` only where those features are on.
+    /// Assembly, factorisation and the centre's solution with the block kernels of `K`.
     #[inline(always)]
-    fn numeric<const AVX2: bool, E: Element>(
+    fn numeric<K: Kernel, E: Element>(
         &mut self,
         shell: &Shell,
         system: &ShellSystem<E>,
+        kernel: K,
     ) -> Option<(Matrix6<f64>, f64)> {
         self.assemble(shell, system)?;
-        self.factor_forward::<AVX2>()
+        self.factor_forward(kernel)
     }
 
     /// Right-looking block Cholesky with the forward substitution alongside, then the centre's block of
     /// the back substitution (the centre is last, so that block needs nothing else).
     #[inline(always)]
-    fn factor_forward<const AVX2: bool>(&mut self) -> Option<(Matrix6<f64>, f64)> {
+    fn factor_forward<K: Kernel>(&mut self, kernel: K) -> Option<(Matrix6<f64>, f64)> {
         let n = self.diag.len();
         let max_diag = self
             .diag
@@ -708,7 +713,7 @@ impl BlockFactor {
             let (start, end) = (self.ptr[k], self.ptr[k + 1]);
             // y_k = L_kk⁻¹ b_k, and b_i −= L_ik y_k below.
             let mut y = Matrix6::zeros();
-            block_fma::<AVX2, false, false>(&mut y, &l_inv, &self.rhs[k]);
+            kernel.block_fma::<false, false>(&mut y, &l_inv, &self.rhs[k]);
             self.rhs[k] = y;
             // Column k's blocks lie before every later column's, so one split gives both borrows.
             let (head, tail) = self.lower.split_at_mut(end);
@@ -716,12 +721,12 @@ impl BlockFactor {
             for l_ik in column.iter_mut() {
                 let a = *l_ik;
                 *l_ik = Matrix6::zeros();
-                block_fma::<AVX2, false, false>(l_ik, &a, &l_inv_t);
+                kernel.block_fma::<false, false>(l_ik, &a, &l_inv_t);
             }
             for (a, l_ik) in column.iter().enumerate() {
                 let i = self.rows[start + a];
-                block_fma::<AVX2, true, false>(&mut self.rhs[i], l_ik, &y);
-                block_fma::<AVX2, true, true>(&mut self.diag[i], l_ik, l_ik);
+                kernel.block_fma::<true, false>(&mut self.rhs[i], l_ik, &y);
+                kernel.block_fma::<true, true>(&mut self.diag[i], l_ik, l_ik);
                 // Rows below i in column k are rows of column i too (the fill property): walk both.
                 let mut t = self.ptr[i];
                 let below = self.rows[start + a + 1..end].iter();
@@ -729,7 +734,7 @@ impl BlockFactor {
                     while self.rows[t] != r {
                         t += 1;
                     }
-                    block_fma::<AVX2, true, true>(&mut tail[t - end], l_rk, l_ik);
+                    kernel.block_fma::<true, true>(&mut tail[t - end], l_rk, l_ik);
                 }
             }
         }
@@ -741,22 +746,93 @@ impl BlockFactor {
     }
 }
 
+/// Proof that the processor has AVX2 and FMA: a zero-sized token that only runtime detection makes.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Avx2Fma(());
+
+impl Avx2Fma {
+    /// The token, if this processor has both features.
+    pub(crate) fn detect() -> Option<Self> {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return Some(Self(()));
+        }
+        None
+    }
+}
+
+/// The block kernels a shell solve may use: the AVX2/FMA ones when their token was found. Detected once
+/// per LAF solve and passed to every shell.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Kernels {
+    avx2: Option<Avx2Fma>,
+}
+
+impl Kernels {
+    /// The fastest kernels this processor runs.
+    pub(crate) fn detect() -> Self {
+        Self {
+            avx2: Avx2Fma::detect(),
+        }
+    }
+
+    /// The plain kernels only (same results bit for bit).
+    #[cfg(test)]
+    pub(crate) fn plain() -> Self {
+        Self { avx2: None }
+    }
+}
+
 /// `c ∓= a op(b)` for 6 × 6 blocks (`−` when `NEGATE`, `op(b) = bᵀ` when `TRANSPOSE`): the products
-/// that are all of a shell's numeric work, by the AVX2 kernel when `AVX2`. Entry by entry, the fused
-/// multiply-adds run over `k` in order from `c`'s value, whichever kernel does them.
+/// that are all of a shell's numeric work. Entry by entry, the fused multiply-adds run over `k` in order
+/// from `c`'s value, whichever kernel does them, so every kernel gives the same bits.
+pub(crate) trait Kernel: Copy {
+    /// `c ∓= a op(b)`.
+    fn block_fma<const NEGATE: bool, const TRANSPOSE: bool>(
+        self,
+        c: &mut Matrix6<f64>,
+        a: &Matrix6<f64>,
+        b: &Matrix6<f64>,
+    );
+}
+
+/// The portable kernel (whatever the compiler makes of the loop for the target).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Plain;
+
+impl Kernel for Plain {
+    #[inline(always)]
+    fn block_fma<const NEGATE: bool, const TRANSPOSE: bool>(
+        self,
+        c: &mut Matrix6<f64>,
+        a: &Matrix6<f64>,
+        b: &Matrix6<f64>,
+    ) {
+        block_fma_plain::<NEGATE, TRANSPOSE>(c, a, b);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Kernel for Avx2Fma {
+    #[inline(always)]
+    fn block_fma<const NEGATE: bool, const TRANSPOSE: bool>(
+        self,
+        c: &mut Matrix6<f64>,
+        a: &Matrix6<f64>,
+        b: &Matrix6<f64>,
+    ) {
+        // SAFETY: `block_fma_avx2` needs AVX2 and FMA; `self` exists only where detection found both.
+        unsafe { block_fma_avx2::<NEGATE, TRANSPOSE>(c, a, b) };
+    }
+}
+
+/// The plain loop of `Kernel::block_fma`.
 #[inline(always)]
-fn block_fma<const AVX2: bool, const NEGATE: bool, const TRANSPOSE: bool>(
+fn block_fma_plain<const NEGATE: bool, const TRANSPOSE: bool>(
     c: &mut Matrix6<f64>,
     a: &Matrix6<f64>,
     b: &Matrix6<f64>,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if AVX2 {
-        // SAFETY: `AVX2` is true only in code reached through `numeric_avx2`, which runs on processors
-        // with AVX2 and FMA.
-        unsafe { block_fma_avx2::<NEGATE, TRANSPOSE>(c, a, b) };
-        return;
-    }
     let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
     for j in 0..6 {
         for k in 0..6 {
@@ -790,7 +866,9 @@ fn block_fma_avx2<const NEGATE: bool, const TRANSPOSE: bool>(
     };
     let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
     // Columns are `[f64; 6]`: lanes 0..4 and 4..6 of each are in bounds.
+    // SAFETY: lanes 0..4 of a `[f64; 6]` are in bounds; unaligned loads need no alignment.
     let load4 = |v: &[f64; 6]| -> __m256d { unsafe { _mm256_loadu_pd(v.as_ptr()) } };
+    // SAFETY: lanes 4..6 of a `[f64; 6]` are in bounds.
     let load2 = |v: &[f64; 6]| unsafe { _mm_loadu_pd(v.as_ptr().add(4)) };
     let fma = |x, y, z| {
         if NEGATE {
@@ -820,9 +898,11 @@ fn block_fma_avx2<const NEGATE: bool, const TRANSPOSE: bool>(
         }
     }
     for (column, acc) in c.iter_mut().zip(&low) {
+        // SAFETY: lanes 0..4 of a `[f64; 6]` column are in bounds and exclusively borrowed.
         unsafe { _mm256_storeu_pd(column.as_mut_ptr(), *acc) };
     }
     for (p, acc) in high.iter().enumerate() {
+        // SAFETY: lanes 4..6 of columns 2p and 2p + 1 (< 6) are in bounds and exclusively borrowed.
         unsafe {
             _mm_storeu_pd(c[2 * p].as_mut_ptr().add(4), _mm256_castpd256_pd128(*acc));
             _mm_storeu_pd(
@@ -936,7 +1016,7 @@ mod tests {
         assert!(relative_gap(&(inverse_lower6(&l) * l), &Matrix6::identity()) < 1e-14);
         let mut c = Matrix6::zeros();
         let u = inverse_lower6(&l).transpose();
-        block_fma::<false, false, false>(&mut c, &g, &u);
+        Plain.block_fma::<false, false>(&mut c, &g, &u);
         assert!(relative_gap(&c, &(g * u)) < 1e-15 * 36.0);
         let mut indefinite = a;
         indefinite[(4, 4)] = -1.0;
@@ -949,35 +1029,22 @@ mod tests {
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn avx2_kernels_equal_the_plain_ones_bit_for_bit() {
-        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+        let Some(fast) = Avx2Fma::detect() else {
             eprintln!("no AVX2 and FMA here: only the plain kernels run");
             return;
-        }
+        };
         let m = |s: usize| Matrix6::from_fn(|i, j| ((i * 7 + j * 3 + s) % 13) as f64 / 7.0 - 0.9);
         let (a, b, c0) = (m(1), m(5), m(9));
-        type Kernel = fn(&mut Matrix6<f64>, &Matrix6<f64>, &Matrix6<f64>);
-        let pairs: [(Kernel, Kernel); 4] = [
-            (
-                block_fma::<true, true, true>,
-                block_fma::<false, true, true>,
-            ),
-            (
-                block_fma::<true, true, false>,
-                block_fma::<false, true, false>,
-            ),
-            (
-                block_fma::<true, false, false>,
-                block_fma::<false, false, false>,
-            ),
-            (
-                block_fma::<true, false, true>,
-                block_fma::<false, false, true>,
-            ),
-        ];
-        for (fast, plain) in pairs {
+        // Each (NEGATE, TRANSPOSE) pair through both kernels.
+        fn both<const N: bool, const T: bool>(
+            fast: Avx2Fma,
+            c0: Matrix6<f64>,
+            a: &Matrix6<f64>,
+            b: &Matrix6<f64>,
+        ) {
             let (mut x, mut y) = (c0, c0);
-            fast(&mut x, &a, &b);
-            plain(&mut y, &a, &b);
+            fast.block_fma::<N, T>(&mut x, a, b);
+            Plain.block_fma::<N, T>(&mut y, a, b);
             assert!(
                 x.iter()
                     .zip(y.iter())
@@ -985,6 +1052,10 @@ mod tests {
             );
             assert!(x != c0);
         }
+        both::<true, true>(fast, c0, &a, &b);
+        both::<true, false>(fast, c0, &a, &b);
+        both::<false, false>(fast, c0, &a, &b);
+        both::<false, true>(fast, c0, &a, &b);
     }
 
     /// The bit-set minimum degree returns the structure of `L` for its own order; the elimination-tree

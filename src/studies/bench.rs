@@ -245,9 +245,11 @@ pub fn table(rows: &[BenchRow]) -> String {
 }
 
 fn children_cpu_seconds() -> f64 {
-    // SAFETY: getrusage writes one `rusage` into the zeroed struct we own.
+    // SAFETY: `rusage` is plain integers, for which all-zero bytes are a valid value.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    if unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) } != 0 {
+    // SAFETY: getrusage writes one `rusage` into the struct we own and pass by exclusive reference.
+    let status = unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) };
+    if status != 0 {
         return f64::NAN;
     }
     let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
