@@ -10,7 +10,10 @@ use lafield::io::assembly::Assembly;
 use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade};
 use lafield::estimate::method::Method;
 use lafield::model::network::{self, Network};
-use lafield::estimate::predict::{self, AssemblySummary, PredictOptions};
+use lafield::estimate::predict::{self, AssemblySummary, PredictDocument, PredictOptions};
+use lafield::estimate::prestress::{LeverArm, ReferenceForces};
+use lafield::estimate::shell_orders::ShellOrders;
+use lafield::model::contact::Convention;
 use lafield::progress::{Progress, Silent};
 use lafield::report;
 use lafield::report::scene::Scene;
@@ -30,8 +33,10 @@ struct Cli {
 enum Command {
     /// Counts, coordination, solid fractions, radius moments and fabric of an assembly.
     Stats {
+        /// Assembly directory (particles.csv, contacts.csv, meta.json).
         #[arg(long)]
         assembly: PathBuf,
+        /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
     },
@@ -45,16 +50,19 @@ enum Command {
     Probe(ProbeArgs),
     /// Measures wall time, CPU time and peak memory of every estimator beside its accuracy.
     Bench {
+        /// Assembly directory (particles.csv, contacts.csv, meta.json).
         #[arg(long)]
         assembly: PathBuf,
+        /// Stiffness ratio kt/kn.
         #[arg(long, default_value_t = 0.8)]
         kt_kn: f64,
+        /// Shell orders of the local adjustment field: `1..4` (inclusive), `2,3`, `3`, or `none`.
         #[arg(long, default_value = "1..4")]
-        shells: String,
+        shells: ShellOrders,
         /// Replicate the cell first (a larger N with the same local structure): `n` for n×n×n, or
         /// `a,b,c`.
-        #[arg(long, default_value = "1")]
-        replicate: String,
+        #[arg(long, default_value = "1", value_parser = parse_replicate)]
+        replicate: [usize; 3],
         /// Skip the exact global solution (then no deviations are shown).
         #[arg(long)]
         no_exact: bool,
@@ -62,16 +70,19 @@ enum Command {
         /// convention, and print their cost ratio.
         #[arg(long)]
         yade: bool,
+        /// Print the rows as JSON instead of a table.
         #[arg(long)]
         json: bool,
     },
     /// Combines the slices of `predict --partition I/N` into the LAF moduli (identical to one run).
     Merge {
+        /// Assembly directory the slices were computed from (checked by its SHA-256).
         #[arg(long)]
         assembly: PathBuf,
         /// The slice files.
         #[arg(required = true)]
         slices: Vec<PathBuf>,
+        /// Print one JSON object (the `predict --json` document) instead of a table.
         #[arg(long)]
         json: bool,
     },
@@ -81,6 +92,7 @@ enum Command {
         /// Directory holding the bundled fixtures.
         #[arg(long, default_value = "fixtures")]
         fixtures: PathBuf,
+        /// Print the table as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -89,6 +101,7 @@ enum Command {
         /// Scene file (TOML); without it, scenes/default.toml (from disk, else the bundled copy).
         #[arg(long)]
         scene: Option<PathBuf>,
+        /// Directory the report (and its cache, OUT/cache) is written to.
         #[arg(long, default_value = "reports/default")]
         out: PathBuf,
         /// Compute every job afresh instead of using OUT/cache.
@@ -99,6 +112,7 @@ enum Command {
 
 #[derive(Args)]
 struct PredictArgs {
+    /// Assembly directory (particles.csv, contacts.csv, meta.json).
     #[arg(long)]
     assembly: PathBuf,
     /// One or more stiffness ratios kt/kn (comma-separated or repeated); the assembly is read once.
@@ -106,7 +120,7 @@ struct PredictArgs {
     kt_kn: Vec<f64>,
     /// Shell orders of the local adjustment field: `1..4` (inclusive), `2,3`, `3`, or `none`.
     #[arg(long, default_value = "1..4")]
-    shells: String,
+    shells: ShellOrders,
     /// Skip the exact global solution.
     #[arg(long)]
     no_exact: bool,
@@ -115,14 +129,14 @@ struct PredictArgs {
     tolerance: f64,
     /// Contact kinematics of the exact solution: paper, mid-overlap (R − δ/2 arms) or yade (AGR).
     #[arg(long, value_enum, default_value = "paper")]
-    convention: ConventionArg,
+    convention: Convention,
     /// Also the prestressed exact solution, with reference forces from the `fx,fy,fz` columns or from
     /// the overlaps (kn δ, normal only); it needs the `kn` of meta.json.
     #[arg(long, value_enum)]
-    prestress: Option<PrestressArg>,
+    prestress: Option<ReferenceForces>,
     /// Lever arm of the prestressed solution.
     #[arg(long, value_enum, default_value = "mid-overlap")]
-    lever: LeverArg,
+    lever: LeverArm,
     /// Compute only the LAF shells of slice I of N of the centres (`I/N`), written to `--out`; combine
     /// the slices with `merge`.
     #[arg(long, requires = "out")]
@@ -135,27 +149,9 @@ struct PredictArgs {
     json: bool,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum ConventionArg {
-    Paper,
-    MidOverlap,
-    Yade,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum PrestressArg {
-    Columns,
-    Overlaps,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum LeverArg {
-    Radius,
-    MidOverlap,
-}
-
 #[derive(Args)]
 struct GenerateArgs {
+    /// The DEM engine that compresses the packing (only YADE generates).
     #[arg(long, value_enum, default_value = "yade")]
     engine: EngineKind,
     #[arg(long, default_value_t = 2000)]
@@ -166,8 +162,10 @@ struct GenerateArgs {
     /// Interparticle friction during compression.
     #[arg(long, default_value_t = 0.3)]
     friction: f64,
+    /// Stiffness ratio kt/kn of the compression.
     #[arg(long, default_value_t = 0.8)]
     kt_kn: f64,
+    /// Seed of the random initial positions.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Normal contact stiffness (identical at every contact).
@@ -176,31 +174,28 @@ struct GenerateArgs {
     /// Wall-time budget of the DEM run.
     #[arg(long, default_value_t = 3600.0)]
     max_seconds: f64,
+    /// Directory the assembly is written to.
     #[arg(long)]
     out: PathBuf,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum PathsArg {
-    /// Isotropic (K) and pure shear (G).
-    #[value(name = "k,g")]
-    Kg,
-    /// All six Mandel strains: the full tensor.
-    Full,
-}
-
 #[derive(Args)]
 struct ProbeArgs {
+    /// The DEM engine that measures.
     #[arg(long, value_enum, default_value = "yade")]
     engine: EngineKind,
+    /// Assembly directory (particles.csv, contacts.csv, meta.json); results are cached in DIR/probes/.
     #[arg(long)]
     assembly: PathBuf,
+    /// Stiffness ratio kt/kn.
     #[arg(long, default_value_t = 0.8)]
     kt_kn: f64,
+    /// Strain amplitude e of every path.
     #[arg(long, default_value_t = 1e-6)]
     strain: f64,
+    /// Strain paths: `k,g` (isotropic and pure shear) or `full` (the six Mandel strains).
     #[arg(long, value_enum, default_value = "k,g")]
-    paths: PathsArg,
+    paths: Paths,
     /// Residual force (relative to the mean contact force) at which the relaxation is static
     /// [YADE 1e-8; LIGGGHTS 1e-11: its probes are increments on a prestressed state, and its residual
     /// has a floor near 1.5e-12 on loose 2000-sphere packings].
@@ -225,21 +220,27 @@ struct ProbeArgs {
     /// LIGGGHTS: run under `mpirun -np K` (the Debian build is MPI).
     #[arg(long, default_value_t = 1)]
     mpi: usize,
+    /// Print one JSON object (the result, `cached` and the exact comparisons) instead of text.
     #[arg(long)]
     json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
 enum Kind {
+    /// Simple cubic lattice.
     Sc,
+    /// Face-centred cubic lattice.
     Fcc,
+    /// FIRE-relaxed soft-sphere packing.
     Jammed,
 }
 
 #[derive(Args)]
 struct SynthArgs {
+    /// What to make: a simple cubic or face-centred cubic lattice, or a jammed packing.
     #[arg(long, value_enum)]
     kind: Kind,
+    /// Directory the assembly is written to.
     #[arg(long)]
     out: PathBuf,
     /// Lattices: cubic cells per side.
@@ -273,12 +274,33 @@ struct SynthArgs {
     /// Jammed: thin the contacts at random down to this coordination number.
     #[arg(long)]
     thin_z: Option<f64>,
+    /// Seed of every random choice (perturbation, initial positions, thinning).
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }
 
-fn main() -> Result<()> {
+/// A mistake in how the command was called (exit status 2, like clap's own usage errors).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct Usage(String);
+
+/// Parses, runs, and reports an error as `error: …` with its causes (no backtrace, whatever
+/// RUST_BACKTRACE says: a backtrace is for a panic, a real bug): exit status 2 for usage, 1 for failure.
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            std::process::ExitCode::from(if e.is::<Usage>() { 2 } else { 1 })
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Stats { assembly, json } => stats(&assembly, json),
         Command::Predict(args) => run_predict(&args),
@@ -295,22 +317,24 @@ fn main() -> Result<()> {
             json,
         } => {
             let mut a = read(&assembly)?;
-            let copies = parse_replicate(&replicate)?;
+            let copies = replicate;
             if copies != [1; 3] {
                 a = lafield::model::transform::replicate(&a, copies);
             }
             let net = Network::from_assembly(&a);
-            let shells = parse_shells(&shells)?;
             let mut rows = lafield::studies::bench::run(
                 &net,
                 kt_kn,
-                &shells,
+                shells.orders(),
                 !no_exact,
                 progress(!json).as_ref(),
             )?;
             if yade {
                 if copies != [1; 3] {
-                    bail!("--yade probes the assembly as stored: drop --replicate");
+                    return Err(Usage(
+                        "--yade probes the assembly as stored: drop --replicate".into(),
+                    )
+                    .into());
                 }
                 rows.extend(lafield::studies::bench::against_yade(&assembly, kt_kn)?);
             }
@@ -351,20 +375,16 @@ fn main() -> Result<()> {
                 .collect::<Result<Vec<_>, _>>()?;
             let (estimates, shells) = lafield::estimate::partition::merge(&net, &sha, &slices)?;
             let kt_kn = slices[0].kt_kn;
+            let p = lafield::estimate::predict::Prediction {
+                kt_kn,
+                estimates,
+                shells,
+                exact: None,
+            };
             if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(
-                        &json!({"kt_kn": kt_kn, "estimates": estimates, "shells": shells})
-                    )?
-                );
+                let document = PredictDocument::merge(&p);
+                println!("{}", serde_json::to_string_pretty(&document)?);
             } else {
-                let p = lafield::estimate::predict::Prediction {
-                    kt_kn,
-                    estimates,
-                    shells,
-                    exact: None,
-                };
                 print!("{}", predict::table(&p, true));
             }
             Ok(())
@@ -485,59 +505,34 @@ fn stats(dir: &Path, as_json: bool) -> Result<()> {
     Ok(())
 }
 
-/// `n` (n×n×n copies) or `a,b,c`, each at least 1.
-fn parse_replicate(text: &str) -> Result<[usize; 3]> {
+/// `--replicate`: `n` (n×n×n copies) or `a,b,c`, each at least 1.
+fn parse_replicate(text: &str) -> Result<[usize; 3], String> {
     let parts: Vec<usize> = text
         .split(',')
         .map(|t| t.trim().parse::<usize>())
         .collect::<Result<_, _>>()
-        .map_err(|e| anyhow::anyhow!("--replicate {text:?}: {e}"))?;
+        .map_err(|e| format!("{text:?}: {e}"))?;
     let copies = match parts[..] {
         [n] => [n; 3],
         [a, b, c] => [a, b, c],
-        _ => anyhow::bail!("--replicate {text:?}: give n or a,b,c"),
+        _ => return Err(format!("{text:?}: give n or a,b,c")),
     };
     if copies.contains(&0) {
-        anyhow::bail!("--replicate {text:?}: every count must be at least 1");
+        return Err(format!("{text:?}: every count must be at least 1"));
     }
     Ok(copies)
 }
 
-fn parse_shells(text: &str) -> Result<Vec<usize>> {
-    let text = text.trim();
-    if text == "none" || text.is_empty() {
-        return Ok(Vec::new());
-    }
-    let bad = || format!("--shells `{text}`: expected `1..4`, `2,3`, `3` or `none`");
-    if let Some((a, b)) = text.split_once("..") {
-        let a: usize = a.trim().parse().with_context(bad)?;
-        let b: usize = b.trim().trim_start_matches('=').parse().with_context(bad)?;
-        if a == 0 || b < a {
-            bail!(
-                "{}: shell orders start at 1 and the range must not be empty",
-                bad()
-            );
-        }
-        return Ok((a..=b).collect());
-    }
-    let list: Vec<usize> = text
-        .split(',')
-        .map(|s| s.trim().parse::<usize>())
-        .collect::<Result<_, _>>()
-        .with_context(bad)?;
-    if list.contains(&0) {
-        bail!("{}: shell orders start at 1", bad());
-    }
-    Ok(list)
-}
-
 fn run_predict(args: &PredictArgs) -> Result<()> {
     let assembly = read(&args.assembly)?;
-    let shells = parse_shells(&args.shells)?;
+    let shells = args.shells.orders().to_vec();
     if let (Some(part), Some(out)) = (&args.partition, &args.out) {
-        let (i, n) = lafield::estimate::partition::parse(part)?;
+        let (i, n) = lafield::estimate::partition::parse(part).map_err(|e| Usage(e.to_string()))?;
         if args.kt_kn.len() != 1 || shells.is_empty() {
-            bail!("--partition computes LAF shells for one --kt-kn: give one value and --shells");
+            return Err(Usage(
+                "--partition computes LAF shells for one --kt-kn: give one value and --shells".into(),
+            )
+            .into());
         }
         let sha = dem::assembly_hash(&args.assembly)?;
         let net = Network::from_assembly(&assembly);
@@ -566,33 +561,20 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
     let prestress = match args.prestress {
         None => None,
         Some(source) => {
-            use lafield::estimate::prestress::{LeverArm, ReferenceForces};
             let kn = assembly
                 .meta
                 .get("kn")
                 .and_then(serde_json::Value::as_f64)
                 .context("--prestress needs the `kn` of meta.json (the stiffness the forces were made with)")?;
-            let source = match source {
-                PrestressArg::Columns => ReferenceForces::Columns,
-                PrestressArg::Overlaps => ReferenceForces::Overlaps,
-            };
             let forces = lafield::estimate::prestress::reference_forces(&assembly, &network, source, kn)
                 .map_err(anyhow::Error::msg)?;
-            let lever = match args.lever {
-                LeverArg::Radius => LeverArm::Radius,
-                LeverArg::MidOverlap => LeverArm::MidOverlap,
-            };
             Some((
                 forces.into_iter().map(|f| f / kn).collect::<Vec<_>>(),
-                lever,
+                args.lever,
             ))
         }
     };
-    let convention = match args.convention {
-        ConventionArg::Paper => lafield::model::contact::Convention::Paper,
-        ConventionArg::MidOverlap => lafield::model::contact::Convention::MidOverlap,
-        ConventionArg::Yade => lafield::model::contact::Convention::Yade,
-    };
+    let convention = args.convention;
     let mut predictions = Vec::new();
     let bars = progress(!args.json);
     for &kt_kn in &args.kt_kn {
@@ -611,15 +593,8 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         predictions.push(p);
     }
     if args.json {
-        let summary = AssemblySummary::from(&stats);
-        let value = if predictions.len() == 1 {
-            let p = &predictions[0];
-            json!({"assembly": summary, "kt_kn": p.kt_kn, "estimates": p.estimates,
-                   "shells": p.shells, "exact": p.exact})
-        } else {
-            json!({"assembly": summary, "predictions": predictions})
-        };
-        println!("{}", serde_json::to_string_pretty(&value)?);
+        let document = PredictDocument::predict(AssemblySummary::from(&stats), &predictions);
+        println!("{}", serde_json::to_string_pretty(&document)?);
     } else {
         println!(
             "{}: {} particles, {} rattlers, {} contacts in the network, Z = {:.4}",
@@ -646,11 +621,9 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
             if args.perturb > 0.0 || args.inflate != 1.0 {
                 a = synth::perturb(&a, args.perturb, args.inflate, args.seed);
             }
-            (
-                a,
-                json!({"lattice": format!("{kind:?}"), "cells": args.cells, "radius": 1.0,
-                       "perturb": args.perturb, "inflate": args.inflate, "seed": args.seed}),
-            )
+            let details =
+                synth::lattice_details(kind, args.cells, args.perturb, args.inflate, args.seed);
+            (a, details)
         }
         Kind::Jammed => {
             let sizes = match args.radius_ratio {
@@ -673,18 +646,8 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
             if let Some(z) = args.thin_z {
                 a = synth::thin(&a, z, args.seed);
             }
-            (
-                a,
-                json!({"method": match sizes {
-                           synth::Sizes::Bidisperse =>
-                               "FIRE minimisation of harmonic soft spheres, radii 1.025/0.975".to_string(),
-                           synth::Sizes::PowerLaw { ratio, exponent } => format!(
-                               "FIRE minimisation of harmonic soft spheres, radii from r to {ratio} r, number density in ln R ∝ R^-{exponent}, number mean 1"),
-                       },
-                       "particles": args.particles, "solid_fraction": args.phi, "seed": args.seed,
-                       "steps": r.steps, "max_force_over_mean_overlap": r.max_force_ratio,
-                       "z_before_thinning": z_full, "thinned_to_z": args.thin_z}),
-            )
+            let details = synth::jammed_details(&params, &r, z_full, args.thin_z);
+            (a, details)
         }
     };
     synth::set_provenance(&mut assembly, &command, details);
@@ -706,7 +669,10 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
 
 fn run_generate(args: &GenerateArgs) -> Result<()> {
     if let EngineKind::Liggghts = args.engine {
-        bail!("packings are generated with YADE (--engine yade); LIGGGHTS probes them");
+        return Err(Usage(
+            "packings are generated with YADE (--engine yade); LIGGGHTS probes them".into(),
+        )
+        .into());
     }
     let params = lafield::dem::yade::GenerateParams {
         particles: args.particles,
@@ -745,23 +711,25 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
             request.options.mode = Some(ProbeMode::Prestress);
         }
     } else if args.prestress {
-        bail!(
+        return Err(Usage(
             "--prestress is YADE's switch: LIGGGHTS probes always start from the prestressed state"
-        );
+                .into(),
+        )
+        .into());
     }
     for item in &args.set {
         let (name, value) = item
             .split_once('=')
-            .with_context(|| format!("--set `{item}`: expected NAME=VALUE"))?;
+            .ok_or_else(|| Usage(format!("--set `{item}`: expected NAME=VALUE")))?;
         let value: f64 = value
             .parse()
-            .with_context(|| format!("--set `{item}`: `{value}` is not a number"))?;
-        request.options.set(name, value)?;
+            .map_err(|_| Usage(format!("--set `{item}`: `{value}` is not a number")))?;
+        request
+            .options
+            .set(name, value)
+            .map_err(|e| Usage(format!("--set `{item}`: {e}")))?;
     }
-    request.paths = match args.paths {
-        PathsArg::Kg => Paths::KG,
-        PathsArg::Full => Paths::Full,
-    };
+    request.paths = args.paths;
     request.tolerance = args.tolerance.unwrap_or(request.tolerance);
     request.max_steps = args.max_steps.unwrap_or(request.max_steps);
     request.central = !args.one_sided;

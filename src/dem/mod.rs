@@ -61,10 +61,11 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> DemError + '_ {
 }
 
 /// Which strain paths a probe imposes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Paths {
     /// Isotropic (K) and pure shear e1e1 − e2e2 (G): METHOD.md's two probes.
+    #[value(name = "k,g")]
     KG,
     /// The six Mandel unit strains: the full tensor and its isotropic projection.
     Full,

@@ -10,6 +10,7 @@ pub mod partition;
 pub mod predict;
 pub mod prestress;
 pub mod shell;
+pub mod shell_orders;
 mod shell_factor;
 pub mod uniform;
 

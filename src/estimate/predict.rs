@@ -448,3 +448,62 @@ impl From<&Statistics> for AssemblySummary {
         }
     }
 }
+
+/// The document `predict --json` prints (README, "predict --json"), and `merge --json` too: the
+/// assembly summary (not for `merge`), then one prediction's fields at the top level, or with several
+/// stiffness ratios a `predictions` array.
+#[derive(Clone, Debug, Serialize)]
+pub struct PredictDocument<'a> {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub assembly: Option<AssemblySummary>,
+    #[serde(flatten)]
+    pub body: PredictBody<'a>,
+}
+
+/// The predictions of a [`PredictDocument`].
+#[derive(Clone, Debug, Serialize)]
+#[serde(untagged)]
+pub enum PredictBody<'a> {
+    /// One stiffness ratio; `exact` is `null` without the exact solve, and absent from `merge`.
+    One {
+        kt_kn: f64,
+        estimates: &'a [Estimate],
+        shells: &'a [ShellStats],
+        #[serde(skip_serializing_if = "Option::is_none")]
+        exact: Option<Option<&'a ExactReport>>,
+    },
+    /// Several stiffness ratios, each a whole [`Prediction`].
+    Many { predictions: &'a [Prediction] },
+}
+
+impl<'a> PredictDocument<'a> {
+    /// What `predict --json` prints for the predictions of one assembly.
+    pub fn predict(assembly: AssemblySummary, predictions: &'a [Prediction]) -> Self {
+        let body = match predictions {
+            [p] => PredictBody::One {
+                kt_kn: p.kt_kn,
+                estimates: &p.estimates,
+                shells: &p.shells,
+                exact: Some(p.exact.as_ref()),
+            },
+            _ => PredictBody::Many { predictions },
+        };
+        Self {
+            assembly: Some(assembly),
+            body,
+        }
+    }
+
+    /// What `merge --json` prints: the merged LAF rows and shells (no assembly summary, no exact solve).
+    pub fn merge(prediction: &'a Prediction) -> Self {
+        Self {
+            assembly: None,
+            body: PredictBody::One {
+                kt_kn: prediction.kt_kn,
+                estimates: &prediction.estimates,
+                shells: &prediction.shells,
+                exact: None,
+            },
+        }
+    }
+}

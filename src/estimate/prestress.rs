@@ -33,7 +33,7 @@ use crate::model::mandel::{self, Moduli};
 use crate::model::network::Network;
 
 /// Where the contact point sits, which sets the lever arms.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum LeverArm {
     /// `R` (the paper's Eq. 2).
@@ -43,7 +43,7 @@ pub enum LeverArm {
 }
 
 /// Where the reference forces come from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ReferenceForces {
     /// The assembly's `fx,fy,fz` columns (force on p by q).
@@ -51,6 +51,7 @@ pub enum ReferenceForces {
     /// `f⁰ = −kn δ n` from the overlaps (no tangential prestress).
     Overlaps,
     /// None: the frozen, prestress-free problem (with the chosen arms).
+    #[value(skip)]
     Zero,
 }
 

@@ -407,6 +407,35 @@ pub fn thin(assembly: &Assembly, target_z: f64, seed: u64) -> Assembly {
     z_after(lo).1
 }
 
+/// The provenance details of a lattice fixture (`lattice_details` and `jammed_details` are what
+/// `set_provenance` records under `details`).
+pub fn lattice_details(kind: Lattice, cells: usize, perturb: f64, inflate: f64, seed: u64) -> Value {
+    json!({"lattice": format!("{kind:?}"), "cells": cells, "radius": 1.0,
+           "perturb": perturb, "inflate": inflate, "seed": seed})
+}
+
+/// The provenance details of a jammed packing: its parameters, the FIRE outcome, the coordination
+/// before thinning and the thinning target.
+pub fn jammed_details(
+    params: &JammedParams,
+    report: &JammedReport,
+    z_before_thinning: f64,
+    thinned_to_z: Option<f64>,
+) -> Value {
+    let method = match params.sizes {
+        Sizes::Bidisperse => {
+            "FIRE minimisation of harmonic soft spheres, radii 1.025/0.975".to_string()
+        }
+        Sizes::PowerLaw { ratio, exponent } => format!(
+            "FIRE minimisation of harmonic soft spheres, radii from r to {ratio} r, number density in ln R ∝ R^-{exponent}, number mean 1"
+        ),
+    };
+    json!({"method": method,
+           "particles": params.particles, "solid_fraction": params.solid_fraction, "seed": params.seed,
+           "steps": report.steps, "max_force_over_mean_overlap": report.max_force_ratio,
+           "z_before_thinning": z_before_thinning, "thinned_to_z": thinned_to_z})
+}
+
 /// Records how a fixture was made in its `meta.json`.
 pub fn set_provenance(assembly: &mut Assembly, command: &str, details: Value) {
     assembly.meta.insert(

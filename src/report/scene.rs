@@ -502,12 +502,9 @@ impl Scene {
                     "`shells` given but the run has no `laf` estimator".into(),
                 ));
             }
-            if let Some(&m) = shells.iter().find(|&&m| m == 0 || m > 12) {
-                return Err(err(
-                    Some(shells_span),
-                    format!("shell order {m}: must be 1..=12"),
-                ));
-            }
+            // The command line's rule (`--shells`), one definition for both.
+            crate::estimate::shell_orders::ShellOrders::new(shells.to_vec())
+                .map_err(|e| err(Some(shells_span), e.to_string()))?;
             for name in &run.assemblies {
                 let a = index(name)?;
                 for &k in run.kt_kn.get_ref() {
