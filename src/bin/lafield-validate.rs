@@ -567,7 +567,7 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
                 .and_then(serde_json::Value::as_f64)
                 .context("--prestress needs the `kn` of meta.json (the stiffness the forces were made with)")?;
             let forces = lafield::estimate::prestress::reference_forces(&assembly, &network, source, kn)
-                .map_err(anyhow::Error::msg)?;
+                .context("--prestress: reading the reference forces")?;
             Some((
                 forces.into_iter().map(|f| f / kn).collect::<Vec<_>>(),
                 args.lever,

@@ -51,6 +51,10 @@ pub enum DemError {
     Assembly(#[from] crate::io::assembly::AssemblyError),
     #[error("{0}")]
     BadRequest(String),
+    #[error("reference forces of the probed network")]
+    ReferenceForces(#[from] crate::estimate::prestress::ReferenceForcesError),
+    #[error("the exact solution to compare with")]
+    Exact(#[from] crate::estimate::PredictError),
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> DemError + '_ {
@@ -292,9 +296,7 @@ pub fn assembly_hash(dir: &Path) -> Result<String, DemError> {
     Ok(hex(&h.finalize()))
 }
 
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
+use crate::io::digest::{hex, sha256_hex};
 
 /// A cache entry: the result, what it was computed from, and a checksum over both. The result is kept
 /// as the JSON value that was written, so the checksum covers exactly the stored text's content, whatever
@@ -308,13 +310,13 @@ struct CacheEntry {
 
 fn checksum(assembly: &str, result: &serde_json::Value) -> String {
     let text = serde_json::to_string(&(assembly, result)).expect("JSON values serialise");
-    hex(&Sha256::digest(text.as_bytes()))
+    sha256_hex(text.as_bytes())
 }
 
 /// Where the cached result of a request lives: `DIR/probes/<engine>-<key>.json`.
 pub fn cache_path(dir: &Path, engine: &str, assembly_sha: &str, request: &ProbeRequest) -> PathBuf {
     let key = serde_json::to_string(&(assembly_sha, request)).expect("JSON values serialise");
-    let digest = hex(&Sha256::digest(key.as_bytes()));
+    let digest = sha256_hex(key.as_bytes());
     dir.join("probes")
         .join(format!("{engine}-{}.json", &digest[..16]))
 }
@@ -572,7 +574,7 @@ fn prestressed_comparison(
         ReferenceForces::Zero
     };
     let forces =
-        prestress::reference_forces(assembly, &net, source, kn).map_err(DemError::BadRequest)?;
+        prestress::reference_forces(assembly, &net, source, kn)?;
     let s = prestress::solve(
         &net,
         &forces,
@@ -580,7 +582,7 @@ fn prestressed_comparison(
         LeverArm::MidOverlap,
         &Default::default(),
     )
-    .map_err(|e| DemError::BadRequest(e.to_string()))?;
+    ?;
     Ok(ExactComparison {
         convention: crate::model::contact::Convention::MidOverlap,
         prestressed,
@@ -611,7 +613,7 @@ pub fn compare_with_exact(
     for convention in conventions {
         let mut options = PredictOptions::new(result.request.kt_kn, Vec::new());
         options.convention = convention;
-        let p = predict(&net, &options).map_err(|e| DemError::BadRequest(e.to_string()))?;
+        let p = predict(&net, &options)?;
         let e = p
             .get(
                 crate::estimate::method::Method::Exact,

@@ -330,6 +330,15 @@ fn above_uniform(estimates: &[Estimate], energy: &Estimate) -> Option<String> {
     })
 }
 
+/// A relative deviation in percent to 0.001 with its sign, `-` when absent. A deviation below the printed
+/// precision is rounding noise: it prints as `+0.000`, since its sign would only flicker with the kernels.
+pub fn deviation_percent(d: Option<f64>) -> String {
+    d.map_or("-".to_string(), |d| {
+        let percent = 100.0 * d;
+        format!("{:+.3}", if percent.abs() < 5e-4 { 0.0 } else { percent })
+    })
+}
+
 /// The human table of a prediction; `with_time` off gives a reproducible table (for snapshots).
 pub fn table(prediction: &Prediction, with_time: bool) -> String {
     let mut out = String::new();
@@ -343,13 +352,7 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
         let _ = write!(out, " {:>9}", "seconds");
     }
     out.push('\n');
-    // A deviation below the printed precision is rounding noise: its sign would only flicker.
-    let pct = |d: Option<f64>| {
-        d.map_or("-".to_string(), |d| {
-            let percent = 100.0 * d;
-            format!("{:+.3}", if percent.abs() < 5e-4 { 0.0 } else { percent })
-        })
-    };
+    let pct = deviation_percent;
     for e in &prediction.estimates {
         let _ = write!(
             out,

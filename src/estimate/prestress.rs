@@ -145,12 +145,27 @@ fn element(
 }
 
 /// The reference forces of the network's contacts (network order), from the chosen source.
+/// Why reference forces could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReferenceForcesError {
+    #[error("contacts.csv has no `{0}` column (reference forces)")]
+    MissingColumn(&'static str),
+    #[error("contacts.csv: contact {contact}: `{text}` is not a number")]
+    NotANumber {
+        contact: usize,
+        text: String,
+        #[source]
+        source: std::num::ParseFloatError,
+    },
+}
+
+/// The reference forces `f⁰` of the network's contacts, from `source` (force on p by q).
 pub fn reference_forces(
     assembly: &Assembly,
     network: &Network,
     source: ReferenceForces,
     kn: f64,
-) -> Result<Vec<Vector3<f64>>, String> {
+) -> Result<Vec<Vector3<f64>>, ReferenceForcesError> {
     match source {
         ReferenceForces::Zero => Ok(vec![Vector3::zeros(); network.contacts.len()]),
         ReferenceForces::Overlaps => Ok(network
@@ -163,15 +178,13 @@ pub fn reference_forces(
             })
             .collect()),
         ReferenceForces::Columns => {
-            let col = |name: &str| {
+            let col = |name: &'static str| {
                 assembly
                     .contact_extra
                     .names
                     .iter()
                     .position(|n| n == name)
-                    .ok_or_else(|| {
-                        format!("contacts.csv has no `{name}` column (reference forces)")
-                    })
+                    .ok_or(ReferenceForcesError::MissingColumn(name))
             };
             let (ix, iy, iz) = (col("fx")?, col("fy")?, col("fz")?);
             let net_members: std::collections::HashSet<usize> =
@@ -183,9 +196,13 @@ pub fn reference_forces(
                 }
                 let row = &assembly.contact_extra.rows[k];
                 let v = |i: usize| {
-                    row[i].parse::<f64>().map_err(|_| {
-                        format!("contacts.csv: contact {k}: `{}` is not a number", row[i])
-                    })
+                    row[i]
+                        .parse::<f64>()
+                        .map_err(|source| ReferenceForcesError::NotANumber {
+                            contact: k,
+                            text: row[i].clone(),
+                            source,
+                        })
                 };
                 forces.push(Vector3::new(v(ix)?, v(iy)?, v(iz)?));
             }

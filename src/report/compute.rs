@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use sha2::{Digest, Sha256};
 
 use crate::io::assembly::Assembly;
 use crate::dem::yade::Yade;
@@ -161,10 +160,7 @@ fn measures(r: &ProbeResult, truth: Truth, kt_kn: f64) -> bool {
 }
 
 fn sha_hex(text: &str) -> String {
-    Sha256::digest(text.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    crate::io::digest::sha256_hex(text.as_bytes())
 }
 
 /// The cache key of a job: lafield's version, the assembly's content hash and the job's parameters.

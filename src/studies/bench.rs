@@ -223,7 +223,7 @@ pub fn table(rows: &[BenchRow]) -> String {
         "dG %"
     );
     for r in rows {
-        let pct = |d: Option<f64>| d.map_or("-".into(), |d| format!("{:+.3}", 100.0 * d));
+        let pct = crate::estimate::predict::deviation_percent;
         let _ = writeln!(
             out,
             "{:<9} {:>8} {:>2} {:>9.3} {:>9.3} {:>9.1} {:>14} {:>9} {:>9.6} {:>9.6} {:>8} {:>8}",
@@ -281,7 +281,7 @@ pub fn against_yade(
             .map(|s| field::evaluate(&elements, Some(&s.field), network.volume));
         (s, pair)
     });
-    let solution = solution.map_err(|e| dem::DemError::BadRequest(e.to_string()))?;
+    let solution = solution?;
     let x = Moduli::from_stiffness(&(pair.expect("solved").stress * factor));
     let mut rows = vec![BenchRow {
         estimator: BenchEstimator::Dem(DemRow::ExactYade),
