@@ -1,7 +1,7 @@
 //! lafield: elastic moduli of periodic sphere packings from their contact networks, by the local
 //! adjustment field (Kruyt 2014, IJSS 51:2336), validated against the exact global solution and DEM.
 //!
-//! Conventions (binding, see METHOD.md): generalised displacement `U_p = [u_p; R_p ω_p]`, branch vector
+//! Conventions (binding, see docs/METHOD.md, Contact law and kinematics): generalised displacement `U_p = [u_p; R_p ω_p]`, branch vector
 //! `l = X_q + H·s − X_p`, tension positive, moduli reported as `K R̄/kn`, `G R̄/kn`.
 
 pub mod dem;

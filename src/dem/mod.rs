@@ -68,7 +68,7 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> DemError + '_ {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Paths {
-    /// Isotropic (K) and pure shear e1e1 − e2e2 (G): METHOD.md's two probes.
+    /// Isotropic (K) and pure shear e1e1 − e2e2 (G): the two probes of docs/METHOD.md, Stress, energy and moduli.
     #[value(name = "k,g")]
     KG,
     /// The six Mandel unit strains: the full tensor and its isotropic projection.
@@ -119,7 +119,7 @@ pub struct ProbeRequest {
 impl ProbeRequest {
     /// An engine's default probe of the two diagonal paths (central differences): YADE relaxes to a
     /// residual of 1e-8 within 200,000 steps with its default `avoidGranularRatcheting`; LIGGGHTS to 1e-11
-    /// within 2,000,000 (DEM-NOTES).
+    /// within 2,000,000 (docs/METHOD.md, DEM engines and their conventions).
     pub fn defaults(engine: EngineKind, kt_kn: f64, strain: f64) -> Self {
         let yade = engine == EngineKind::Yade;
         Self {

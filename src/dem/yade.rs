@@ -63,7 +63,7 @@ struct RawPath {
 impl Yade {
     fn command(&self, script: &Path, params: &Path) -> Command {
         let mut c = Command::new(&self.program);
-        // Headless, one thread: on 2 cores -j2 was 10–30× slower (DEM-NOTES).
+        // Headless, one thread: on 2 cores -j2 was 10–30× slower (docs/METHOD.md, DEM engines and their conventions).
         c.arg("-n").arg("-j1").arg("-x").arg(script).arg(params);
         c
     }

@@ -148,7 +148,8 @@ fn solve_shell<E: Element>(
 /// Shells checked by dense eigenvalues per order, spread evenly over the centres.
 const CONDITION_CHECKS: usize = 4;
 
-/// Largest shell (unknowns) checked by dense eigenvalues: ≈ 20 ms at m = 4 (560); one of m = 6 (2,300)
+/// Largest shell (unknowns) checked by dense eigenvalues (560 at m = 4; reports/bench/README.md, "Kernel
+/// numbers", has the cost); one of m = 6 (2,300)
 /// would cost as much as thousands of shell solves.
 const CONDITION_CHECK_LIMIT: usize = 1200;
 

@@ -650,7 +650,8 @@ impl BlockFactor {
             self.symbolic(shell);
         }
         // The numeric work is tens of thousands of 6 × 6 block products per shell: compiled for AVX2
-        // and FMA when the processor has them (the default target has only SSE2), it runs ≈ 3× faster.
+        // and FMA when the processor has them (the default target has only SSE2), it runs faster
+        // (measured: reports/bench/README.md, "Kernel numbers").
         #[cfg(target_arch = "x86_64")]
         if let Some(token) = kernels.avx2 {
             // SAFETY: `numeric_avx2` needs AVX2 and FMA; the token exists only where runtime detection
@@ -848,7 +849,7 @@ fn block_fma_plain<const NEGATE: bool, const TRANSPOSE: bool>(
 /// `c ∓= a op(b)` for 6 × 6 blocks (`−` when `NEGATE`, `op(b) = bᵀ` when `TRANSPOSE`), scheduled by
 /// hand: the compiler splits each 6-row column into 4 + 2 lanes and chains the products of a column;
 /// here the rows 4..6 of two columns share one 4-lane register and nine independent accumulators hide
-/// the multiply-add latency (≈ 35 against 27 GFLOP/s measured on one core). Each entry sees the same
+/// the multiply-add latency (measured gain: reports/bench/README.md, "Kernel numbers"). Each entry sees the same
 /// fused operations in the same order as `block_fma`'s plain loop, so the results are identical bit
 /// for bit.
 #[cfg(target_arch = "x86_64")]

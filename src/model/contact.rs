@@ -42,7 +42,7 @@ pub fn cross_matrix(n: &Vector3<f64>) -> Matrix3<f64> {
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum Convention {
-    /// METHOD.md: contact points `R n` in both kinematics and torques (Eqs. 2, 13).
+    /// The paper's (docs/METHOD.md, Contact law and kinematics): contact points `R n` in both kinematics and torques (Eqs. 2, 13).
     #[default]
     Paper,
     /// Contact point at mid-overlap, arms `(R − δ/2) n` in kinematics and torques: YADE with

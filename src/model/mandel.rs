@@ -66,12 +66,12 @@ pub fn mean_relative_displacements(l: &Vector3<f64>) -> Matrix3x6<f64> {
     )
 }
 
-/// Mandel form of the isotropic strain `I` (the bulk probe of METHOD.md, unit amplitude).
+/// Mandel form of the isotropic strain `I` (the bulk probe of docs/METHOD.md, Stress, energy and moduli; unit amplitude).
 pub fn isotropic_probe() -> Vector6<f64> {
     Vector6::new(1.0, 1.0, 1.0, 0.0, 0.0, 0.0)
 }
 
-/// Mandel form of the pure shear `e1e1 − e2e2` (the shear probe of METHOD.md, unit amplitude).
+/// Mandel form of the pure shear `e1e1 − e2e2` (the shear probe of docs/METHOD.md, Stress, energy and moduli; unit amplitude).
 pub fn shear_probe() -> Vector6<f64> {
     Vector6::new(1.0, -1.0, 0.0, 0.0, 0.0, 0.0)
 }
@@ -94,7 +94,7 @@ impl Moduli {
     ///
     /// Both readings give the same formulas: the probe value is `vᵀ M v` for the probe vector v. The bulk
     /// probe and the isotropic projection coincide (`K = ı̂ᵀ M ı̂ / 9` in both); they are reported both
-    /// because they are defined independently in the paper and METHOD.md.
+    /// because they are defined independently in the paper and docs/METHOD.md (Stress, energy and moduli).
     pub fn from_stiffness(m: &Matrix6<f64>) -> Self {
         let i = isotropic_probe();
         let s = shear_probe();

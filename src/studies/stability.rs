@@ -59,7 +59,7 @@ pub struct Check {
 pub struct Row {
     pub case: String,
     pub estimator: String,
-    /// `K R̄/kn` and `G R̄/kn` (the two probes of METHOD.md).
+    /// `K R̄/kn` and `G R̄/kn` (the two probes of docs/METHOD.md, Stress, energy and moduli).
     pub k: f64,
     pub g: f64,
     /// Relative residual of the global equilibrium (Eq. 22) of the row's field: the solve's target for
