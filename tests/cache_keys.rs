@@ -29,7 +29,12 @@ fn recorded_probes_are_found_under_their_keys() {
         let sha = dem::assembly_hash(&dir).unwrap();
         for r in &recorded {
             let path = dem::cache_path(&dir, r.engine.name(), &sha, &r.request);
-            assert!(path.is_file(), "{}: no entry at {}", dir.display(), path.display());
+            assert!(
+                path.is_file(),
+                "{}: no entry at {}",
+                dir.display(),
+                path.display()
+            );
             let back = dem::read_cache(&path, &sha).expect("intact");
             assert_eq!(back.request, r.request);
             checked += 1;

@@ -5,8 +5,8 @@ mod common;
 
 use common::{assert_same_moduli, close, fixture, run};
 use lafield::estimate::method::Method;
-use lafield::model::network::Network;
 use lafield::estimate::predict::{PredictOptions, predict};
+use lafield::model::network::Network;
 use lafield::model::transform;
 
 /// As kt/kn → 0 the moduli approach the kt = 0 values continuously: rotations drop out exactly at kt = 0

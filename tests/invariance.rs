@@ -8,9 +8,9 @@ mod common;
 
 use common::{assert_same_moduli, close, fixture, run};
 use lafield::estimate::method::{Basis, Method};
+use lafield::estimate::predict::{PredictOptions, predict};
 use lafield::model::mandel;
 use lafield::model::network::Network;
-use lafield::estimate::predict::{PredictOptions, predict};
 use lafield::model::transform;
 use nalgebra::{Matrix6, Rotation3, Vector3};
 

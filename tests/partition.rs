@@ -5,8 +5,8 @@ mod common;
 
 use common::{fixture, run};
 use lafield::estimate::method::Method;
-use lafield::model::network::Network;
 use lafield::estimate::partition;
+use lafield::model::network::Network;
 
 #[test]
 fn merged_slices_equal_a_single_run() {
@@ -15,7 +15,16 @@ fn merged_slices_equal_a_single_run() {
     let single = run(&a, 0.8, &[1, 2, 3], 1e-10);
     for parts in [1, 3, 7] {
         let slices: Vec<_> = (0..parts)
-            .map(|i| partition::compute(&net, "sha", 0.8, &[1, 2, 3], (i, parts), &lafield::progress::Silent))
+            .map(|i| {
+                partition::compute(
+                    &net,
+                    "sha",
+                    0.8,
+                    &[1, 2, 3],
+                    (i, parts),
+                    &lafield::progress::Silent,
+                )
+            })
             .collect();
         let (rows, stats) = partition::merge(&net, "sha", &slices).unwrap();
         for r in &rows {

@@ -8,12 +8,12 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use lafield::estimate::method::{Basis, Method};
+use lafield::estimate::predict::{PredictOptions, predict};
 use lafield::io::assembly::Assembly;
 use lafield::model::contact::Convention;
 use lafield::model::network::Network;
-use lafield::estimate::predict::{PredictOptions, predict};
-use lafield::report::{self, Results, RunOptions, sections};
 use lafield::report::scene::{Scene, Truth};
+use lafield::report::{self, Results, RunOptions, sections};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -93,7 +93,10 @@ fn deviation_tables_snapshot_beside_the_physics() {
             if name.starts_with("yade-") {
                 for basis in Basis::BOTH {
                     for m in 1..3 {
-                        let (x, y) = (row(Method::Laf, Some(m), basis), row(Method::Laf, Some(m + 1), basis));
+                        let (x, y) = (
+                            row(Method::Laf, Some(m), basis),
+                            row(Method::Laf, Some(m + 1), basis),
+                        );
                         assert!(
                             (y.k / ek - 1.0).abs() < (x.k / ek - 1.0).abs()
                                 && (y.g / eg - 1.0).abs() < (x.g / eg - 1.0).abs(),
@@ -184,7 +187,14 @@ fn tables(dir: &Path) -> Vec<(String, String)> {
 fn two_fresh_runs_give_byte_identical_tables() {
     let (first, _) = first_run();
     let second = tempfile::tempdir().unwrap();
-    report::write(&default_scene(), second.path(), false, &lafield::progress::Silent, "test").unwrap();
+    report::write(
+        &default_scene(),
+        second.path(),
+        false,
+        &lafield::progress::Silent,
+        "test",
+    )
+    .unwrap();
     for ((name, a), (_, b)) in tables(first.path()).iter().zip(tables(second.path())) {
         assert!(*a == b, "{name} differs between two runs");
     }
@@ -202,17 +212,38 @@ fn small_scene(ratios: &str) -> Scene {
 #[test]
 fn the_cache_recomputes_only_what_changed() {
     let out = tempfile::tempdir().unwrap();
-    let w = report::write(&small_scene("0.8"), out.path(), true, &lafield::progress::Silent, "t").unwrap();
+    let w = report::write(
+        &small_scene("0.8"),
+        out.path(),
+        true,
+        &lafield::progress::Silent,
+        "t",
+    )
+    .unwrap();
     assert_eq!((w.computed, w.cached), (8, 0));
     let before = fs::read_to_string(out.path().join("deviations.csv")).unwrap();
-    let w = report::write(&small_scene("0.8"), out.path(), true, &lafield::progress::Silent, "t").unwrap();
+    let w = report::write(
+        &small_scene("0.8"),
+        out.path(),
+        true,
+        &lafield::progress::Silent,
+        "t",
+    )
+    .unwrap();
     assert_eq!((w.computed, w.cached), (0, 8));
     assert_eq!(
         before,
         fs::read_to_string(out.path().join("deviations.csv")).unwrap()
     );
     // One kt/kn more: only its 2 × 4 jobs are computed.
-    let w = report::write(&small_scene("0.8, 0.3"), out.path(), true, &lafield::progress::Silent, "t").unwrap();
+    let w = report::write(
+        &small_scene("0.8, 0.3"),
+        out.path(),
+        true,
+        &lafield::progress::Silent,
+        "t",
+    )
+    .unwrap();
     assert_eq!((w.computed, w.cached), (8, 8));
     // A corrupt entry is recomputed, not used.
     let cache = out.path().join("cache");
@@ -224,7 +255,14 @@ fn the_cache_recomputes_only_what_changed() {
         .path();
     let text = fs::read_to_string(&entry).unwrap();
     fs::write(&entry, text.replacen("\"k\": ", "\"k\": 1", 1)).unwrap();
-    let w = report::write(&small_scene("0.8, 0.3"), out.path(), true, &lafield::progress::Silent, "t").unwrap();
+    let w = report::write(
+        &small_scene("0.8, 0.3"),
+        out.path(),
+        true,
+        &lafield::progress::Silent,
+        "t",
+    )
+    .unwrap();
     assert_eq!((w.computed, w.cached), (1, 15));
 }
 

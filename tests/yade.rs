@@ -5,11 +5,11 @@
 
 use std::path::Path;
 
+use lafield::dem::yade::{GenerateParams, Yade};
+use lafield::dem::{self, DemError, Engine, Paths, ProbeRequest};
 use lafield::estimate::method::{Basis, Method};
 use lafield::io::assembly::Assembly;
 use lafield::model::contact::Convention;
-use lafield::dem::yade::{GenerateParams, Yade};
-use lafield::dem::{self, DemError, Engine, Paths, ProbeRequest};
 use lafield::model::network;
 
 fn generate(dir: &Path, pressure: f64, seed: u64) -> Assembly {
@@ -133,7 +133,9 @@ fn failures_are_clear_and_leave_nothing_behind() {
         kn: 1e5,
         max_seconds: 0.5,
     };
-    let err = Yade::default().generate(&params, &out, &lafield::progress::Silent).unwrap_err();
+    let err = Yade::default()
+        .generate(&params, &out, &lafield::progress::Silent)
+        .unwrap_err();
     assert!(matches!(err, DemError::Failed { .. }), "{err}");
     assert!(err.to_string().contains("generate.py: error"), "{err}");
     assert!(!out.exists());
@@ -187,8 +189,8 @@ fn bench_measures_exact_against_a_live_yade_probe_in_one_run() {
 
 #[test]
 fn a_live_scene_runs_yade_now_and_leaves_the_recorded_probes_alone() {
-    use lafield::report::{RunOptions, compute};
     use lafield::report::scene::{Scene, Truth};
+    use lafield::report::{RunOptions, compute};
     let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
     let text = "dem = \"live\"\n[[assembly]]\nname = \"y\"\npath = \"yade-p7e-3-500\"\n\
                 [[run]]\nassemblies = [\"y\"]\nkt_kn = [0.8]\nestimators = [\"exact\"]\n\
@@ -210,8 +212,11 @@ fn a_live_scene_runs_yade_now_and_leaves_the_recorded_probes_alone() {
     let a = Assembly::read(&fixtures.join("yade-p7e-3-500")).unwrap();
     let mut options = lafield::estimate::predict::PredictOptions::new(0.8, Vec::new());
     options.convention = Convention::Yade;
-    let p =
-        lafield::estimate::predict::predict(&lafield::model::network::Network::from_assembly(&a), &options).unwrap();
+    let p = lafield::estimate::predict::predict(
+        &lafield::model::network::Network::from_assembly(&a),
+        &options,
+    )
+    .unwrap();
     let e = p.get(Method::Exact, None, Basis::Stress).unwrap();
     assert!((t.k / e.k - 1.0).abs() < 1e-4 && (t.g / e.g - 1.0).abs() < 1e-4);
     assert_eq!(fixtures.join("yade-p7e-3-500/probes").exists(), before);

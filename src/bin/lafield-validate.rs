@@ -6,18 +6,18 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
-use lafield::io::assembly::Assembly;
 use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade};
 use lafield::estimate::method::Method;
-use lafield::model::network::{self, Network};
 use lafield::estimate::predict::{self, AssemblySummary, PredictDocument, PredictOptions};
 use lafield::estimate::prestress::{LeverArm, ReferenceForces};
 use lafield::estimate::shell_orders::ShellOrders;
+use lafield::io::assembly::Assembly;
+use lafield::io::synth::{self, JammedParams, Lattice};
 use lafield::model::contact::Convention;
+use lafield::model::network::{self, Network};
 use lafield::progress::{Progress, Silent};
 use lafield::report;
 use lafield::report::scene::Scene;
-use lafield::io::synth::{self, JammedParams, Lattice};
 
 #[derive(Parser)]
 #[command(
@@ -445,7 +445,10 @@ impl Progress for Bars {
     fn start(&self, label: &str, len: u64) {
         use indicatif::{ProgressBar, ProgressStyle};
         let (bar, template) = if len == 0 {
-            (ProgressBar::new_spinner(), "  {prefix} {spinner} {elapsed} {msg}")
+            (
+                ProgressBar::new_spinner(),
+                "  {prefix} {spinner} {elapsed} {msg}",
+            )
         } else {
             (
                 ProgressBar::new(len),
@@ -530,14 +533,14 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         let (i, n) = lafield::estimate::partition::parse(part).map_err(|e| Usage(e.to_string()))?;
         if args.kt_kn.len() != 1 || shells.is_empty() {
             return Err(Usage(
-                "--partition computes LAF shells for one --kt-kn: give one value and --shells".into(),
+                "--partition computes LAF shells for one --kt-kn: give one value and --shells"
+                    .into(),
             )
             .into());
         }
         let sha = dem::assembly_hash(&args.assembly)?;
         let net = Network::from_assembly(&assembly);
-        let slice =
-            lafield::estimate::partition::compute(
+        let slice = lafield::estimate::partition::compute(
             &net,
             &sha,
             args.kt_kn[0],
@@ -566,8 +569,9 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
                 .get("kn")
                 .and_then(serde_json::Value::as_f64)
                 .context("--prestress needs the `kn` of meta.json (the stiffness the forces were made with)")?;
-            let forces = lafield::estimate::prestress::reference_forces(&assembly, &network, source, kn)
-                .context("--prestress: reading the reference forces")?;
+            let forces =
+                lafield::estimate::prestress::reference_forces(&assembly, &network, source, kn)
+                    .context("--prestress: reading the reference forces")?;
             Some((
                 forces.into_iter().map(|f| f / kn).collect::<Vec<_>>(),
                 args.lever,
@@ -583,9 +587,9 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         options.exact_options.tolerance = args.tolerance;
         options.convention = convention;
         options.prestress = prestress.clone();
-        let p = predict::predict_with_progress(&network, &options, bars.as_ref()).with_context(|| {
-            format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display())
-        })?;
+        let p = predict::predict_with_progress(&network, &options, bars.as_ref()).with_context(
+            || format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display()),
+        )?;
         if !args.json {
             print!("{}", predict::table(&p, true));
             println!();

@@ -573,16 +573,14 @@ fn prestressed_comparison(
     } else {
         ReferenceForces::Zero
     };
-    let forces =
-        prestress::reference_forces(assembly, &net, source, kn)?;
+    let forces = prestress::reference_forces(assembly, &net, source, kn)?;
     let s = prestress::solve(
         &net,
         &forces,
         &law,
         LeverArm::MidOverlap,
         &Default::default(),
-    )
-    ?;
+    )?;
     Ok(ExactComparison {
         convention: crate::model::contact::Convention::MidOverlap,
         prestressed,
@@ -601,8 +599,8 @@ pub fn compare_with_exact(
     result: &ProbeResult,
     engine_convention: crate::model::contact::Convention,
 ) -> Result<Vec<ExactComparison>, DemError> {
-    use crate::model::contact::Convention;
     use crate::estimate::predict::{PredictOptions, predict};
+    use crate::model::contact::Convention;
     let assembly = Assembly::read(dir)?;
     let net = Network::from_assembly(&assembly);
     let mut out = Vec::new();

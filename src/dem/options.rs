@@ -8,7 +8,17 @@ use super::{DemError, Engine, liggghts::Liggghts, yade::Yade};
 
 /// A DEM engine lafield can drive.
 #[derive(
-    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, clap::ValueEnum,
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum EngineKind {
@@ -138,7 +148,10 @@ mod tests {
         );
         let back: EngineOptions = serde_json::from_value(Value::Object(old)).unwrap();
         assert_eq!(back, typed);
-        assert_eq!(serde_json::to_string(&EngineOptions::defaults(EngineKind::Liggghts)).unwrap(), "{}");
+        assert_eq!(
+            serde_json::to_string(&EngineOptions::defaults(EngineKind::Liggghts)).unwrap(),
+            "{}"
+        );
         assert!(typed.set("mode", 1.0).is_err());
     }
 }

@@ -2,9 +2,9 @@
 //! parallelism passed as a value, never read from faer's process-wide setting: shells already run in
 //! parallel, so inside one shell every call is given `Par::Seq` by its caller.
 
+use faer::diag::Diag;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::{cholesky::llt::factor as llt, evd, matmul, triangular_solve};
-use faer::diag::Diag;
 use faer::{Accum, Mat, MatRef, Par};
 
 /// `a · b`.
@@ -19,7 +19,11 @@ pub fn cholesky_lower(a: MatRef<'_, f64>, par: Par) -> Option<Mat<f64>> {
     let n = a.nrows();
     let mut l = Mat::<f64>::zeros(n, n);
     l.copy_from_triangular_lower(a);
-    let mut mem = MemBuffer::new(llt::cholesky_in_place_scratch::<f64>(n, par, Default::default()));
+    let mut mem = MemBuffer::new(llt::cholesky_in_place_scratch::<f64>(
+        n,
+        par,
+        Default::default(),
+    ));
     llt::cholesky_in_place(
         l.as_mut(),
         Default::default(),

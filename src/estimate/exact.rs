@@ -10,8 +10,8 @@
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector6};
 use rayon::prelude::*;
 
-use crate::model::contact::ContactElement;
 use crate::estimate::PredictError;
+use crate::model::contact::ContactElement;
 use crate::model::field::Field;
 use crate::model::network::Network;
 

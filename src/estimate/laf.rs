@@ -9,12 +9,12 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::estimate::dense;
-use crate::model::contact::{ContactElement, ContactLaw};
-use crate::progress::Progress;
-use crate::model::field::Field;
-use crate::model::network::Network;
 use crate::estimate::shell::{Shell, ShellBuilder, ShellGraph};
 use crate::estimate::shell_factor::{BlockFactor, CompactElement, Element, Kernels, ShellSystem};
+use crate::model::contact::{ContactElement, ContactLaw};
+use crate::model::field::Field;
+use crate::model::network::Network;
+use crate::progress::Progress;
 
 /// Relative eigenvalue threshold below which a shell mode counts as a zero (floppy) mode: far above the
 /// ~1e-15 λ_max at which rounding leaves exact zero modes, far below the ~1e-9 λ_max of the softest genuine
@@ -111,22 +111,23 @@ fn solve_shell<E: Element>(
     let shell = &work.shell;
     let nd = system.nd;
     let elements = &system.elements;
-    let (centre_field, zero_modes, condition) = match work.factor.solve_centre(shell, system, kernels) {
-        Some((x, condition)) => (x, None, condition),
-        None => {
-            // The factorisation met a pivot too small to trust (see `BlockFactor::solve_centre`): the
-            // eigen-decomposition path drops the zero modes explicitly.
-            let (a, rhs) = assemble_dense(shell, elements, nd);
-            let (x, zeros) = pseudo_inverse_solve(&a, &rhs);
-            let mut c = Matrix6::zeros();
-            for r in 0..nd {
-                for col in 0..6 {
-                    c[(r, col)] = x[(r, col)];
+    let (centre_field, zero_modes, condition) =
+        match work.factor.solve_centre(shell, system, kernels) {
+            Some((x, condition)) => (x, None, condition),
+            None => {
+                // The factorisation met a pivot too small to trust (see `BlockFactor::solve_centre`): the
+                // eigen-decomposition path drops the zero modes explicitly.
+                let (a, rhs) = assemble_dense(shell, elements, nd);
+                let (x, zeros) = pseudo_inverse_solve(&a, &rhs);
+                let mut c = Matrix6::zeros();
+                for r in 0..nd {
+                    for col in 0..6 {
+                        c[(r, col)] = x[(r, col)];
+                    }
                 }
+                (c, Some(zeros), f64::NAN)
             }
-            (c, Some(zeros), f64::NAN)
-        }
-    };
+        };
     let check = (sampled && shell.inner * nd <= CONDITION_CHECK_LIMIT).then(|| {
         let (a, _) = assemble_dense(shell, elements, nd);
         ConditionCheck {
@@ -447,7 +448,8 @@ mod tests {
             let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
                 .join("fixtures")
                 .join(fixture);
-            let network = Network::from_assembly(&crate::io::assembly::Assembly::read(&dir).unwrap());
+            let network =
+                Network::from_assembly(&crate::io::assembly::Assembly::read(&dir).unwrap());
             let law = ContactLaw::with_ratio(kt_kn);
             let nd = law.dofs();
             let contacts = crate::model::contact::elements(&network, &law);

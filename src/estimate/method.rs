@@ -87,12 +87,18 @@ mod tests {
             Method::ExactPrestressed,
             Method::Laf,
         ] {
-            assert_eq!(serde_json::to_string(&m).unwrap(), format!("\"{}\"", m.name()));
+            assert_eq!(
+                serde_json::to_string(&m).unwrap(),
+                format!("\"{}\"", m.name())
+            );
             let back: Method = serde_json::from_str(&format!("\"{m}\"")).unwrap();
             assert_eq!(back, m);
         }
         for b in Basis::BOTH {
-            assert_eq!(serde_json::to_string(&b).unwrap(), format!("\"{}\"", b.name()));
+            assert_eq!(
+                serde_json::to_string(&b).unwrap(),
+                format!("\"{}\"", b.name())
+            );
         }
         assert_eq!(format!("{:<8}|", Basis::Stress), "stress  |");
     }

@@ -10,8 +10,8 @@ pub mod partition;
 pub mod predict;
 pub mod prestress;
 pub mod shell;
-pub mod shell_orders;
 mod shell_factor;
+pub mod shell_orders;
 pub mod uniform;
 
 /// Why a prediction could not be made.
@@ -40,4 +40,3 @@ pub enum PredictError {
         target: f64,
     },
 }
-

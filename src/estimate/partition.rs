@@ -7,11 +7,11 @@ use std::path::Path;
 use nalgebra::Matrix6;
 use serde::{Deserialize, Serialize};
 
+use crate::estimate::laf::{self, ShellStats};
+use crate::estimate::predict::{self, Estimate};
 use crate::model::contact::{self, ContactLaw};
 use crate::model::field;
-use crate::estimate::laf::{self, ShellStats};
 use crate::model::network::Network;
-use crate::estimate::predict::{self, Estimate};
 
 /// Why slices could not be made or merged.
 #[derive(Debug, thiserror::Error)]
@@ -222,7 +222,13 @@ pub fn merge(
                 .flat_map(|p| p.condition_checks.iter().cloned())
                 .collect(),
         };
-        let mut rows = predict::rows(crate::estimate::method::Method::Laf, Some(m), &pair, factor, merged.seconds);
+        let mut rows = predict::rows(
+            crate::estimate::method::Method::Laf,
+            Some(m),
+            &pair,
+            factor,
+            merged.seconds,
+        );
         // The same flag as one run's (`predict::laf_warning`), so that a merge is identical to it.
         for e in &mut rows {
             e.warning = predict::laf_warning(network, first.kt_kn);

@@ -6,15 +6,15 @@ use std::time::Instant;
 use nalgebra::Matrix6;
 use serde::Serialize;
 
-use crate::model::contact::{self, ContactLaw, Convention};
 use crate::estimate::PredictError;
-use crate::estimate::method::{Basis, Method};
 use crate::estimate::exact::{self, ExactOptions};
-use crate::model::field::{self, StiffnessPair};
 use crate::estimate::laf::{self, ShellStats};
+use crate::estimate::method::{Basis, Method};
+use crate::estimate::uniform;
+use crate::model::contact::{self, ContactLaw, Convention};
+use crate::model::field::{self, StiffnessPair};
 use crate::model::mandel::Moduli;
 use crate::model::network::{Network, Statistics};
-use crate::estimate::uniform;
 use crate::progress::{Progress, Silent};
 
 /// What to compute.
@@ -31,7 +31,10 @@ pub struct PredictOptions {
     pub convention: Convention,
     /// Also solve the prestressed problem (row `exact-prestressed`): reference forces `f⁰` of the
     /// network's contacts in units of kn (force / kn), and the lever arm.
-    pub prestress: Option<(Vec<nalgebra::Vector3<f64>>, crate::estimate::prestress::LeverArm)>,
+    pub prestress: Option<(
+        Vec<nalgebra::Vector3<f64>>,
+        crate::estimate::prestress::LeverArm,
+    )>,
     /// Parallelism of the LAF shells (`Par::Seq` or `Par::rayon(n)`, 0: every thread of rayon's pool).
     pub par: faer::Par,
 }
@@ -256,7 +259,13 @@ pub fn predict_with_progress(
         let start = Instant::now();
         // Forces are given per unit kn; the solve takes them in the units of `law`.
         let scaled: Vec<_> = forces.iter().map(|f| f * law.kn).collect();
-        let s = crate::estimate::prestress::solve(network, &scaled, &law, *lever, &options.exact_options)?;
+        let s = crate::estimate::prestress::solve(
+            network,
+            &scaled,
+            &law,
+            *lever,
+            &options.exact_options,
+        )?;
         let seconds = start.elapsed().as_secs_f64();
         estimates.push(row(
             Method::ExactPrestressed,
@@ -274,7 +283,13 @@ pub fn predict_with_progress(
         let start = Instant::now();
         let solution = laf::solve(network, &elements, &law, m, options.par, progress);
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
-        let mut laf = rows(Method::Laf, Some(m), &pair, factor, start.elapsed().as_secs_f64());
+        let mut laf = rows(
+            Method::Laf,
+            Some(m),
+            &pair,
+            factor,
+            start.elapsed().as_secs_f64(),
+        );
         let above = above_uniform(&estimates, &laf[1]);
         for e in &mut laf {
             e.warning.clone_from(&warning);

@@ -25,10 +25,10 @@
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3};
 use serde::Serialize;
 
-use crate::io::assembly::Assembly;
-use crate::model::contact::{ContactLaw, stiffness};
 use crate::estimate::PredictError;
 use crate::estimate::exact::{self, ExactOptions, GeneralElement};
+use crate::io::assembly::Assembly;
+use crate::model::contact::{ContactLaw, stiffness};
 use crate::model::mandel::{self, Moduli};
 use crate::model::network::Network;
 
@@ -265,9 +265,9 @@ pub fn solve(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::io::synth::{Lattice, lattice, perturb};
     use crate::model::contact::{Convention, elements_with};
     use crate::model::field;
-    use crate::io::synth::{Lattice, lattice, perturb};
 
     fn network() -> Network {
         let a = perturb(

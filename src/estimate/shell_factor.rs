@@ -6,8 +6,8 @@ use faer::sparse::SymbolicSparseColMatRef;
 use faer::sparse::linalg::amd;
 use nalgebra::{Matrix3, Matrix3x6, Matrix6};
 
-use crate::model::contact::ContactElement;
 use crate::estimate::shell::Shell;
+use crate::model::contact::ContactElement;
 
 /// Smallest Cholesky pivot, relative to the largest diagonal entry, trusted as a regular shell.
 pub(crate) const PIVOT_TOLERANCE: f64 = 1e-10;
@@ -972,10 +972,10 @@ mod tests {
     use std::path::PathBuf;
 
     use super::*;
+    use crate::estimate::shell::{ShellBuilder, ShellGraph};
     use crate::io::assembly::Assembly;
     use crate::model::contact::{ContactLaw, Convention, elements_with};
     use crate::model::network::Network;
-    use crate::estimate::shell::{ShellBuilder, ShellGraph};
 
     fn fixture(name: &str) -> Network {
         let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -10,7 +10,6 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector3};
 use serde_json::{Map, Value};
 
-
 /// One sphere: its id in the files, centre `X_p` and radius `R_p`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Particle {
@@ -610,4 +609,3 @@ pub enum AssemblyError {
     )]
     SingularCell { path: PathBuf, det: f64 },
 }
-

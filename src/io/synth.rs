@@ -409,7 +409,13 @@ pub fn thin(assembly: &Assembly, target_z: f64, seed: u64) -> Assembly {
 
 /// The provenance details of a lattice fixture (`lattice_details` and `jammed_details` are what
 /// `set_provenance` records under `details`).
-pub fn lattice_details(kind: Lattice, cells: usize, perturb: f64, inflate: f64, seed: u64) -> Value {
+pub fn lattice_details(
+    kind: Lattice,
+    cells: usize,
+    perturb: f64,
+    inflate: f64,
+    seed: u64,
+) -> Value {
     json!({"lattice": format!("{kind:?}"), "cells": cells, "radius": 1.0,
            "perturb": perturb, "inflate": inflate, "seed": seed})
 }

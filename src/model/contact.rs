@@ -38,7 +38,15 @@ pub fn cross_matrix(n: &Vector3<f64>) -> Matrix3<f64> {
 /// The contact kinematics a linear problem uses: the paper's, or a DEM engine's (see
 /// `yade_scripts/CONVENTION.md`). Each changes only the per-contact 3×12 operators.
 #[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum Convention {

@@ -8,12 +8,12 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::io::assembly::Assembly;
 use crate::dem::yade::Yade;
 use crate::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, ProbeResult};
-use crate::model::network::{self, Network, Statistics};
 use crate::estimate::method::{Basis, Method};
 use crate::estimate::predict::{self, PredictOptions};
+use crate::io::assembly::Assembly;
+use crate::model::network::{self, Network, Statistics};
 use crate::report::scene::{DemPolicy, Job, JobKind, Scene, Truth};
 
 use super::ReportError;
@@ -218,7 +218,8 @@ fn compute_job(
     if let JobKind::Laf(m) = job.kind {
         options.shells = vec![m];
     }
-    let (prediction, wall, cpu, peak) = crate::studies::bench::measure(|| predict::predict(net, &options));
+    let (prediction, wall, cpu, peak) =
+        crate::studies::bench::measure(|| predict::predict(net, &options));
     let p = prediction?;
     let keep = |method: Method| match job.kind {
         JobKind::Uniform => method.is_uniform(),

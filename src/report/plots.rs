@@ -27,9 +27,11 @@ pub fn common_order(scene: &Scene, results: &Results, a: usize) -> Option<usize>
     let name = &results.assemblies[a].name;
     let ratios = scene.ratios(a);
     (1..=3).rev().find(|&m| {
-        ratios
-            .iter()
-            .all(|&k| results.row(name, k, Method::Laf, Some(m), Basis::Stress).is_some())
+        ratios.iter().all(|&k| {
+            results
+                .row(name, k, Method::Laf, Some(m), Basis::Stress)
+                .is_some()
+        })
     })
 }
 
@@ -159,7 +161,8 @@ fn fig4(results: &Results, kt: f64, truth: Truth, chosen: &[usize]) -> Result<St
                     .iter()
                     .filter_map(|(_, info, t)| {
                         let r = results.row(&info.name, kt, Method::Laf, Some(m), basis)?;
-                        let u = results.row(&info.name, kt, Method::Uniform, None, Basis::Stress)?;
+                        let u =
+                            results.row(&info.name, kt, Method::Uniform, None, Basis::Stress)?;
                         let d = deviation(pick(r.k, r.g), pick(t.k, t.g), pick(u.k, u.g))?;
                         Some((info.statistics.z, 100.0 * d))
                     })
@@ -315,7 +318,13 @@ fn speed(results: &Results, a: usize, kt: f64, truth: Truth) -> Result<String, F
                 .collect()
         };
         for (name, method, basis, style, colour) in [
-            ("uniform strain", Method::Uniform, Basis::Stress, Style::Markers, 3),
+            (
+                "uniform strain",
+                Method::Uniform,
+                Basis::Stress,
+                Style::Markers,
+                3,
+            ),
             (
                 "LAF stress-based, m = 1, 2, …",
                 Method::Laf,

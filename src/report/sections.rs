@@ -75,7 +75,15 @@ pub fn rows_at<'a>(results: &'a Results, assembly: &str, kt_kn: f64) -> Vec<&'a 
 fn uniform_scale(results: &Results, assembly: &str, kt_kn: f64) -> (f64, f64) {
     results
         .row(assembly, kt_kn, Method::Uniform, None, Basis::Stress)
-        .or_else(|| results.row(assembly, kt_kn, Method::UniformAnalytical, None, Basis::Stress))
+        .or_else(|| {
+            results.row(
+                assembly,
+                kt_kn,
+                Method::UniformAnalytical,
+                None,
+                Basis::Stress,
+            )
+        })
         .map_or((1.0, 1.0), |r| (r.k, r.g))
 }
 

@@ -9,11 +9,11 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::model::contact::{self, ContactLaw};
 use crate::estimate::exact::{self, ExactOptions};
-use crate::model::field;
 use crate::estimate::laf;
 use crate::estimate::method::Method;
+use crate::model::contact::{self, ContactLaw};
+use crate::model::field;
 use crate::model::mandel::Moduli;
 use crate::model::network::Network;
 

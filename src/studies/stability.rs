@@ -14,17 +14,17 @@ use std::path::Path;
 use nalgebra::{Matrix6, SymmetricEigen, Vector3};
 use serde::Serialize;
 
-use crate::io::assembly::Assembly;
-use crate::model::contact::{self, ContactLaw};
 use crate::estimate::PredictError;
-use crate::io::assembly::AssemblyError;
 use crate::estimate::exact::{self, ExactOptions};
-use crate::model::field::{self, Field};
 use crate::estimate::laf;
-use crate::model::mandel::Moduli;
-use crate::model::network::Network;
 use crate::estimate::predict;
 use crate::estimate::shell::Shell;
+use crate::io::assembly::Assembly;
+use crate::io::assembly::AssemblyError;
+use crate::model::contact::{self, ContactLaw};
+use crate::model::field::{self, Field};
+use crate::model::mandel::Moduli;
+use crate::model::network::Network;
 use crate::model::transform;
 
 /// Residual of the exact solves here: the moduli's error from it is ≤ κ · 1e-12 (stress-based, linear in

@@ -3,9 +3,9 @@
 
 use std::path::PathBuf;
 
+use lafield::estimate::predict::{PredictOptions, Prediction, predict};
 use lafield::io::assembly::Assembly;
 use lafield::model::network::Network;
-use lafield::estimate::predict::{PredictOptions, Prediction, predict};
 
 /// A bundled fixture by name.
 pub fn fixture(name: &str) -> Assembly {
