@@ -51,6 +51,10 @@ pub enum DemError {
     Assembly(#[from] crate::io::assembly::AssemblyError),
     #[error("{0}")]
     BadRequest(String),
+    #[error("reference forces of the probed network")]
+    ReferenceForces(#[from] crate::estimate::prestress::ReferenceForcesError),
+    #[error("the exact solution to compare with")]
+    Exact(#[from] crate::estimate::PredictError),
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> DemError + '_ {
@@ -61,10 +65,11 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> DemError + '_ {
 }
 
 /// Which strain paths a probe imposes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Paths {
-    /// Isotropic (K) and pure shear e1e1 − e2e2 (G): METHOD.md's two probes.
+    /// Isotropic (K) and pure shear e1e1 − e2e2 (G): the two probes of docs/METHOD.md, Stress, energy and moduli.
+    #[value(name = "k,g")]
     KG,
     /// The six Mandel unit strains: the full tensor and its isotropic projection.
     Full,
@@ -114,7 +119,7 @@ pub struct ProbeRequest {
 impl ProbeRequest {
     /// An engine's default probe of the two diagonal paths (central differences): YADE relaxes to a
     /// residual of 1e-8 within 200,000 steps with its default `avoidGranularRatcheting`; LIGGGHTS to 1e-11
-    /// within 2,000,000 (DEM-NOTES).
+    /// within 2,000,000 (docs/METHOD.md, DEM engines and their conventions).
     pub fn defaults(engine: EngineKind, kt_kn: f64, strain: f64) -> Self {
         let yade = engine == EngineKind::Yade;
         Self {
@@ -291,9 +296,7 @@ pub fn assembly_hash(dir: &Path) -> Result<String, DemError> {
     Ok(hex(&h.finalize()))
 }
 
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
+use crate::io::digest::{hex, sha256_hex};
 
 /// A cache entry: the result, what it was computed from, and a checksum over both. The result is kept
 /// as the JSON value that was written, so the checksum covers exactly the stored text's content, whatever
@@ -307,13 +310,13 @@ struct CacheEntry {
 
 fn checksum(assembly: &str, result: &serde_json::Value) -> String {
     let text = serde_json::to_string(&(assembly, result)).expect("JSON values serialise");
-    hex(&Sha256::digest(text.as_bytes()))
+    sha256_hex(text.as_bytes())
 }
 
 /// Where the cached result of a request lives: `DIR/probes/<engine>-<key>.json`.
 pub fn cache_path(dir: &Path, engine: &str, assembly_sha: &str, request: &ProbeRequest) -> PathBuf {
     let key = serde_json::to_string(&(assembly_sha, request)).expect("JSON values serialise");
-    let digest = hex(&Sha256::digest(key.as_bytes()));
+    let digest = sha256_hex(key.as_bytes());
     dir.join("probes")
         .join(format!("{engine}-{}.json", &digest[..16]))
 }
@@ -570,16 +573,14 @@ fn prestressed_comparison(
     } else {
         ReferenceForces::Zero
     };
-    let forces =
-        prestress::reference_forces(assembly, &net, source, kn).map_err(DemError::BadRequest)?;
+    let forces = prestress::reference_forces(assembly, &net, source, kn)?;
     let s = prestress::solve(
         &net,
         &forces,
         &law,
         LeverArm::MidOverlap,
         &Default::default(),
-    )
-    .map_err(|e| DemError::BadRequest(e.to_string()))?;
+    )?;
     Ok(ExactComparison {
         convention: crate::model::contact::Convention::MidOverlap,
         prestressed,
@@ -598,8 +599,8 @@ pub fn compare_with_exact(
     result: &ProbeResult,
     engine_convention: crate::model::contact::Convention,
 ) -> Result<Vec<ExactComparison>, DemError> {
-    use crate::model::contact::Convention;
     use crate::estimate::predict::{PredictOptions, predict};
+    use crate::model::contact::Convention;
     let assembly = Assembly::read(dir)?;
     let net = Network::from_assembly(&assembly);
     let mut out = Vec::new();
@@ -610,7 +611,7 @@ pub fn compare_with_exact(
     for convention in conventions {
         let mut options = PredictOptions::new(result.request.kt_kn, Vec::new());
         options.convention = convention;
-        let p = predict(&net, &options).map_err(|e| DemError::BadRequest(e.to_string()))?;
+        let p = predict(&net, &options)?;
         let e = p
             .get(
                 crate::estimate::method::Method::Exact,

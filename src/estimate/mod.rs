@@ -11,6 +11,7 @@ pub mod predict;
 pub mod prestress;
 pub mod shell;
 mod shell_factor;
+pub mod shell_orders;
 pub mod uniform;
 
 /// Why a prediction could not be made.
@@ -41,4 +42,3 @@ pub enum PredictError {
         target: f64,
     },
 }
-

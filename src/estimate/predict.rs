@@ -6,15 +6,15 @@ use std::time::Instant;
 use nalgebra::Matrix6;
 use serde::Serialize;
 
-use crate::model::contact::{self, ContactLaw, Convention};
 use crate::estimate::PredictError;
-use crate::estimate::method::{Basis, Method};
 use crate::estimate::exact::{self, ExactOptions};
-use crate::model::field::{self, StiffnessPair};
 use crate::estimate::laf::{self, ShellStats};
+use crate::estimate::method::{Basis, Method};
+use crate::estimate::uniform;
+use crate::model::contact::{self, ContactLaw, Convention};
+use crate::model::field::{self, StiffnessPair};
 use crate::model::mandel::Moduli;
 use crate::model::network::{Network, Statistics};
-use crate::estimate::uniform;
 use crate::progress::{Progress, Silent};
 
 /// What to compute.
@@ -31,7 +31,10 @@ pub struct PredictOptions {
     pub convention: Convention,
     /// Also solve the prestressed problem (row `exact-prestressed`): reference forces `f⁰` of the
     /// network's contacts in units of kn (force / kn), and the lever arm.
-    pub prestress: Option<(Vec<nalgebra::Vector3<f64>>, crate::estimate::prestress::LeverArm)>,
+    pub prestress: Option<(
+        Vec<nalgebra::Vector3<f64>>,
+        crate::estimate::prestress::LeverArm,
+    )>,
     /// Parallelism of the LAF shells (`Par::Seq` or `Par::rayon(n)`, 0: every thread of rayon's pool).
     pub par: faer::Par,
     /// Checked before the exact solve and before each shell order: once set, `predict` stops with
@@ -269,7 +272,13 @@ pub fn predict_with_progress(
         let start = Instant::now();
         // Forces are given per unit kn; the solve takes them in the units of `law`.
         let scaled: Vec<_> = forces.iter().map(|f| f * law.kn).collect();
-        let s = crate::estimate::prestress::solve(network, &scaled, &law, *lever, &options.exact_options)?;
+        let s = crate::estimate::prestress::solve(
+            network,
+            &scaled,
+            &law,
+            *lever,
+            &options.exact_options,
+        )?;
         let seconds = start.elapsed().as_secs_f64();
         estimates.push(row(
             Method::ExactPrestressed,
@@ -290,7 +299,13 @@ pub fn predict_with_progress(
         let start = Instant::now();
         let solution = laf::solve(network, &elements, &law, m, options.par, progress);
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
-        let mut laf = rows(Method::Laf, Some(m), &pair, factor, start.elapsed().as_secs_f64());
+        let mut laf = rows(
+            Method::Laf,
+            Some(m),
+            &pair,
+            factor,
+            start.elapsed().as_secs_f64(),
+        );
         let above = above_uniform(&estimates, &laf[1]);
         for e in &mut laf {
             e.warning.clone_from(&warning);
@@ -346,6 +361,15 @@ fn above_uniform(estimates: &[Estimate], energy: &Estimate) -> Option<String> {
     })
 }
 
+/// A relative deviation in percent to 0.001 with its sign, `-` when absent. A deviation below the printed
+/// precision is rounding noise: it prints as `+0.000`, since its sign would only flicker with the kernels.
+pub fn deviation_percent(d: Option<f64>) -> String {
+    d.map_or("-".to_string(), |d| {
+        let percent = 100.0 * d;
+        format!("{:+.3}", if percent.abs() < 5e-4 { 0.0 } else { percent })
+    })
+}
+
 /// The human table of a prediction; `with_time` off gives a reproducible table (for snapshots).
 pub fn table(prediction: &Prediction, with_time: bool) -> String {
     let mut out = String::new();
@@ -359,13 +383,7 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
         let _ = write!(out, " {:>9}", "seconds");
     }
     out.push('\n');
-    // A deviation below the printed precision is rounding noise: its sign would only flicker.
-    let pct = |d: Option<f64>| {
-        d.map_or("-".to_string(), |d| {
-            let percent = 100.0 * d;
-            format!("{:+.3}", if percent.abs() < 5e-4 { 0.0 } else { percent })
-        })
-    };
+    let pct = deviation_percent;
     for e in &prediction.estimates {
         let _ = write!(
             out,
@@ -461,6 +479,65 @@ impl From<&Statistics> for AssemblySummary {
             z: s.z,
             solid_fraction_all: s.solid_fraction_all,
             solid_fraction_network: s.solid_fraction_network,
+        }
+    }
+}
+
+/// The document `predict --json` prints (README, "predict --json"), and `merge --json` too: the
+/// assembly summary (not for `merge`), then one prediction's fields at the top level, or with several
+/// stiffness ratios a `predictions` array.
+#[derive(Clone, Debug, Serialize)]
+pub struct PredictDocument<'a> {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub assembly: Option<AssemblySummary>,
+    #[serde(flatten)]
+    pub body: PredictBody<'a>,
+}
+
+/// The predictions of a [`PredictDocument`].
+#[derive(Clone, Debug, Serialize)]
+#[serde(untagged)]
+pub enum PredictBody<'a> {
+    /// One stiffness ratio; `exact` is `null` without the exact solve, and absent from `merge`.
+    One {
+        kt_kn: f64,
+        estimates: &'a [Estimate],
+        shells: &'a [ShellStats],
+        #[serde(skip_serializing_if = "Option::is_none")]
+        exact: Option<Option<&'a ExactReport>>,
+    },
+    /// Several stiffness ratios, each a whole [`Prediction`].
+    Many { predictions: &'a [Prediction] },
+}
+
+impl<'a> PredictDocument<'a> {
+    /// What `predict --json` prints for the predictions of one assembly.
+    pub fn predict(assembly: AssemblySummary, predictions: &'a [Prediction]) -> Self {
+        let body = match predictions {
+            [p] => PredictBody::One {
+                kt_kn: p.kt_kn,
+                estimates: &p.estimates,
+                shells: &p.shells,
+                exact: Some(p.exact.as_ref()),
+            },
+            _ => PredictBody::Many { predictions },
+        };
+        Self {
+            assembly: Some(assembly),
+            body,
+        }
+    }
+
+    /// What `merge --json` prints: the merged LAF rows and shells (no assembly summary, no exact solve).
+    pub fn merge(prediction: &'a Prediction) -> Self {
+        Self {
+            assembly: None,
+            body: PredictBody::One {
+                kt_kn: prediction.kt_kn,
+                estimates: &prediction.estimates,
+                shells: &prediction.shells,
+                exact: None,
+            },
         }
     }
 }

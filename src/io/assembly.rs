@@ -12,7 +12,6 @@ use serde_json::{Map, Value};
 
 use crate::io::precision;
 
-
 /// One sphere: its id in the files, centre `X_p` and radius `R_p`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Particle {
@@ -894,4 +893,3 @@ pub enum AssemblyError {
     )]
     SingularCell { path: PathBuf, det: f64 },
 }
-

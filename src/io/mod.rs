@@ -3,5 +3,6 @@
 
 pub mod assembly;
 pub mod atomic;
+pub mod digest;
 pub mod import;
 pub mod precision;

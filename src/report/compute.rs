@@ -7,14 +7,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use sha2::{Digest, Sha256};
 
-use crate::io::assembly::Assembly;
 use crate::dem::yade::Yade;
 use crate::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, ProbeResult};
-use crate::model::network::{self, Network, Statistics};
 use crate::estimate::method::{Basis, Method};
 use crate::estimate::predict::{self, PredictOptions};
+use crate::io::assembly::Assembly;
+use crate::model::network::{self, Network, Statistics};
 use crate::report::scene::{DemPolicy, Job, JobKind, Scene, Truth};
 
 use super::ReportError;
@@ -161,10 +160,7 @@ fn measures(r: &ProbeResult, truth: Truth, kt_kn: f64) -> bool {
 }
 
 fn sha_hex(text: &str) -> String {
-    Sha256::digest(text.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    crate::io::digest::sha256_hex(text.as_bytes())
 }
 
 /// The cache key of a job: lafield's version, the assembly's content hash and the job's parameters.
@@ -222,7 +218,8 @@ fn compute_job(
     if let JobKind::Laf(m) = job.kind {
         options.shells = vec![m];
     }
-    let (prediction, wall, cpu, peak) = crate::studies::bench::measure(|| predict::predict(net, &options));
+    let (prediction, wall, cpu, peak) =
+        crate::studies::bench::measure(|| predict::predict(net, &options));
     let p = prediction?;
     let keep = |method: Method| match job.kind {
         JobKind::Uniform => method.is_uniform(),

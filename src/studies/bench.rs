@@ -9,11 +9,11 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::model::contact::{self, ContactLaw};
 use crate::estimate::exact::{self, ExactOptions};
-use crate::model::field;
 use crate::estimate::laf;
 use crate::estimate::method::Method;
+use crate::model::contact::{self, ContactLaw};
+use crate::model::field;
 use crate::model::mandel::Moduli;
 use crate::model::network::Network;
 
@@ -223,7 +223,7 @@ pub fn table(rows: &[BenchRow]) -> String {
         "dG %"
     );
     for r in rows {
-        let pct = |d: Option<f64>| d.map_or("-".into(), |d| format!("{:+.3}", 100.0 * d));
+        let pct = crate::estimate::predict::deviation_percent;
         let _ = writeln!(
             out,
             "{:<9} {:>8} {:>2} {:>9.3} {:>9.3} {:>9.1} {:>14} {:>9} {:>9.6} {:>9.6} {:>8} {:>8}",
@@ -245,9 +245,11 @@ pub fn table(rows: &[BenchRow]) -> String {
 }
 
 fn children_cpu_seconds() -> f64 {
-    // SAFETY: getrusage writes one `rusage` into the zeroed struct we own.
+    // SAFETY: `rusage` is plain integers, for which all-zero bytes are a valid value.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    if unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) } != 0 {
+    // SAFETY: getrusage writes one `rusage` into the struct we own and pass by exclusive reference.
+    let status = unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) };
+    if status != 0 {
         return f64::NAN;
     }
     let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
@@ -279,7 +281,7 @@ pub fn against_yade(
             .map(|s| field::evaluate(&elements, Some(&s.field), network.volume));
         (s, pair)
     });
-    let solution = solution.map_err(|e| dem::DemError::BadRequest(e.to_string()))?;
+    let solution = solution?;
     let x = Moduli::from_stiffness(&(pair.expect("solved").stress * factor));
     let mut rows = vec![BenchRow {
         estimator: BenchEstimator::Dem(DemRow::ExactYade),
