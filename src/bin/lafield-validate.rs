@@ -385,12 +385,10 @@ fn main() -> Result<()> {
         } => {
             let scene = match &scene {
                 Some(path) => Scene::read(path)?,
-                // The file on disk when run from the repository (a user may have edited it), else the
-                // copy bundled into the binary, with the same relative paths.
-                None if Path::new("scenes/default.toml").is_file() => {
-                    Scene::read(Path::new("scenes/default.toml"))?
-                }
-                None => Scene::bundled_default(Path::new("."))?,
+                None => report::bundled::default_scene(
+                    Path::new("."),
+                    Path::new(report::bundled::BUILT_FROM),
+                )?,
             };
             let command = std::env::args().collect::<Vec<_>>().join(" ");
             let start = std::time::Instant::now();

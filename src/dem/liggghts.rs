@@ -28,6 +28,17 @@ const SCRIPTS: [(&str, &str); 4] = [
     ("mref.in", include_str!("../../liggghts_inputs/mref.in")),
 ];
 
+/// The release the input scripts in `liggghts_inputs/` were written and validated for (its contact model
+/// and periodic boundaries differ between releases).
+pub const SUPPORTED_VERSION: &str = "LIGGGHTS-PUBLIC 3.8.0";
+
+/// The version in LIGGGHTS's banner `LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled …)`.
+pub fn banner_version(text: &str) -> Option<String> {
+    let rest = text.split("LIGGGHTS (Version ").nth(1)?;
+    let end = rest.find([',', ')'])?;
+    Some(rest[..end].trim().to_string())
+}
+
 /// The LIGGGHTS engine; `mpi` > 1 runs it under `mpirun -np mpi`.
 #[derive(Clone, Debug)]
 pub struct Liggghts {
@@ -270,7 +281,30 @@ impl Engine for Liggghts {
     }
 
     fn version(&self) -> Result<String, DemError> {
-        Ok("LIGGGHTS-PUBLIC 3.8.0".into())
+        // `-h` prints the banner and exits without reading an input; stdin closed in case it would.
+        let out = Command::new(&self.program)
+            .arg("-h")
+            .stdin(std::process::Stdio::null())
+            .output()
+            .map_err(|e| super::spawn_error("liggghts", "liggghts", e))?;
+        let text = String::from_utf8_lossy(&out.stdout);
+        let found = banner_version(&text).ok_or_else(|| {
+            bad_output(
+                &self.program,
+                format!(
+                    "no `LIGGGHTS (Version …)` banner in the output of `-h`: {}",
+                    text.lines().next().unwrap_or("(nothing)")
+                ),
+            )
+        })?;
+        if found != SUPPORTED_VERSION {
+            return Err(DemError::Unsupported {
+                program: "liggghts",
+                found,
+                expected: SUPPORTED_VERSION,
+            });
+        }
+        Ok(found)
     }
 
     fn probe_paths(
@@ -443,5 +477,55 @@ impl Engine for Liggghts {
             reference: Some(reference),
             prestress: true,
         })
+    }
+}
+
+#[cfg(test)]
+mod version_tests {
+    use super::*;
+
+    /// A stand-in program that prints `banner` for `-h`, like LIGGGHTS does.
+    fn fake(dir: &Path, banner: &str) -> PathBuf {
+        use std::os::unix::fs::PermissionsExt;
+        let path = dir.join("liggghts");
+        fs::write(&path, format!("#!/bin/sh\necho '{banner}'\n")).unwrap();
+        fs::set_permissions(&path, fs::Permissions::from_mode(0o755)).unwrap();
+        path
+    }
+
+    #[test]
+    fn the_banner_gives_the_version() {
+        let text = "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled 2022-01-26-19:42:32 by buildd)\n";
+        assert_eq!(banner_version(text).as_deref(), Some("LIGGGHTS-PUBLIC 3.8.0"));
+        assert_eq!(banner_version("LAMMPS (29 Oct 2020)"), None);
+    }
+
+    #[test]
+    fn a_missing_or_different_liggghts_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = Liggghts {
+            program: dir.path().join("nowhere"),
+            mpi: 1,
+        };
+        assert!(matches!(missing.version(), Err(DemError::NotInstalled { .. })));
+        let other = Liggghts {
+            program: fake(dir.path(), "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.7.0, compiled x)"),
+            mpi: 1,
+        };
+        match other.version() {
+            Err(DemError::Unsupported { found, .. }) => assert_eq!(found, "LIGGGHTS-PUBLIC 3.7.0"),
+            r => panic!("expected Unsupported, got {r:?}"),
+        }
+        let right = Liggghts {
+            program: fake(dir.path(), "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled x)"),
+            mpi: 1,
+        };
+        assert_eq!(right.version().unwrap(), SUPPORTED_VERSION);
+    }
+
+    #[cfg(feature = "external-dem")]
+    #[test]
+    fn the_installed_liggghts_is_the_supported_one() {
+        assert_eq!(Liggghts::default().version().unwrap(), SUPPORTED_VERSION);
     }
 }

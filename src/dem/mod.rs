@@ -26,6 +26,14 @@ pub enum DemError {
         program: &'static str,
         package: &'static str,
     },
+    #[error(
+        "`{program}` is version `{found}`, but lafield's inputs are written for `{expected}` (install that release, e.g. the Debian package)"
+    )]
+    Unsupported {
+        program: &'static str,
+        found: String,
+        expected: &'static str,
+    },
     #[error("{program} failed ({status}); last lines of its log {log}:\n{tail}")]
     Failed {
         program: &'static str,
@@ -401,6 +409,8 @@ pub fn probe(
     if let Some(hit) = read_cache(&path, &sha) {
         return Ok((hit, true));
     }
+    // A missing or different program is found before any work, not after the first relaxation.
+    engine.version()?;
     let assembly = Assembly::read(dir)?;
     let reduced = network_assembly(&assembly);
     let net = Network::from_assembly(&reduced);

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use crate::model::network::Statistics;
 use crate::report::scene::Scene;
 
+pub mod bundled;
 pub mod compute;
 pub mod figures;
 pub mod plots;
