@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
 use lafield::io::assembly::Assembly;
+use lafield::io::meaningful;
 use lafield::dem::{self, Engine, Paths, ProbeRequest, liggghts::Liggghts, yade::Yade};
 use lafield::model::network::{self, Network};
 use lafield::estimate::predict::{self, AssemblySummary, PredictOptions};
@@ -312,6 +313,14 @@ fn main() -> Result<()> {
                 }
                 rows.extend(lafield::studies::bench::against_yade(&assembly, kt_kn)?);
             }
+            meaningful::check(
+                &assembly.display().to_string(),
+                meaningful::bench(
+                    &rows,
+                    lafield::estimate::exact::ExactOptions::default().tolerance,
+                    ProbeRequest::defaults("yade", kt_kn, 1e-6).tolerance,
+                ),
+            )?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
@@ -345,6 +354,16 @@ fn main() -> Result<()> {
                 .collect::<Result<Vec<_>, _>>()?;
             let (estimates, shells) = lafield::estimate::partition::merge(&net, &sha, &slices)?;
             let kt_kn = slices[0].kt_kn;
+            let merged = lafield::estimate::predict::Prediction {
+                kt_kn,
+                estimates: estimates.clone(),
+                shells: Vec::new(),
+                exact: None,
+            };
+            meaningful::check(
+                &assembly.display().to_string(),
+                meaningful::prediction(&merged, f64::NAN),
+            )?;
             if json {
                 println!(
                     "{}",
@@ -534,6 +553,10 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         let p = predict::predict(&network, &options).with_context(|| {
             format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display())
         })?;
+        meaningful::check(
+            &args.assembly.display().to_string(),
+            meaningful::prediction(&p, args.tolerance),
+        )?;
         if !args.json {
             print!("{}", predict::table(&p, true));
             println!();
@@ -705,6 +728,10 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
     request.central = !args.one_sided;
     let (result, cached) = dem::probe(engine.as_ref(), &args.assembly, &request)
         .with_context(|| format!("probing {} with {}", args.assembly.display(), engine.name()))?;
+    meaningful::check(
+        &args.assembly.display().to_string(),
+        meaningful::probe(&result),
+    )?;
     let comparison = dem::compare_with_exact(&args.assembly, &result, engine.convention(&request))?;
     if args.json {
         let mut v = serde_json::to_value(&result)?;

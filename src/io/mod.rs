@@ -3,4 +3,5 @@
 
 pub mod assembly;
 pub mod atomic;
+pub mod meaningful;
 pub mod synth;

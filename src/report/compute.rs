@@ -512,6 +512,10 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
                 }
             }
         };
+        crate::io::meaningful::check(
+            &info.path.display().to_string(),
+            crate::io::meaningful::probe(&result),
+        )?;
         let producer = format!("{} {}", result.engine, result.engine_version);
         engines.insert(producer.clone());
         truths.push(TruthRecord {

@@ -39,6 +39,8 @@ pub enum ReportError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error(transparent)]
+    Meaningless(#[from] crate::io::meaningful::Meaningless),
     /// The scene cannot be carried out as declared (found before any work).
     #[error("{0}")]
     Plan(String),
@@ -92,6 +94,11 @@ pub fn render(
     out: &Path,
     command: &str,
 ) -> Result<(PathBuf, Vec<PathBuf>), ReportError> {
+    // The output boundary: no job row that means nothing reaches a CSV, the Markdown or a figure.
+    let tolerance = crate::estimate::exact::ExactOptions::default().tolerance;
+    for job in &results.jobs {
+        crate::io::meaningful::check("report", crate::io::meaningful::job(job, tolerance))?;
+    }
     let mut files = Vec::new();
     let mut put = |name: &str, text: &str| -> Result<(), ReportError> {
         let path = out.join(name);
