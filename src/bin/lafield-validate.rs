@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
 use lafield::io::assembly::Assembly;
+use lafield::estimate::budget;
 use lafield::io::meaningful;
 use lafield::dem::{self, Engine, Paths, ProbeRequest, liggghts::Liggghts, yade::Yade};
 use lafield::model::network::{self, Network};
@@ -63,6 +64,9 @@ enum Command {
         yade: bool,
         #[arg(long)]
         json: bool,
+        /// Run even if the estimated memory exceeds the memory available now.
+        #[arg(long)]
+        force: bool,
     },
     /// Combines the slices of `predict --partition I/N` into the LAF moduli (identical to one run).
     Merge {
@@ -93,6 +97,9 @@ enum Command {
         /// Compute every job afresh instead of using OUT/cache.
         #[arg(long)]
         no_cache: bool,
+        /// Run even if the estimated memory exceeds the memory available now.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -132,6 +139,9 @@ struct PredictArgs {
     /// Print one JSON object instead of tables.
     #[arg(long)]
     json: bool,
+    /// Run even if the estimated memory exceeds the memory available now.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -284,6 +294,8 @@ struct SynthArgs {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    // Ctrl-C stops at once: every output is atomic, so the guarantee is the one a kill has (io::interrupt).
+    lafield::io::interrupt::install().context("installing the Ctrl-C handler")?;
     match cli.command {
         Command::Stats { assembly, json } => stats(&assembly, json),
         Command::Predict(args) => run_predict(&args),
@@ -298,6 +310,7 @@ fn main() -> Result<()> {
             no_exact,
             yade,
             json,
+            force,
         } => {
             let mut a = read(&assembly)?;
             let copies = parse_replicate(&replicate)?;
@@ -306,6 +319,11 @@ fn main() -> Result<()> {
             }
             let net = Network::from_assembly(&a);
             let shells = parse_shells(&shells)?;
+            fits(
+                &format!("bench of {}", assembly.display()),
+                budget::for_predict(&net, !no_exact, &shells),
+                force,
+            )?;
             let mut rows = lafield::studies::bench::run(&net, kt_kn, &shells, !no_exact, !json)?;
             if yade {
                 if copies != [1; 3] {
@@ -401,6 +419,7 @@ fn main() -> Result<()> {
             scene,
             out,
             no_cache,
+            force,
         } => {
             let scene = match &scene {
                 Some(path) => Scene::read(path)?,
@@ -409,6 +428,11 @@ fn main() -> Result<()> {
                     Path::new(report::bundled::BUILT_FROM),
                 )?,
             };
+            fits(
+                &format!("the scene {}", scene.source.display()),
+                report::cost::plan(&scene)?,
+                force,
+            )?;
             let command = std::env::args().collect::<Vec<_>>().join(" ");
             let start = std::time::Instant::now();
             let written = report::write(&scene, &out, !no_cache, true, &command)
@@ -424,6 +448,20 @@ fn main() -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Shows a job's estimated cost (stderr) and refuses it, unless forced, if it would not fit in memory.
+fn fits(what: &str, cost: budget::Budget, force: bool) -> Result<()> {
+    let available = budget::available_memory();
+    eprintln!(
+        "estimate for {what}: {cost}{}",
+        available.map_or(String::new(), |a| format!(
+            " ({} available)",
+            budget::bytes_text(a)
+        ))
+    );
+    budget::check_fits(what, cost, available, force)?;
+    Ok(())
 }
 
 fn read(dir: &Path) -> Result<Assembly> {
@@ -497,6 +535,14 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         }
         let sha = dem::assembly_hash(&args.assembly)?;
         let net = Network::from_assembly(&assembly);
+        // One slice of the centres: the element table is whole, the time a fraction.
+        let mut cost = budget::for_predict(&net, false, &shells);
+        cost.seconds /= n as f64;
+        fits(
+            &format!("slice {i}/{n} of {}", args.assembly.display()),
+            cost,
+            args.force,
+        )?;
         let slice =
             lafield::estimate::partition::compute(&net, &sha, args.kt_kn[0], &shells, (i, n), !args.json);
         lafield::estimate::partition::write(&slice, out)?;
@@ -542,6 +588,13 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         ConventionArg::MidOverlap => lafield::model::contact::Convention::MidOverlap,
         ConventionArg::Yade => lafield::model::contact::Convention::Yade,
     };
+    let mut cost = budget::for_predict(&network, !args.no_exact, &shells);
+    cost.seconds *= args.kt_kn.len() as f64;
+    fits(
+        &format!("predict on {}", args.assembly.display()),
+        cost,
+        args.force,
+    )?;
     let mut predictions = Vec::new();
     for &kt_kn in &args.kt_kn {
         let mut options = PredictOptions::new(kt_kn, shells.clone());

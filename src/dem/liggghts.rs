@@ -495,8 +495,12 @@ mod version_tests {
 
     #[test]
     fn the_banner_gives_the_version() {
-        let text = "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled 2022-01-26-19:42:32 by buildd)\n";
-        assert_eq!(banner_version(text).as_deref(), Some("LIGGGHTS-PUBLIC 3.8.0"));
+        let text =
+            "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled 2022-01-26-19:42:32 by buildd)\n";
+        assert_eq!(
+            banner_version(text).as_deref(),
+            Some("LIGGGHTS-PUBLIC 3.8.0")
+        );
         assert_eq!(banner_version("LAMMPS (29 Oct 2020)"), None);
     }
 
@@ -507,9 +511,15 @@ mod version_tests {
             program: dir.path().join("nowhere"),
             mpi: 1,
         };
-        assert!(matches!(missing.version(), Err(DemError::NotInstalled { .. })));
+        assert!(matches!(
+            missing.version(),
+            Err(DemError::NotInstalled { .. })
+        ));
         let other = Liggghts {
-            program: fake(dir.path(), "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.7.0, compiled x)"),
+            program: fake(
+                dir.path(),
+                "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.7.0, compiled x)",
+            ),
             mpi: 1,
         };
         match other.version() {
@@ -517,7 +527,10 @@ mod version_tests {
             r => panic!("expected Unsupported, got {r:?}"),
         }
         let right = Liggghts {
-            program: fake(dir.path(), "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled x)"),
+            program: fake(
+                dir.path(),
+                "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled x)",
+            ),
             mpi: 1,
         };
         assert_eq!(right.version().unwrap(), SUPPORTED_VERSION);

@@ -378,8 +378,8 @@ pub fn write_cache(path: &Path, assembly_sha: &str, result: &ProbeResult) -> Res
 
 /// A private copy of an assembly's three files in a temporary directory: probing it runs the engine for
 /// real (its cache is empty) and leaves the results recorded beside the original untouched.
-pub fn private_copy(dir: &Path) -> Result<tempfile::TempDir, DemError> {
-    let copy = tempfile::tempdir().map_err(io_error(Path::new("/tmp")))?;
+pub fn private_copy(dir: &Path) -> Result<crate::io::workdir::WorkDir, DemError> {
+    let copy = crate::io::workdir::WorkDir::new().map_err(io_error(&std::env::temp_dir()))?;
     for f in ["particles.csv", "contacts.csv", "meta.json"] {
         fs::copy(dir.join(f), copy.path().join(f)).map_err(io_error(&dir.join(f)))?;
     }
@@ -409,12 +409,30 @@ pub fn probe(
     if let Some(hit) = read_cache(&path, &sha) {
         return Ok((hit, true));
     }
+    // One run at a time measures an entry: a second waits here, then reads the first's result.
+    let lock = crate::io::lock::EntryLock::acquire(&path, |pid| {
+        eprintln!(
+            "waiting for {} probing the same request ({})",
+            pid.map_or("another run".into(), |p| format!("process {p}")),
+            path.display()
+        )
+    })
+    .map_err(io_error(&path))?;
+    if let Some(hit) = path.is_file().then(|| read_cache(&path, &sha)).flatten() {
+        return Ok((hit, true));
+    }
+    let reference_name = path
+        .file_stem()
+        .map(|s| format!("{}.reference", s.to_string_lossy()))
+        .expect("cache file has a name");
+    lock.remove_stale_temporaries(&path);
+    lock.remove_stale_temporaries(&path.with_file_name(&reference_name));
     // A missing or different program is found before any work, not after the first relaxation.
     engine.version()?;
     let assembly = Assembly::read(dir)?;
     let reduced = network_assembly(&assembly);
     let net = Network::from_assembly(&reduced);
-    let work = tempfile::tempdir().map_err(io_error(Path::new("/tmp")))?;
+    let work = crate::io::workdir::WorkDir::new().map_err(io_error(&std::env::temp_dir()))?;
     let start = std::time::Instant::now();
     let unit = request.paths.strains(1.0);
     let directions: Vec<[f64; 6]> = if request.central {
@@ -459,12 +477,8 @@ pub fn probe(
     let (moduli, stiffness) = moduli_from_paths(&paths, request.paths, request.strain, rbar);
     let reference = match &output.reference {
         Some(r) => {
-            let name = path
-                .file_stem()
-                .map(|s| format!("{}.reference", s.to_string_lossy()))
-                .expect("cache file has a name");
-            r.write_atomic(&path.with_file_name(&name))?;
-            Some(name)
+            r.write_atomic(&path.with_file_name(&reference_name))?;
+            Some(reference_name)
         }
         None => None,
     };
@@ -515,12 +529,15 @@ pub fn run_logged(
 ) -> Result<(), DemError> {
     let log_file = fs::File::create(log).map_err(io_error(log))?;
     let stderr_file = log_file.try_clone().map_err(io_error(log))?;
+    crate::io::workdir::die_with_parent(&mut command);
     let mut child = command
         .stdout(Stdio::piped())
         .stderr(Stdio::from(stderr_file))
         .stdin(Stdio::null())
         .spawn()
         .map_err(|e| spawn_error(program, package, e))?;
+    // Killed by the Ctrl-C handler; with the parent by PR_SET_PDEATHSIG.
+    let _guard = crate::io::interrupt::ChildGuard::new(child.id());
     let stdout = child.stdout.take().expect("piped stdout");
     let mut writer = std::io::LineWriter::new(log_file);
     for line in BufReader::new(stdout).lines() {

@@ -88,7 +88,13 @@ impl Yade {
                 params.pressure
             )));
         }
-        let work = tempfile::tempdir().map_err(io_error(Path::new("/tmp")))?;
+        // One generation per output at a time; a killed one's half-written directory goes first.
+        let lock = crate::io::lock::EntryLock::acquire(out, |_| {
+            eprintln!("waiting for another run generating {}", out.display())
+        })
+        .map_err(io_error(out))?;
+        lock.remove_stale_temporaries(out);
+        let work = crate::io::workdir::WorkDir::new().map_err(io_error(&std::env::temp_dir()))?;
         let script = work.path().join("generate.py");
         fs::write(&script, GENERATE_PY).map_err(io_error(&script))?;
         let raw = work.path().join("assembly");

@@ -109,6 +109,13 @@ pub fn compute(
 /// Writes a slice atomically (`atomic::write_atomic`): a killed run leaves the old file or the new one.
 pub fn write(slice: &Slice, path: &Path) -> Result<(), PartitionError> {
     let text = serde_json::to_string(slice).expect("JSON values serialise");
+    let io = |source| PartitionError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    // Under the slice's lock, a killed earlier writer's temporary is removed.
+    let lock = crate::io::lock::EntryLock::acquire(path, |_| {}).map_err(io)?;
+    lock.remove_stale_temporaries(path);
     crate::io::atomic::write_atomic(path, text.as_bytes()).map_err(|source| PartitionError::Io {
         path: path.display().to_string(),
         source,

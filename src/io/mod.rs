@@ -3,5 +3,8 @@
 
 pub mod assembly;
 pub mod atomic;
+pub mod interrupt;
+pub mod lock;
 pub mod meaningful;
 pub mod synth;
+pub mod workdir;

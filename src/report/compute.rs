@@ -286,7 +286,8 @@ fn bar(progress: bool, len: u64) -> ProgressBar {
     }
     let bar = ProgressBar::new(len);
     bar.set_style(
-        ProgressStyle::with_template("  {bar:30} {pos}/{len} {elapsed} {msg}").expect("template"),
+        ProgressStyle::with_template("  {bar:30} {pos}/{len} {elapsed} of {prefix} {msg}")
+            .expect("template"),
     );
     bar.enable_steady_tick(std::time::Duration::from_millis(250));
     bar
@@ -417,6 +418,16 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
     }
 
     let progress = bar(options.progress, scene.jobs.len() as u64);
+    // The estimate against the elapsed time: cached jobs cost nothing, so it is an upper bound.
+    let estimate: f64 = scene
+        .jobs
+        .iter()
+        .map(|j| super::cost::job(&networks[j.assembly], j).seconds)
+        .sum();
+    progress.set_prefix(format!(
+        "≈ {} estimated",
+        crate::estimate::budget::seconds_text(estimate)
+    ));
     let mut jobs = Vec::with_capacity(scene.jobs.len());
     for job in &scene.jobs {
         let info = &assemblies[job.assembly];
@@ -431,27 +442,31 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             .cache
             .as_ref()
             .map(|c| c.join(format!("{key}.json")));
-        let hit = path
-            .as_ref()
-            .and_then(|p| p.is_file().then(|| read_cached(p, &key)).flatten());
-        let record = match hit {
-            Some(mut r) => {
-                r.cached = true;
-                r
-            }
-            None => {
-                let r =
-                    compute_job(&networks[job.assembly], job, &info.name).map_err(|source| {
-                        ReportError::Predict {
-                            assembly: info.path.clone(),
-                            source,
-                        }
-                    })?;
-                if let Some(p) = &path {
-                    write_cached(p, &key, &r)?;
+        let compute = || {
+            compute_job(&networks[job.assembly], job, &info.name).map_err(|source| {
+                ReportError::Predict {
+                    assembly: info.path.clone(),
+                    source,
                 }
+            })
+        };
+        let record = match &path {
+            // Locked per entry: concurrent reports on one cache compute each job once.
+            Some(p) => {
+                let (mut r, cached) = crate::io::lock::cached_or_compute(
+                    p,
+                    || p.is_file().then(|| read_cached(p, &key)).flatten(),
+                    compute,
+                    |r| write_cached(p, &key, r),
+                    |source| ReportError::Io {
+                        path: p.clone(),
+                        source,
+                    },
+                )?;
+                r.cached = cached;
                 r
             }
+            None => compute()?,
         };
         jobs.push(record);
         progress.inc(1);

@@ -13,6 +13,7 @@ use crate::report::scene::Scene;
 
 pub mod bundled;
 pub mod compute;
+pub mod cost;
 pub mod figures;
 pub mod plots;
 pub mod scene;
@@ -99,6 +100,15 @@ pub fn render(
     for job in &results.jobs {
         crate::io::meaningful::check("report", crate::io::meaningful::job(job, tolerance))?;
     }
+    // Concurrent reports into one OUT write it one after the other; the holder removes the temporaries a
+    // killed report left in OUT and OUT/figures (every writer there holds this lock).
+    let io = |source| ReportError::Io {
+        path: out.to_path_buf(),
+        source,
+    };
+    let lock = crate::io::lock::EntryLock::acquire(&out.join("report.md"), |_| {}).map_err(io)?;
+    lock.remove_temporaries_in(out);
+    lock.remove_temporaries_in(&out.join("figures"));
     let mut files = Vec::new();
     let mut put = |name: &str, text: &str| -> Result<(), ReportError> {
         let path = out.join(name);
