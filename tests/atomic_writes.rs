@@ -108,6 +108,8 @@ fn results(dir: &Path) -> Vec<String> {
     names(dir)
         .into_iter()
         .filter(|n| !atomic::is_temporary(n))
+        // The entry locks (`.NAME.lock`, io::lock) stay beside their entries by design.
+        .filter(|n| !(n.starts_with('.') && n.ends_with(".lock")))
         .collect()
 }
 
