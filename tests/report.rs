@@ -215,12 +215,13 @@ fn the_cache_recomputes_only_what_changed() {
     assert_eq!((w.computed, w.cached), (8, 8));
     // A corrupt entry is recomputed, not used.
     let cache = out.path().join("cache");
+    // The first entry (not an entry's `.NAME.lock` beside it).
     let entry = fs::read_dir(&cache)
         .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path();
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|x| x == "json"))
+        .unwrap();
     let text = fs::read_to_string(&entry).unwrap();
     fs::write(&entry, text.replacen("\"k\": ", "\"k\": 1", 1)).unwrap();
     let w = report::write(&small_scene("0.8, 0.3"), out.path(), true, false, "t").unwrap();
