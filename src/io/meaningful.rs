@@ -72,12 +72,12 @@ pub fn check(
             Quantity::Value { what, value } if !value.is_finite() => {
                 Some(Flaw::NonFinite { what, value })
             }
-            // `!(r <= t)` also refuses a NaN residual.
+            // A NaN residual is refused too.
             Quantity::Residual {
                 what,
                 residual,
                 tolerance,
-            } if !(residual <= tolerance) => Some(Flaw::Residual {
+            } if residual.is_nan() || residual > tolerance => Some(Flaw::Residual {
                 what,
                 residual,
                 tolerance,
@@ -86,7 +86,7 @@ pub fn check(
                 what,
                 residual,
                 tolerance,
-            } if !(residual <= tolerance) => Some(Flaw::NotRelaxed {
+            } if residual.is_nan() || residual > tolerance => Some(Flaw::NotRelaxed {
                 what,
                 residual,
                 tolerance,
