@@ -14,6 +14,8 @@ use lafield::estimate::shell_orders::ShellOrders;
 use lafield::io::assembly::{Assembly, GapReport, MaxGap, ReadOptions};
 use lafield::model::synth::{self, JammedParams, Lattice};
 use lafield::model::contact::Convention;
+use lafield::estimate::budget;
+use lafield::io::meaningful;
 use lafield::model::network::{self, Network};
 use lafield::progress::{Progress, Silent};
 use lafield::report;
@@ -77,6 +79,9 @@ enum Command {
         /// Print the rows as JSON instead of a table.
         #[arg(long)]
         json: bool,
+        /// Run even if the estimated memory exceeds the memory available now.
+        #[arg(long)]
+        force: bool,
     },
     /// Combines the slices of `predict --partition I/N` into the LAF moduli (identical to one run).
     Merge {
@@ -114,6 +119,9 @@ enum Command {
         /// Compute every job afresh instead of using OUT/cache.
         #[arg(long)]
         no_cache: bool,
+        /// Run even if the estimated memory exceeds the memory available now.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -158,6 +166,9 @@ struct PredictArgs {
     /// Print one JSON object instead of tables.
     #[arg(long)]
     json: bool,
+    /// Run even if the estimated memory exceeds the memory available now.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -355,6 +366,8 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(cli: Cli) -> Result<()> {
+    // Ctrl-C stops at once: every output is atomic, so the guarantee is the one a kill has (io::interrupt).
+    lafield::io::interrupt::install().context("installing the Ctrl-C handler")?;
     match cli.command {
         Command::Stats {
             assembly,
@@ -374,6 +387,7 @@ fn run(cli: Cli) -> Result<()> {
             no_exact,
             yade,
             json,
+            force,
         } => {
             let mut a = read(&assembly)?;
             let copies = replicate;
@@ -381,10 +395,16 @@ fn run(cli: Cli) -> Result<()> {
                 a = lafield::model::transform::replicate(&a, copies);
             }
             let net = Network::from_assembly(&a);
+            let shells = shells.orders().to_vec();
+            fits(
+                &format!("bench of {}", assembly.display()),
+                budget::for_predict(&net, !no_exact, &shells),
+                force,
+            )?;
             let mut rows = lafield::studies::bench::run(
                 &net,
                 kt_kn,
-                shells.orders(),
+                &shells,
                 !no_exact,
                 progress(!json).as_ref(),
             )?;
@@ -397,6 +417,14 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 rows.extend(lafield::studies::bench::against_yade(&assembly, kt_kn)?);
             }
+            meaningful::check(
+                &assembly.display().to_string(),
+                meaningful::bench(
+                    &rows,
+                    lafield::estimate::exact::ExactOptions::default().tolerance,
+                    ProbeRequest::defaults(EngineKind::Yade, kt_kn, 1e-6).tolerance,
+                ),
+            )?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
@@ -440,6 +468,10 @@ fn run(cli: Cli) -> Result<()> {
                 shells,
                 exact: None,
             };
+            meaningful::check(
+                &assembly.display().to_string(),
+                meaningful::prediction(&p, f64::NAN),
+            )?;
             if json {
                 let document = PredictDocument::merge(&p);
                 println!("{}", serde_json::to_string_pretty(&document)?);
@@ -467,16 +499,20 @@ fn run(cli: Cli) -> Result<()> {
             scene,
             out,
             no_cache,
+            force,
         } => {
             let scene = match &scene {
                 Some(path) => Scene::read(path)?,
-                // The file on disk when run from the repository (a user may have edited it), else the
-                // copy bundled into the binary, with the same relative paths.
-                None if Path::new("scenes/default.toml").is_file() => {
-                    Scene::read(Path::new("scenes/default.toml"))?
-                }
-                None => Scene::bundled_default(Path::new("."))?,
+                None => report::bundled::default_scene(
+                    Path::new("."),
+                    Path::new(report::bundled::BUILT_FROM),
+                )?,
             };
+            fits(
+                &format!("the scene {}", scene.source.display()),
+                report::cost::plan(&scene)?,
+                force,
+            )?;
             let command = std::env::args().collect::<Vec<_>>().join(" ");
             let start = std::time::Instant::now();
             let written = report::write(&scene, &out, !no_cache, &Bars::default(), &command)
@@ -550,6 +586,20 @@ fn progress(show: bool) -> Box<dyn Progress> {
     } else {
         Box::new(Silent)
     }
+}
+
+/// Shows a job's estimated cost (stderr) and refuses it, unless forced, if it would not fit in memory.
+fn fits(what: &str, cost: budget::Budget, force: bool) -> Result<()> {
+    let available = budget::available_memory();
+    eprintln!(
+        "estimate for {what}: {cost}{}",
+        available.map_or(String::new(), |a| format!(
+            " ({} available)",
+            budget::bytes_text(a)
+        ))
+    );
+    budget::check_fits(what, cost, available, force)?;
+    Ok(())
 }
 
 fn read(dir: &Path) -> Result<Assembly> {
@@ -633,6 +683,14 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         }
         let sha = dem::assembly_hash(&args.assembly)?;
         let net = Network::from_assembly(&assembly);
+        // One slice of the centres: the element table is whole, the time a fraction.
+        let mut cost = budget::for_predict(&net, false, &shells);
+        cost.seconds /= n as f64;
+        fits(
+            &format!("slice {i}/{n} of {}", args.assembly.display()),
+            cost,
+            args.force,
+        )?;
         let slice = lafield::estimate::partition::compute(
             &net,
             &sha,
@@ -672,6 +730,13 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         }
     };
     let convention = args.convention;
+    let mut cost = budget::for_predict(&network, !args.no_exact, &shells);
+    cost.seconds *= args.kt_kn.len() as f64;
+    fits(
+        &format!("predict on {}", args.assembly.display()),
+        cost,
+        args.force,
+    )?;
     let mut predictions = Vec::new();
     let bars = progress(!args.json);
     for &kt_kn in &args.kt_kn {
@@ -682,6 +747,10 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         options.prestress = prestress.clone();
         let p = predict::predict_with_progress(&network, &options, bars.as_ref()).with_context(
             || format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display()),
+        )?;
+        meaningful::check(
+            &args.assembly.display().to_string(),
+            meaningful::prediction(&p, args.tolerance),
         )?;
         if !args.json {
             print!("{}", predict::table(&p, true));
@@ -880,6 +949,10 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
     request.central = !args.one_sided;
     let (result, cached) = dem::probe(engine.as_ref(), &args.assembly, &request)
         .with_context(|| format!("probing {} with {}", args.assembly.display(), engine.name()))?;
+    meaningful::check(
+        &args.assembly.display().to_string(),
+        meaningful::probe(&result),
+    )?;
     let comparison = dem::compare_with_exact(&args.assembly, &result, engine.convention(&request))?;
     if args.json {
         let mut v = serde_json::to_value(&result)?;

@@ -3,6 +3,7 @@
 //! their block factorisation; `predict` runs them together and `partition` splits the LAF work.
 
 mod dense;
+pub mod budget;
 pub mod exact;
 pub mod laf;
 pub mod method;

@@ -6,3 +6,7 @@ pub mod atomic;
 pub mod digest;
 pub mod import;
 pub mod precision;
+pub mod interrupt;
+pub mod lock;
+pub mod meaningful;
+pub mod workdir;

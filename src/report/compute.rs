@@ -393,7 +393,19 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
     }
 
     let progress = options.progress;
-    progress.start("jobs", scene.jobs.len() as u64);
+    // The estimate against the elapsed time: cached jobs cost nothing, so it is an upper bound.
+    let estimate: f64 = scene
+        .jobs
+        .iter()
+        .map(|j| super::cost::job(&networks[j.assembly], j).seconds)
+        .sum();
+    progress.start(
+        &format!(
+            "jobs (≈ {} estimated)",
+            crate::estimate::budget::seconds_text(estimate)
+        ),
+        scene.jobs.len() as u64,
+    );
     let mut jobs = Vec::with_capacity(scene.jobs.len());
     for job in &scene.jobs {
         let info = &assemblies[job.assembly];
@@ -405,27 +417,31 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         ));
         let key = job_key(&info.sha256, job);
         let path = options.cache.map(|c| c.join(format!("{key}.json")));
-        let hit = path
-            .as_ref()
-            .and_then(|p| p.is_file().then(|| read_cached(p, &key)).flatten());
-        let record = match hit {
-            Some(mut r) => {
-                r.cached = true;
-                r
-            }
-            None => {
-                let r =
-                    compute_job(&networks[job.assembly], job, &info.name).map_err(|source| {
-                        ReportError::Predict {
-                            assembly: info.path.clone(),
-                            source,
-                        }
-                    })?;
-                if let Some(p) = &path {
-                    write_cached(p, &key, &r)?;
+        let compute = || {
+            compute_job(&networks[job.assembly], job, &info.name).map_err(|source| {
+                ReportError::Predict {
+                    assembly: info.path.clone(),
+                    source,
                 }
+            })
+        };
+        let record = match &path {
+            // Locked per entry: concurrent reports on one cache compute each job once.
+            Some(p) => {
+                let (mut r, cached) = crate::io::lock::cached_or_compute(
+                    p,
+                    || p.is_file().then(|| read_cached(p, &key)).flatten(),
+                    compute,
+                    |r| write_cached(p, &key, r),
+                    |source| ReportError::Io {
+                        path: p.clone(),
+                        source,
+                    },
+                )?;
+                r.cached = cached;
                 r
             }
+            None => compute()?,
         };
         jobs.push(record);
         progress.step();
@@ -484,6 +500,10 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
                 }
             }
         };
+        crate::io::meaningful::check(
+            &info.path.display().to_string(),
+            crate::io::meaningful::probe(&result),
+        )?;
         let producer = format!("{} {}", result.engine, result.engine_version);
         engines.insert(producer.clone());
         truths.push(TruthRecord {

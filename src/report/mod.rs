@@ -12,7 +12,9 @@ use crate::model::network::Statistics;
 use crate::report::scene::Scene;
 
 pub mod claims;
+pub mod bundled;
 pub mod compute;
+pub mod cost;
 pub mod figures;
 pub mod paper;
 pub mod plots;
@@ -41,6 +43,8 @@ pub enum ReportError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error(transparent)]
+    Meaningless(#[from] crate::io::meaningful::Meaningless),
     /// The scene cannot be carried out as declared (found before any work).
     #[error("{0}")]
     Plan(String),
@@ -95,6 +99,20 @@ pub fn render(
     out: &Path,
     command: &str,
 ) -> Result<(PathBuf, Vec<PathBuf>), ReportError> {
+    // The output boundary: no job row that means nothing reaches a CSV, the Markdown or a figure.
+    let tolerance = crate::estimate::exact::ExactOptions::default().tolerance;
+    for job in &results.jobs {
+        crate::io::meaningful::check("report", crate::io::meaningful::job(job, tolerance))?;
+    }
+    // Concurrent reports into one OUT write it one after the other; the holder removes the temporaries a
+    // killed report left in OUT and OUT/figures (every writer there holds this lock).
+    let io = |source| ReportError::Io {
+        path: out.to_path_buf(),
+        source,
+    };
+    let lock = crate::io::lock::EntryLock::acquire(&out.join("report.md"), |_| {}).map_err(io)?;
+    lock.remove_temporaries_in(out);
+    lock.remove_temporaries_in(&out.join("figures"));
     let mut files = Vec::new();
     let mut put = |name: &str, text: &str| -> Result<(), ReportError> {
         let path = out.join(name);
