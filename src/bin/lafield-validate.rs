@@ -7,16 +7,16 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
 use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade};
+use lafield::estimate::budget;
 use lafield::estimate::method::Method;
 use lafield::estimate::predict::{self, AssemblySummary, PredictDocument, PredictOptions};
 use lafield::estimate::prestress::{LeverArm, ReferenceForces};
 use lafield::estimate::shell_orders::ShellOrders;
 use lafield::io::assembly::{Assembly, GapReport, MaxGap, ReadOptions};
-use lafield::model::synth::{self, JammedParams, Lattice};
-use lafield::model::contact::Convention;
-use lafield::estimate::budget;
 use lafield::io::meaningful;
+use lafield::model::contact::Convention;
 use lafield::model::network::{self, Network};
+use lafield::model::synth::{self, JammedParams, Lattice};
 use lafield::progress::{Progress, Silent};
 use lafield::report;
 use lafield::report::scene::Scene;
@@ -797,18 +797,23 @@ fn run_import(args: &ImportArgs) -> Result<()> {
         out: args.out.clone(),
         command: std::env::args().collect::<Vec<_>>().join(" "),
     };
-    let o = import::run(&request).with_context(|| format!("importing into {}", args.out.display()))?;
+    let o =
+        import::run(&request).with_context(|| format!("importing into {}", args.out.display()))?;
     let s = &o.summary;
     if s.accepted_gaps > 0 {
         eprintln!(
             "{} contacts with gaps up to {:.3e} accepted as touching (limited precision{}; set --max-gap to change)",
             s.accepted_gaps,
             s.largest_gap,
-            s.significant_digits.map_or(String::new(), |d| format!(": {d} significant digits"))
+            s.significant_digits
+                .map_or(String::new(), |d| format!(": {d} significant digits"))
         );
     }
     if s.ambiguous > 0 {
-        eprintln!("{} pairs within the file's precision of touching, decided by --max-gap", s.ambiguous);
+        eprintln!(
+            "{} pairs within the file's precision of touching, decided by --max-gap",
+            s.ambiguous
+        );
     }
     let st = network::statistics(&o.assembly);
     println!(

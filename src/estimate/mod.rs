@@ -2,8 +2,8 @@
 //! (Eq. 22), the prestressed exact solution, and the local adjustment field (Section 4) with its shells and
 //! their block factorisation; `predict` runs them together and `partition` splits the LAF work.
 
-mod dense;
 pub mod budget;
+mod dense;
 pub mod exact;
 pub mod laf;
 pub mod method;

@@ -7,9 +7,9 @@
 //! (prediction, report job, DEM probe, benchmark row) for it.
 
 use crate::dem::ProbeResult;
+use crate::estimate::method::Method;
 use crate::estimate::predict::Prediction;
 use crate::report::compute::JobRecord;
-use crate::estimate::method::Method;
 use crate::studies::bench::{BenchEstimator, BenchRow, DemRow};
 
 /// A number about to leave the program, with what it is.
@@ -208,11 +208,7 @@ pub fn bench(rows: &[BenchRow], tolerance: f64, dem_tolerance: f64) -> Vec<Quant
                 r.estimator,
                 BenchEstimator::Estimate(Method::Exact) | BenchEstimator::Dem(DemRow::ExactYade)
             );
-            let tolerance = if exact {
-                tolerance
-            } else {
-                dem_tolerance
-            };
+            let tolerance = if exact { tolerance } else { dem_tolerance };
             out.push(if exact {
                 Quantity::Residual {
                     what: name,

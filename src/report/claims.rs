@@ -246,7 +246,8 @@ fn energy_above(b: &Evidence) -> Claim {
         for kt in b.scene.ratios(a) {
             for m in b.orders(a, kt) {
                 for g in [false, true] {
-                    if let Some(d) = signed_deviation(b.results, a, kt, Method::Laf, Some(m), Basis::Energy, g)
+                    if let Some(d) =
+                        signed_deviation(b.results, a, kt, Method::Laf, Some(m), Basis::Energy, g)
                     {
                         values.push(d);
                     }
@@ -292,7 +293,17 @@ fn stress_slightly_below(b: &Evidence) -> Claim {
     }) else {
         return not_measurable(section, claim, rule, "no paper-like packing with m = 4");
     };
-    let d = |a: usize| signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(4), Basis::Stress, true);
+    let d = |a: usize| {
+        signed_deviation(
+            b.results,
+            a,
+            PAPER_KT_KN,
+            Method::Laf,
+            Some(4),
+            Basis::Stress,
+            true,
+        )
+    };
     let dr = d(r).unwrap_or(f64::NAN);
     let all: Vec<String> = with4
         .iter()
@@ -316,8 +327,24 @@ fn gap_smaller_for_k(b: &Evidence) -> Claim {
                 kt/kn = 0.8"
         .to_string();
     let gap = |a: usize, m: usize, g: bool| {
-        let e = signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(m), Basis::Energy, g)?;
-        let s = signed_deviation(b.results, a, PAPER_KT_KN, Method::Laf, Some(m), Basis::Stress, g)?;
+        let e = signed_deviation(
+            b.results,
+            a,
+            PAPER_KT_KN,
+            Method::Laf,
+            Some(m),
+            Basis::Energy,
+            g,
+        )?;
+        let s = signed_deviation(
+            b.results,
+            a,
+            PAPER_KT_KN,
+            Method::Laf,
+            Some(m),
+            Basis::Stress,
+            g,
+        )?;
         Some((e - s).abs())
     };
     let mut checked = 0;
@@ -533,7 +560,13 @@ fn uniform_k_constant(b: &Evidence) -> Claim {
             .into_iter()
             .filter_map(|kt| {
                 b.results
-                    .row(&b.results.assemblies[a].name, kt, Method::Uniform, None, Basis::Stress)
+                    .row(
+                        &b.results.assemblies[a].name,
+                        kt,
+                        Method::Uniform,
+                        None,
+                        Basis::Stress,
+                    )
                     .map(|r| r.k)
             })
             .collect();
@@ -574,7 +607,13 @@ fn laf_captures_k(b: &Evidence) -> Claim {
     let name = &b.results.assemblies[r].name;
     let change = |f: &dyn Fn(f64) -> Option<f64>| Some(f(hi)? / f(lo)? - 1.0);
     let truth = change(&|k| b.results.truth(r, k, Truth::Exact).map(|t| t.k));
-    let est = |basis: Basis| change(&|k| b.results.row(name, k, Method::Laf, Some(3), basis).map(|x| x.k));
+    let est = |basis: Basis| {
+        change(&|k| {
+            b.results
+                .row(name, k, Method::Laf, Some(3), basis)
+                .map(|x| x.k)
+        })
+    };
     let (Some(t), Some(s), Some(e)) = (truth, est(Basis::Stress), est(Basis::Energy)) else {
         return not_measurable(
             section,
@@ -615,7 +654,9 @@ fn uniform_g_significant(b: &Evidence) -> Claim {
         .scene
         .ratios(r)
         .into_iter()
-        .filter_map(|k| signed_deviation(b.results, r, k, Method::Uniform, None, Basis::Stress, true))
+        .filter_map(|k| {
+            signed_deviation(b.results, r, k, Method::Uniform, None, Basis::Stress, true)
+        })
         .collect();
     if d.is_empty() {
         return not_measurable(section, claim, rule, "no uniform-strain estimate");

@@ -367,9 +367,10 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
     let mut networks = Vec::new();
     for spec in &scene.assemblies {
         let options = crate::io::assembly::ReadOptions {
-            max_gap: spec
-                .max_gap
-                .map_or(crate::io::assembly::MaxGap::Detect, crate::io::assembly::MaxGap::Absolute),
+            max_gap: spec.max_gap.map_or(
+                crate::io::assembly::MaxGap::Detect,
+                crate::io::assembly::MaxGap::Absolute,
+            ),
             ..Default::default()
         };
         let assembly = Assembly::read_with(&spec.path, options)?;

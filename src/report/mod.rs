@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use crate::model::network::Statistics;
 use crate::report::scene::Scene;
 
-pub mod claims;
 pub mod bundled;
+pub mod claims;
 pub mod compute;
 pub mod cost;
 pub mod figures;

@@ -211,10 +211,34 @@ pub fn compare(scene: &Scene, results: &Results) -> Option<Comparison> {
             nearest: at(nearest, m, basis, g),
         });
     };
-    single("K, m = 3, stress".into(), PAPER_K_M3.0, 3, Basis::Stress, false);
-    single("K, m = 3, energy".into(), PAPER_K_M3.1, 3, Basis::Energy, false);
-    single("G, m = 3, stress".into(), PAPER_G_M3.0, 3, Basis::Stress, true);
-    single("G, m = 3, energy".into(), PAPER_G_M3.1, 3, Basis::Energy, true);
+    single(
+        "K, m = 3, stress".into(),
+        PAPER_K_M3.0,
+        3,
+        Basis::Stress,
+        false,
+    );
+    single(
+        "K, m = 3, energy".into(),
+        PAPER_K_M3.1,
+        3,
+        Basis::Energy,
+        false,
+    );
+    single(
+        "G, m = 3, stress".into(),
+        PAPER_G_M3.0,
+        3,
+        Basis::Stress,
+        true,
+    );
+    single(
+        "G, m = 3, energy".into(),
+        PAPER_G_M3.1,
+        3,
+        Basis::Energy,
+        true,
+    );
     for m in 1..=2 {
         // m = 3 of the paper's m-series is the stress-based G above.
         single(
