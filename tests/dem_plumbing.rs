@@ -60,7 +60,16 @@ fn unreadable_output_is_an_error_and_caches_nothing() {
             err.contains("unreadable yade output") || err.contains("paths"),
             "{err}"
         );
-        assert!(!dir.join("probes").exists());
+        // The entry's lock file may exist (io::lock); no result may.
+        let results: Vec<_> = fs::read_dir(dir.join("probes"))
+            .map(|d| {
+                d.filter_map(Result::ok)
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| !n.starts_with('.'))
+                    .collect()
+            })
+            .unwrap_or_default();
+        assert!(results.is_empty(), "{results:?}");
     }
 }
 

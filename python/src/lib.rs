@@ -492,7 +492,7 @@ fn prestress_forces(
             )
         })?;
     let forces = prestress::reference_forces(assembly, network, source, kn)
-        .map_err(PyValueError::new_err)?;
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok((
         forces.into_iter().map(|f| f / kn).collect(),
         lever(lever_name)?,
@@ -586,7 +586,14 @@ fn fields<'py>(
     }
     for m in shells {
         let solution = run_released(py, &cancel, || {
-            laf::solve(&network, &elements, &law, m, false)
+            laf::solve(
+                &network,
+                &elements,
+                &law,
+                m,
+                faer::Par::rayon(0),
+                &lafield::progress::Silent,
+            )
         })?;
         out.set_item(
             format!("laf-{m}"),

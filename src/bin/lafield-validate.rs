@@ -13,12 +13,12 @@ use lafield::estimate::predict::{self, AssemblySummary, PredictDocument, Predict
 use lafield::estimate::prestress::{LeverArm, ReferenceForces};
 use lafield::estimate::shell_orders::ShellOrders;
 use lafield::io::assembly::{Assembly, GapReport, MaxGap, ReadOptions};
-use lafield::io::meaningful;
 use lafield::model::contact::Convention;
 use lafield::model::network::{self, Network};
 use lafield::model::synth::{self, JammedParams, Lattice};
 use lafield::progress::{Progress, Silent};
 use lafield::report;
+use lafield::report::meaningful;
 use lafield::report::scene::Scene;
 
 #[derive(Parser)]

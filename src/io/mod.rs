@@ -7,6 +7,5 @@ pub mod digest;
 pub mod import;
 pub mod interrupt;
 pub mod lock;
-pub mod meaningful;
 pub mod precision;
 pub mod workdir;

@@ -501,9 +501,9 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
                 }
             }
         };
-        crate::io::meaningful::check(
+        crate::report::meaningful::check(
             &info.path.display().to_string(),
-            crate::io::meaningful::probe(&result),
+            crate::report::meaningful::probe(&result),
         )?;
         let producer = format!("{} {}", result.engine, result.engine_version);
         engines.insert(producer.clone());

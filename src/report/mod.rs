@@ -16,6 +16,7 @@ pub mod claims;
 pub mod compute;
 pub mod cost;
 pub mod figures;
+pub mod meaningful;
 pub mod paper;
 pub mod plots;
 pub mod scene;
@@ -44,7 +45,7 @@ pub enum ReportError {
         source: std::io::Error,
     },
     #[error(transparent)]
-    Meaningless(#[from] crate::io::meaningful::Meaningless),
+    Meaningless(#[from] crate::report::meaningful::Meaningless),
     /// The scene cannot be carried out as declared (found before any work).
     #[error("{0}")]
     Plan(String),
@@ -102,7 +103,7 @@ pub fn render(
     // The output boundary: no job row that means nothing reaches a CSV, the Markdown or a figure.
     let tolerance = crate::estimate::exact::ExactOptions::default().tolerance;
     for job in &results.jobs {
-        crate::io::meaningful::check("report", crate::io::meaningful::job(job, tolerance))?;
+        crate::report::meaningful::check("report", crate::report::meaningful::job(job, tolerance))?;
     }
     // Concurrent reports into one OUT write it one after the other; the holder removes the temporaries a
     // killed report left in OUT and OUT/figures (every writer there holds this lock).
