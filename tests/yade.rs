@@ -151,8 +151,13 @@ fn failures_are_clear_and_leave_nothing_behind() {
         err.contains("yade failed") && err.contains("probe.py: error"),
         "{err}"
     );
+    // The entry's lock file (io::lock, hidden) may exist; no result may.
     assert!(
-        !dir.join("probes").exists() || std::fs::read_dir(dir.join("probes")).unwrap().count() == 0
+        !dir.join("probes").exists()
+            || std::fs::read_dir(dir.join("probes"))
+                .unwrap()
+                .filter_map(Result::ok)
+                .all(|e| e.file_name().to_string_lossy().starts_with('.'))
     );
     // A crash of the script (a parameter it rejects) shows the tail of its log.
     let mut req = request(0.8, 1e-6, true);

@@ -282,9 +282,13 @@ impl Engine for Liggghts {
     }
 
     fn version(&self) -> Result<String, DemError> {
-        // `-h` prints the banner and exits without reading an input; stdin closed in case it would.
+        // `-h` prints the banner and exits without reading an input; stdin closed in case it would. It
+        // still opens `log.liggghts` in its working directory: run it in a scratch one, not the user's.
+        let tmp = std::env::temp_dir();
+        let scratch = tempfile::tempdir().map_err(io_error(&tmp))?;
         let out = Command::new(&self.program)
             .arg("-h")
+            .current_dir(scratch.path())
             .stdin(std::process::Stdio::null())
             .output()
             .map_err(|e| super::spawn_error("liggghts", "liggghts", e))?;
