@@ -739,7 +739,7 @@ fn growth(results: &Results, kt: f64) -> String {
 fn truth_section(scene: &Scene, results: &Results) -> String {
     let mut out = String::from(
         "## 8. Truth agreement\n\nEvery truth of every assembly and kt/kn, and its difference from the exact solution \
-         of the paper's linear problem. The engines solve slightly different linear problems (METHOD.md, \
+         of the paper's linear problem. The engines solve slightly different linear problems (docs/METHOD.md, \
          yade_scripts/CONVENTION.md): YADE's `avoidGranularRatcheting` (frozen) and LIGGGHTS's prestressed probe \
          of its own relaxed network differ from the paper's by O(δ/R); the like-with-like agreement (exact under \
          the engine's convention) is tested to 1e-4 in the test suite.\n\n\
@@ -820,7 +820,7 @@ pub fn markdown(scene: &Scene, results: &Results, figures: &[&str], command: &st
     let fig = |prefix: &str| figures.iter().copied().find(|f| f.starts_with(prefix));
     let mut out = format!(
         "# {}\n\nModuli are dimensionless, K R̄/kn and G R̄/kn (R̄ the mean radius of the network's particles, kn \
-         the normal contact stiffness); K and G are the two-probe moduli of METHOD.md. Deviations are (estimate − \
+         the normal contact stiffness); K and G are the two-probe moduli of docs/METHOD.md. Deviations are (estimate − \
          truth)/truth in %. LAF = local adjustment field with shells of order m (Kruyt 2014); stress-based and \
          energy-based estimates (Eq. 4 and Eq. 15); the energy-based one bounds the exact modulus from above.\n\n",
         scene.title

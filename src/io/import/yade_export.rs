@@ -45,7 +45,7 @@ pub fn read(
             });
         }
         // One stiffness everywhere, to round-off (YADE's MatchMaker or per-radius materials both give
-        // values equal to ~1e-12 when set up as DEM-NOTES.md says).
+        // values equal to ~1e-12 when set up as docs/METHOD.md (DEM engines and their conventions) says).
         if hi > lo * (1.0 + 1e-9) {
             return Err(ImportError::Invalid {
                 path,
