@@ -5,7 +5,6 @@
 
 mod common;
 
-use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -15,36 +14,6 @@ use lafield::io::import::{self, Format, ImportError, Request};
 
 fn repo(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(path)
-}
-
-/// Unordered id pair → branch vector from the lower id (ids shifted by `offset`).
-fn network(a: &Assembly, offset: i64) -> BTreeMap<(i64, i64), [f64; 3]> {
-    a.contacts
-        .iter()
-        .map(|c| {
-            let (p, q) = (a.particles[c.p].id - offset, a.particles[c.q].id - offset);
-            let l = a.branch(c);
-            if p < q {
-                ((p, q), [l.x, l.y, l.z])
-            } else {
-                ((q, p), [-l.x, -l.y, -l.z])
-            }
-        })
-        .collect()
-}
-
-fn assert_same_network(
-    a: &BTreeMap<(i64, i64), [f64; 3]>,
-    b: &BTreeMap<(i64, i64), [f64; 3]>,
-    tol: f64,
-) {
-    assert_eq!(a.len(), b.len(), "contact counts");
-    for (k, la) in a {
-        let lb = b.get(k).unwrap_or_else(|| panic!("pair {k:?} missing"));
-        for i in 0..3 {
-            assert!((la[i] - lb[i]).abs() <= tol, "pair {k:?}: {la:?} vs {lb:?}");
-        }
-    }
 }
 
 fn request(source: &Path, out: PathBuf) -> Request {
@@ -91,7 +60,7 @@ fn liggghts_dumps_of_the_loosest_fixture_import_to_its_network_and_moduli() {
         "{}",
         fs::read_to_string(w.join("ref.log")).unwrap_or_default()
     );
-    let source = network(&fixture, 0);
+    let source = common::network(&fixture, 0);
 
     // %g atoms + pair/gran/local contacts (+ the box of write_data): the source network, and moduli within
     // 1e-4 of the full-precision fixture (the tolerance; the rounding moves them by ~1e-6).
@@ -109,7 +78,7 @@ fn liggghts_dumps_of_the_loosest_fixture_import_to_its_network_and_moduli() {
         g.summary
     );
     // Positions below 25 at 6 digits: ≤ 5e-5 per coordinate, branch vectors within 1e-4.
-    assert_same_network(&network(&g.assembly, 1), &source, 1e-4);
+    common::assert_same_network(&common::network(&g.assembly, 1), &source, 1e-4);
     assert_eq!(
         g.assembly.contact_extra.names,
         ["fx", "fy", "fz", "overlap"]
@@ -123,8 +92,12 @@ fn liggghts_dumps_of_the_loosest_fixture_import_to_its_network_and_moduli() {
     r.box_from = Some(w.join("ref.data"));
     let geo = import::run(&r).unwrap();
     assert_eq!(geo.summary.ambiguous, 0);
-    assert_same_network(&network(&geo.assembly, 1), &network(&g.assembly, 1), 1e-4);
-    assert_same_network(&network(&geo.assembly, 1), &source, 1e-9);
+    common::assert_same_network(
+        &common::network(&geo.assembly, 1),
+        &common::network(&g.assembly, 1),
+        1e-4,
+    );
+    common::assert_same_network(&common::network(&geo.assembly, 1), &source, 1e-9);
 
     // Without --box, the dump's own 6-digit box blurs every periodic pair: refused, naming --max-gap.
     let e = import::run(&request(&w.join("ref.17.atoms"), w.join("nobox"))).unwrap_err();
@@ -195,7 +168,11 @@ fn yade_export_of_a_scene_imports_to_the_source_assembly() {
             p.id
         );
     }
-    assert_same_network(&network(&o.assembly, 0), &network(&source, 0), 1e-12);
+    common::assert_same_network(
+        &common::network(&o.assembly, 0),
+        &common::network(&source, 0),
+        1e-12,
+    );
     assert_eq!(o.assembly.meta["kn"], 1e5);
     let details = &o.assembly.meta["provenance"]["details"]["stiffness"];
     assert_eq!(

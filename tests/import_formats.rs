@@ -4,46 +4,11 @@
 
 mod common;
 
-use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
 use lafield::io::assembly::Assembly;
 use lafield::io::import::{self, Format, ImportError, Request};
-
-/// Unordered id pair → branch vector from the lower id, for comparing networks whatever the numbering
-/// of images (folded or unfolded positions give other shifts but the same branch vectors).
-fn network(a: &Assembly, id_offset: i64) -> BTreeMap<(i64, i64), [f64; 3]> {
-    a.contacts
-        .iter()
-        .map(|c| {
-            let (p, q) = (
-                a.particles[c.p].id - id_offset,
-                a.particles[c.q].id - id_offset,
-            );
-            let l = a.branch(c);
-            if p < q {
-                ((p, q), [l.x, l.y, l.z])
-            } else {
-                ((q, p), [-l.x, -l.y, -l.z])
-            }
-        })
-        .collect()
-}
-
-fn assert_same_network(
-    a: &BTreeMap<(i64, i64), [f64; 3]>,
-    b: &BTreeMap<(i64, i64), [f64; 3]>,
-    tol: f64,
-) {
-    assert_eq!(a.len(), b.len());
-    for (k, la) in a {
-        let lb = b.get(k).unwrap_or_else(|| panic!("pair {k:?} missing"));
-        for i in 0..3 {
-            assert!((la[i] - lb[i]).abs() <= tol, "pair {k:?}: {la:?} vs {lb:?}");
-        }
-    }
-}
 
 fn request(format: Format, source: &Path, out: &Path) -> Request {
     Request {
@@ -116,7 +81,11 @@ fn triclinic_scaled_shuffled_dump_gives_the_fixture_network() {
     assert_eq!(o.assembly.meta["provenance"]["details"]["timestep"], 10);
     // Scaled coordinates and diameters at 17 digits: the recomputed positions differ from the fixture's by
     // round-off only (~1e-15 · L).
-    assert_same_network(&network(&o.assembly, 100), &network(&a, 0), 1e-12);
+    common::assert_same_network(
+        &common::network(&o.assembly, 100),
+        &common::network(&a, 0),
+        1e-12,
+    );
     // The provenance names the source and its SHA-256.
     let prov = &o.assembly.meta["provenance"];
     assert_eq!(prov["import"], "liggghts-dump");
@@ -197,7 +166,11 @@ fn listed_contacts_map_keywords_and_keep_forces() {
     // 6-digit positions: the %g rounding hides gaps of a few 1e-5; every listed contact is kept.
     assert!(o.summary.accepted_gaps > 0);
     assert_eq!(o.summary.significant_digits, Some(6));
-    assert_same_network(&network(&o.assembly, 1), &network(&a, 0), 2e-4);
+    common::assert_same_network(
+        &common::network(&o.assembly, 1),
+        &common::network(&a, 0),
+        2e-4,
+    );
     assert_eq!(
         o.assembly.contact_extra.names,
         ["fx", "fy", "fz", "overlap"]
@@ -250,7 +223,11 @@ fn lammps_data_file_gives_the_fixture_network() {
     fs::write(&data, lafield::dem::liggghts::data_file(&a).unwrap()).unwrap();
     let o = import::run(&request(Format::LammpsData, &data, &dir.path().join("out"))).unwrap();
     // Folding moves positions by whole cell vectors: 1e-12 of round-off on ~15-long coordinates.
-    assert_same_network(&network(&o.assembly, 1), &network(&a, 0), 1e-12);
+    common::assert_same_network(
+        &common::network(&o.assembly, 1),
+        &common::network(&a, 0),
+        1e-12,
+    );
 }
 
 #[test]

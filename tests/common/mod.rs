@@ -1,6 +1,7 @@
 //! Shared helpers of the integration tests.
 #![allow(dead_code)]
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use lafield::estimate::predict::{PredictOptions, Prediction, predict};
@@ -65,6 +66,40 @@ pub fn assert_same_moduli(a: &Prediction, b: &Prediction, tol: f64, what: &str) 
                 x.basis,
                 diff / norm
             );
+        }
+    }
+}
+
+/// Unordered id pair → branch vector from the lower id, for comparing networks whatever the numbering
+/// of images (folded or unfolded positions give other shifts but the same branch vectors).
+pub fn network(a: &Assembly, id_offset: i64) -> BTreeMap<(i64, i64), [f64; 3]> {
+    a.contacts
+        .iter()
+        .map(|c| {
+            let (p, q) = (
+                a.particles[c.p].id - id_offset,
+                a.particles[c.q].id - id_offset,
+            );
+            let l = a.branch(c);
+            if p < q {
+                ((p, q), [l.x, l.y, l.z])
+            } else {
+                ((q, p), [-l.x, -l.y, -l.z])
+            }
+        })
+        .collect()
+}
+
+pub fn assert_same_network(
+    a: &BTreeMap<(i64, i64), [f64; 3]>,
+    b: &BTreeMap<(i64, i64), [f64; 3]>,
+    tol: f64,
+) {
+    assert_eq!(a.len(), b.len(), "contact counts");
+    for (k, la) in a {
+        let lb = b.get(k).unwrap_or_else(|| panic!("pair {k:?} missing"));
+        for i in 0..3 {
+            assert!((la[i] - lb[i]).abs() <= tol, "pair {k:?}: {la:?} vs {lb:?}");
         }
     }
 }
