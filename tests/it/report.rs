@@ -1,0 +1,285 @@
+//! The report of the bundled default scene: a snapshot of its deviation tables beside the physics they
+//! must satisfy, determinism (two fresh runs, byte-identical tables), the content-keyed cache, and the
+//! refusal of a bad scene before any work.
+
+use std::fs;
+use std::path::Path;
+
+use lafield::estimate::method::{Basis, Method};
+use lafield::estimate::predict::{PredictOptions, predict};
+use lafield::io::assembly::Assembly;
+use lafield::model::contact::Convention;
+use lafield::model::network::Network;
+use lafield::report::scene::{Scene, Truth};
+use lafield::report::{self, Results, sections};
+
+use crate::common::{DefaultReport, bin, default_report, default_scene, root, section};
+
+fn truth(results: &Results, a: usize, kt: f64, t: Truth) -> Option<(f64, f64)> {
+    results.truth(a, kt, t).map(|t| (t.k, t.g))
+}
+
+#[test]
+fn deviation_tables_snapshot_beside_the_physics() {
+    let DefaultReport { results, md, .. } = default_report();
+    let scene = default_scene();
+    insta::assert_snapshot!(
+        "default_scene_deviations",
+        section(&md, "## 5. Relative deviations", "## 6.")
+    );
+
+    for (a, info) in results.assemblies.iter().enumerate() {
+        for kt in scene.ratios(a) {
+            let name = &info.name;
+            let row = |method: Method, m: Option<usize>, basis: Basis| {
+                results
+                    .row(name, kt, method, m, basis)
+                    .unwrap_or_else(|| panic!("{name} {kt} {method} {m:?} {basis}"))
+            };
+            let u = row(Method::Uniform, None, Basis::Stress);
+            // Tolerance relative to the problem's scale: the CG stops at 1e-10 relative residual.
+            let tol = 1e-8 * u.k.max(u.g);
+            let Some((ek, eg)) = truth(results, a, kt, Truth::Exact) else {
+                continue;
+            };
+            // Eq. 15: the energy-based estimates are upper bounds of the exact moduli, for every m.
+            for m in 1..=4 {
+                if let Some(e) = results.row(name, kt, Method::Laf, Some(m), Basis::Energy) {
+                    assert!(e.k >= ek - tol && e.g >= eg - tol, "{name} kt {kt} m {m}");
+                }
+            }
+            assert!(
+                u.k >= ek - tol && u.g >= eg - tol,
+                "{name}: uniform ≥ exact"
+            );
+            // Deviations shrink with m up to 3 on the paper-like packings (YADE, Z ≥ 4.9); the thinned
+            // Z = 4.5 network is near its floppy limit, where the shells' energy need not decrease.
+            if name.starts_with("yade-") {
+                for basis in Basis::BOTH {
+                    for m in 1..3 {
+                        let (x, y) = (
+                            row(Method::Laf, Some(m), basis),
+                            row(Method::Laf, Some(m + 1), basis),
+                        );
+                        assert!(
+                            (y.k / ek - 1.0).abs() < (x.k / ek - 1.0).abs()
+                                && (y.g / eg - 1.0).abs() < (x.g / eg - 1.0).abs(),
+                            "{name} kt {kt} {basis}: m {} not better than m {m}",
+                            m + 1
+                        );
+                    }
+                }
+            }
+        }
+        // The uniform-strain bulk modulus has no tangential part (an isotropic strain moves contacts
+        // normally): independent of kt/kn to rounding.
+        let ks: Vec<f64> = scene
+            .ratios(a)
+            .iter()
+            .filter_map(|&kt| results.row(&info.name, kt, Method::Uniform, None, Basis::Stress))
+            .map(|r| r.k)
+            .collect();
+        for k in &ks {
+            assert!(
+                (k / ks[0] - 1.0).abs() < 1e-12,
+                "{}: uniform K varies",
+                info.name
+            );
+        }
+    }
+}
+
+#[test]
+fn exact_agrees_with_the_recorded_frozen_dem_probes_like_with_like() {
+    let results = &default_report().results;
+    let scene = default_scene();
+    let mut checked = 0;
+    for t in results.truths.iter().filter(|t| t.truth.engine().is_some()) {
+        // The default scene must not run a DEM program: every truth is recorded beside its fixture.
+        assert_eq!(t.source, "recorded", "{:?}", t.truth);
+        let convention = match t.truth {
+            Truth::YadeFrozen => Convention::Yade,
+            Truth::YadeNoAgr => Convention::MidOverlap,
+            _ => continue,
+        };
+        let assembly = Assembly::read(&scene.assemblies[t.assembly].path).unwrap();
+        let mut options = PredictOptions::new(t.kt_kn, Vec::new());
+        options.convention = convention;
+        let p = predict(&Network::from_assembly(&assembly), &options).unwrap();
+        let e = p.get(Method::Exact, None, Basis::Stress).unwrap();
+        // 1e-4: the probes relax to a residual force of 1e-8 of the mean contact force; measured ≤ 2e-8.
+        assert!(
+            (t.k / e.k - 1.0).abs() < 1e-4 && (t.g / e.g - 1.0).abs() < 1e-4,
+            "{} {:?} kt {}: DEM {} {} vs exact {} {}",
+            scene.assemblies[t.assembly].name,
+            t.truth,
+            t.kt_kn,
+            t.k,
+            t.g,
+            e.k,
+            e.g
+        );
+        checked += 1;
+    }
+    assert!(checked >= 20, "only {checked} frozen probes checked");
+}
+
+fn tables(dir: &Path) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for name in ["assemblies.csv", "deviations.csv", "truths.csv"] {
+        out.push((
+            name.to_string(),
+            fs::read_to_string(dir.join(name)).unwrap(),
+        ));
+    }
+    let md = fs::read_to_string(dir.join("report.md")).unwrap();
+    out.push(("report.md".into(), sections::without_timing(&md)));
+    for f in [
+        "fig3-shell-size.svg",
+        "fig4-coordination.svg",
+        "fig5-stiffness-ratio.svg",
+    ] {
+        out.push((
+            f.into(),
+            fs::read_to_string(dir.join("figures").join(f)).unwrap(),
+        ));
+    }
+    out
+}
+
+#[test]
+fn two_fresh_runs_give_byte_identical_tables() {
+    let first = &default_report().dir;
+    let second = tempfile::tempdir().unwrap();
+    report::write(
+        &default_scene(),
+        second.path(),
+        false,
+        &lafield::progress::Silent,
+        "test",
+    )
+    .unwrap();
+    for ((name, a), (_, b)) in tables(first.path()).iter().zip(tables(second.path())) {
+        assert!(*a == b, "{name} differs between two runs");
+    }
+}
+
+fn small_scene(ratios: &str) -> Scene {
+    let text = format!(
+        "[[assembly]]\nname = \"fcc\"\npath = \"fcc-2\"\n[[assembly]]\nname = \"sc\"\npath = \"sc-3\"\n\
+         [[run]]\nassemblies = [\"fcc\", \"sc\"]\nkt_kn = [{ratios}]\nshells = [1, 2]\n\
+         estimators = [\"uniform\", \"exact\", \"laf\"]\ntruths = [\"exact\"]\n"
+    );
+    Scene::parse(&text, Path::new("small.toml"), &root().join("fixtures")).unwrap()
+}
+
+#[test]
+fn the_cache_recomputes_only_what_changed() {
+    let out = tempfile::tempdir().unwrap();
+    let w = report::write(
+        &small_scene("0.8"),
+        out.path(),
+        true,
+        &lafield::progress::Silent,
+        "t",
+    )
+    .unwrap();
+    assert_eq!((w.computed, w.cached), (8, 0));
+    let before = fs::read_to_string(out.path().join("deviations.csv")).unwrap();
+    let w = report::write(
+        &small_scene("0.8"),
+        out.path(),
+        true,
+        &lafield::progress::Silent,
+        "t",
+    )
+    .unwrap();
+    assert_eq!((w.computed, w.cached), (0, 8));
+    assert_eq!(
+        before,
+        fs::read_to_string(out.path().join("deviations.csv")).unwrap()
+    );
+    // One kt/kn more: only its 2 × 4 jobs are computed.
+    let w = report::write(
+        &small_scene("0.8, 0.3"),
+        out.path(),
+        true,
+        &lafield::progress::Silent,
+        "t",
+    )
+    .unwrap();
+    assert_eq!((w.computed, w.cached), (8, 8));
+    // A corrupt entry is recomputed, not used.
+    let cache = out.path().join("cache");
+    // The first entry (not an entry's `.NAME.lock` beside it).
+    let entry = fs::read_dir(&cache)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|x| x == "json"))
+        .unwrap();
+    let text = fs::read_to_string(&entry).unwrap();
+    fs::write(&entry, text.replacen("\"k\": ", "\"k\": 1", 1)).unwrap();
+    let w = report::write(
+        &small_scene("0.8, 0.3"),
+        out.path(),
+        true,
+        &lafield::progress::Silent,
+        "t",
+    )
+    .unwrap();
+    assert_eq!((w.computed, w.cached), (1, 15));
+}
+
+#[test]
+fn a_bad_scene_is_refused_before_any_work_naming_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("bad.toml");
+    let out = dir.path().join("out");
+    let fixtures = root().join("fixtures");
+    for (body, line, what) in [
+        (
+            "[[run]]\nassemblies = [\"fcc\", \"nope\"]\nkt_kn = [0.8]\nestimators = [\"uniform\"]\n",
+            5,
+            "unknown assembly `nope`",
+        ),
+        (
+            "[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"uniform\", \"fem\"]\n",
+            7,
+            "fem",
+        ),
+        (
+            "[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"uniform\"]\ntruths = [\"abaqus-frozen\"]\n",
+            8,
+            "abaqus-frozen",
+        ),
+        (
+            "[[assembly]]\nname = \"g\"\npath = \"new\"\ngenerate = { engine = \"lammps\", particles = 10, pressure = 1e-3 }\n[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"uniform\"]\n",
+            7,
+            "lammps",
+        ),
+    ] {
+        fs::write(
+            &scene,
+            format!(
+                "[[assembly]]\nname = \"fcc\"\npath = \"{}\"\n{body}",
+                fixtures.join("fcc-2").display()
+            ),
+        )
+        .unwrap();
+        let o = bin()
+            .args(["report", "--scene"])
+            .arg(&scene)
+            .arg("--out")
+            .arg(&out)
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success());
+        assert!(err.contains(&format!("bad.toml:{line}:")), "{err}");
+        assert!(err.contains(what), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(!out.exists(), "work was done before the refusal");
+    }
+}
