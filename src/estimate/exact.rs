@@ -98,8 +98,8 @@ impl From<&ContactElement> for GeneralElement {
 }
 
 /// `K` in block form: per-particle diagonal blocks and the two off-diagonal blocks of each contact.
-struct BlockOperator {
-    diag: Vec<Matrix6<f64>>,
+pub(super) struct BlockOperator {
+    pub(super) diag: Vec<Matrix6<f64>>,
     /// `(p, q, K_pq, K_qp)` of each contact.
     off: Vec<(usize, usize, Matrix6<f64>, Matrix6<f64>)>,
     incidence_start: Vec<usize>,
@@ -107,7 +107,10 @@ struct BlockOperator {
 }
 
 impl BlockOperator {
-    fn new(n: usize, elements: impl Iterator<Item = (usize, usize, [Matrix6<f64>; 4])>) -> Self {
+    pub(super) fn new(
+        n: usize,
+        elements: impl Iterator<Item = (usize, usize, [Matrix6<f64>; 4])>,
+    ) -> Self {
         let mut diag = vec![Matrix6::zeros(); n];
         let mut off = Vec::new();
         for (p, q, [kpp, kpq, kqp, kqq]) in elements {
@@ -126,7 +129,7 @@ impl BlockOperator {
     }
 
     /// `y = K x`, gathered per particle so that particles are independent (parallel, deterministic).
-    fn apply(&self, x: &[Matrix6<f64>], y: &mut [Matrix6<f64>]) {
+    pub(super) fn apply(&self, x: &[Matrix6<f64>], y: &mut [Matrix6<f64>]) {
         y.par_iter_mut().enumerate().for_each(|(i, yi)| {
             let mut acc = self.diag[i] * x[i];
             for &k in &self.incidence[self.incidence_start[i]..self.incidence_start[i + 1]] {
@@ -271,7 +274,7 @@ impl ContactOperator {
 }
 
 /// Moore–Penrose inverse of a symmetric PSD 6×6 block, dropping eigenvalues below `1e-12 · λ_max`.
-fn block_pseudo_inverse(d: &Matrix6<f64>) -> (Matrix6<f64>, usize) {
+pub(super) fn block_pseudo_inverse(d: &Matrix6<f64>) -> (Matrix6<f64>, usize) {
     let eig = SymmetricEigen::new(*d);
     let lmax = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
     let mut inv = Vector6::zeros();
@@ -289,7 +292,7 @@ fn block_pseudo_inverse(d: &Matrix6<f64>) -> (Matrix6<f64>, usize) {
 }
 
 /// Column-wise dot products `Σ_i a_i ∘ b_i` summed over rows: one value per probe.
-fn column_dots(a: &[Matrix6<f64>], b: &[Matrix6<f64>]) -> Vector6<f64> {
+pub(super) fn column_dots(a: &[Matrix6<f64>], b: &[Matrix6<f64>]) -> Vector6<f64> {
     a.par_iter()
         .zip(b.par_iter())
         .with_min_len(1024)
@@ -308,7 +311,7 @@ pub fn right_hand_side(network: &Network, elements: &[ContactElement]) -> (Field
     )
 }
 
-fn rhs_from_loads(
+pub(super) fn rhs_from_loads(
     n: usize,
     loads: impl Iterator<Item = (usize, usize, (Matrix6<f64>, Matrix6<f64>))>,
 ) -> (Field, Vector6<f64>) {
@@ -323,7 +326,12 @@ fn rhs_from_loads(
     (b, scale.map(f64::sqrt))
 }
 
-/// Solves Eq. 22 for all non-rattlers and the six unit probes: CG when `K` is symmetric, else a sparse LU.
+/// Networks from this size on solve a non-symmetric `K` by BiCGStab rather than sparse LU, whose fill-in
+/// grows faster than N (at 30,000 particles it passed 20 GB); below it the LU is cheap and exact.
+pub const ITERATIVE_GENERAL_FROM: usize = 10_000;
+
+/// Solves Eq. 22 for all non-rattlers and the six unit probes: CG when `K` is symmetric, else a sparse
+/// LU (BiCGStab from `ITERATIVE_GENERAL_FROM` particles on, unless `direct`).
 pub fn solve(
     network: &Network,
     elements: &[ContactElement],
@@ -333,13 +341,18 @@ pub fn solve(
         solve_cg(network, elements, options)
     } else {
         let general: Vec<GeneralElement> = elements.iter().map(GeneralElement::from).collect();
-        let (field, residual) = solve_general(network.len(), &general, options)?;
-        let zero_block_modes = 0;
+        let n = network.len();
+        let (field, residual, iterations) = if options.direct || n < ITERATIVE_GENERAL_FROM {
+            let (field, residual) = solve_general(n, &general, options)?;
+            (field, residual, 0)
+        } else {
+            super::bicgstab::solve(n, &general, options)?
+        };
         Ok(ExactSolution {
             field,
             residual,
-            iterations: 0,
-            zero_block_modes,
+            iterations,
+            zero_block_modes: 0,
             condition_estimate: None,
         })
     }
@@ -417,7 +430,7 @@ pub fn solve_general(
 }
 
 /// `max_a ‖b − K x‖_a / ‖b‖_a` over the probes, against the force scale where `b` is rounding noise.
-fn true_residual(
+pub(super) fn true_residual(
     op: &BlockOperator,
     b: &[Matrix6<f64>],
     x: &[Matrix6<f64>],
@@ -655,7 +668,7 @@ fn breadth_first_order(n: usize, elements: &[ContactElement]) -> Vec<usize> {
 }
 
 /// Removes the mean translation: a rigid translation is a zero mode of the periodic problem.
-fn remove_mean_translation(x: &mut [Matrix6<f64>]) {
+pub(super) fn remove_mean_translation(x: &mut [Matrix6<f64>]) {
     if x.is_empty() {
         return;
     }

@@ -2,6 +2,7 @@
 //! (Eq. 22), the prestressed exact solution, and the local adjustment field (Section 4) with its shells and
 //! their block factorisation; `predict` runs them together and `partition` splits the LAF work.
 
+mod bicgstab;
 pub mod budget;
 mod dense;
 pub mod exact;
