@@ -91,8 +91,8 @@ fn iterate(
     let mut live: [bool; 6] = active;
     let converged = |rr: &Vector6<f64>, a: usize| rr[a].sqrt() <= options.tolerance * reference[a];
     let rr = column_dots(&r, &r);
-    for a in 0..6 {
-        live[a] &= !converged(&rr, a);
+    for (a, l) in live.iter_mut().enumerate() {
+        *l &= !converged(&rr, a);
     }
     let mut iterations = 0;
     while live.iter().any(|&l| l) && iterations < options.max_iterations {
@@ -159,10 +159,10 @@ fn iterate(
             .zip(t.par_iter())
             .for_each(|(ri, ti)| *ri -= ti * dw);
         let rr = column_dots(&r, &r);
-        for a in 0..6 {
+        for (a, l) in live.iter_mut().enumerate() {
             // Breakdown (ρ, α or ω zero) ends a column; the caller's true residual judges it.
             if converged(&rr, a) || alpha[a] == 0.0 || omega[a] == 0.0 {
-                live[a] = false;
+                *l = false;
             }
         }
         rho = rho_new;
