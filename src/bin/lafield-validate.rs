@@ -163,6 +163,10 @@ struct PredictArgs {
     /// Where `--partition` writes its slice.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Also write the fluctuation fields for ParaView into DIR: `exact.vtu`, `laf-mM.vtu` and the
+    /// collection `fields.pvd` (one --kt-kn).
+    #[arg(long, value_name = "DIR", conflicts_with = "partition")]
+    vtk: Option<PathBuf>,
     /// Print one JSON object instead of tables.
     #[arg(long)]
     json: bool,
@@ -730,6 +734,15 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         }
     };
     let convention = args.convention;
+    if args.vtk.is_some() && args.kt_kn.len() != 1 {
+        return Err(Usage("--vtk writes the fields of one --kt-kn: give one value".into()).into());
+    }
+    if args.vtk.is_some() && args.no_exact && shells.is_empty() {
+        return Err(Usage("--vtk needs a field: drop --no-exact or give --shells".into()).into());
+    }
+    if let Some(dir) = &args.vtk {
+        lafield::io::vtk::create_dir(dir)?;
+    }
     let mut cost = budget::for_predict(&network, !args.no_exact, &shells);
     cost.seconds *= args.kt_kn.len() as f64;
     fits(
@@ -745,13 +758,29 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         options.exact_options.tolerance = args.tolerance;
         options.convention = convention;
         options.prestress = prestress.clone();
-        let p = predict::predict_with_progress(&network, &options, bars.as_ref()).with_context(
-            || format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display()),
-        )?;
+        let context = || format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display());
+        let (p, fields) = if args.vtk.is_some() {
+            let (p, f) = predict::predict_with_fields(&network, &options, bars.as_ref())
+                .with_context(context)?;
+            (p, Some(f))
+        } else {
+            let p = predict::predict_with_progress(&network, &options, bars.as_ref())
+                .with_context(context)?;
+            (p, None)
+        };
         meaningful::check(
             &args.assembly.display().to_string(),
             meaningful::prediction(&p, args.tolerance),
         )?;
+        if let (Some(dir), Some(fields)) = (&args.vtk, &fields) {
+            let written = lafield::estimate::field_export::write(dir, &network, fields)?;
+            eprintln!(
+                "wrote {} VTK files to {} (open {} in ParaView)",
+                written.len(),
+                dir.display(),
+                written.last().expect("the collection").display()
+            );
+        }
         if !args.json {
             print!("{}", predict::table(&p, true));
             println!();

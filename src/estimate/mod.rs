@@ -1,10 +1,12 @@
 //! The estimators of the moduli: uniform strain (Eq. 29 and its discrete form), the exact global solution
 //! (Eq. 22), the prestressed exact solution, and the local adjustment field (Section 4) with its shells and
-//! their block factorisation; `predict` runs them together and `partition` splits the LAF work.
+//! their block factorisation; `predict` runs them together, `field_export` writes their fields for ParaView,
+//! and `partition` splits the LAF work.
 
 pub mod budget;
 mod dense;
 pub mod exact;
+pub mod field_export;
 pub mod laf;
 pub mod method;
 pub mod partition;

@@ -11,8 +11,8 @@ use crate::estimate::exact::{self, ExactOptions};
 use crate::estimate::laf::{self, ShellStats};
 use crate::estimate::method::{Basis, Method};
 use crate::estimate::uniform;
-use crate::model::contact::{self, ContactLaw, Convention};
-use crate::model::field::{self, StiffnessPair};
+use crate::model::contact::{self, ContactElement, ContactLaw, Convention};
+use crate::model::field::{self, Field, StiffnessPair};
 use crate::model::mandel::Moduli;
 use crate::model::network::{Network, Statistics};
 use crate::progress::{Progress, Silent};
@@ -190,6 +190,35 @@ pub fn predict_with_progress(
     options: &PredictOptions,
     progress: &dyn Progress,
 ) -> Result<Prediction, PredictError> {
+    run(network, options, progress, false).map(|(p, _)| p)
+}
+
+/// The fluctuation fields behind a prediction's rows, with the contact elements they were computed on.
+#[derive(Clone, Debug)]
+pub struct EstimatedFields {
+    pub elements: Vec<ContactElement>,
+    /// The exact field (Eq. 22), when it was solved.
+    pub exact: Option<Field>,
+    /// The local adjustment field of each shell order, in the order of `PredictOptions::shells`.
+    pub laf: Vec<(usize, Field)>,
+}
+
+/// [`predict_with_progress`], also returning the fields (for export and the report's fluctuations).
+pub fn predict_with_fields(
+    network: &Network,
+    options: &PredictOptions,
+    progress: &dyn Progress,
+) -> Result<(Prediction, EstimatedFields), PredictError> {
+    run(network, options, progress, true)
+        .map(|(p, fields)| (p, fields.expect("fields are kept when asked")))
+}
+
+fn run(
+    network: &Network,
+    options: &PredictOptions,
+    progress: &dyn Progress,
+    keep: bool,
+) -> Result<(Prediction, Option<EstimatedFields>), PredictError> {
     if network.is_empty() {
         return Err(PredictError::EmptyNetwork);
     }
@@ -250,6 +279,8 @@ pub fn predict_with_progress(
             .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed))
     };
     let mut exact_report = None;
+    let mut exact_field = None;
+    let mut laf_fields = Vec::new();
     if options.exact {
         if cancelled() {
             return Err(PredictError::Cancelled);
@@ -259,6 +290,9 @@ pub fn predict_with_progress(
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
         let seconds = start.elapsed().as_secs_f64();
         estimates.extend(rows(Method::Exact, None, &pair, factor, seconds));
+        if keep {
+            exact_field = Some(solution.field);
+        }
         exact_report = Some(ExactReport {
             residual: solution.residual,
             iterations: solution.iterations,
@@ -317,6 +351,9 @@ pub fn predict_with_progress(
         }
         estimates.extend(laf);
         shells.push(solution.stats);
+        if keep {
+            laf_fields.push((m, solution.field));
+        }
     }
 
     let find = |method: Method| {
@@ -336,12 +373,18 @@ pub fn predict_with_progress(
             e.dev_g = relative(e.g, exact.1, uniform.1);
         }
     }
-    Ok(Prediction {
+    let prediction = Prediction {
         kt_kn: options.kt_kn,
         estimates,
         shells,
         exact: exact_report,
-    })
+    };
+    let fields = keep.then(|| EstimatedFields {
+        elements,
+        exact: exact_field,
+        laf: laf_fields,
+    });
+    Ok((prediction, fields))
 }
 
 /// A warning if an energy-based LAF row exceeds the uniform-strain (Voigt) bound on K or G: the exact

@@ -89,6 +89,8 @@ pub struct Results {
     pub assemblies: Vec<AssemblyInfo>,
     /// Parallel to the scene's jobs.
     pub jobs: Vec<JobRecord>,
+    /// The fluctuations section's measurements (`report::fluctuations`).
+    pub fluctuations: Vec<super::fluctuations::Record>,
     pub truths: Vec<TruthRecord>,
     /// Versions of the DEM programs whose results were used.
     pub engines: Vec<String>,
@@ -208,19 +210,30 @@ fn write_cached(path: &Path, key: &str, record: &JobRecord) -> Result<(), Report
     super::write_atomic(path, &text)
 }
 
+/// A job's record, and its field (exact or LAF) when `keep` asks for it (the fluctuations section).
 fn compute_job(
     net: &Network,
     job: &Job,
     name: &str,
-) -> Result<JobRecord, crate::estimate::PredictError> {
+    keep: bool,
+) -> Result<(JobRecord, Option<crate::model::field::Field>), crate::estimate::PredictError> {
     let mut options = PredictOptions::new(job.kt_kn, Vec::new());
     options.exact = job.kind == JobKind::Exact;
     if let JobKind::Laf(m) = job.kind {
         options.shells = vec![m];
     }
-    let (prediction, wall, cpu, peak) =
-        crate::studies::bench::measure(|| predict::predict(net, &options));
-    let p = prediction?;
+    let silent = crate::progress::Silent;
+    let (prediction, wall, cpu, peak) = crate::studies::bench::measure(|| {
+        if keep {
+            predict::predict_with_fields(net, &options, &silent).map(|(p, f)| {
+                let field = f.exact.or_else(|| f.laf.into_iter().next().map(|(_, f)| f));
+                (p, field)
+            })
+        } else {
+            predict::predict(net, &options).map(|p| (p, None))
+        }
+    });
+    let (p, field) = prediction?;
     let keep = |method: Method| match job.kind {
         JobKind::Uniform => method.is_uniform(),
         JobKind::Exact => method == Method::Exact,
@@ -246,7 +259,7 @@ fn compute_job(
         JobKind::Exact => serde_json::to_value(&p.exact).expect("serialisable"),
         JobKind::Laf(_) => serde_json::to_value(&p.shells).expect("serialisable"),
     };
-    Ok(JobRecord {
+    let record = JobRecord {
         assembly: name.to_string(),
         kt_kn: job.kt_kn,
         kind: job.kind,
@@ -256,7 +269,8 @@ fn compute_job(
         peak_rss_mib: peak,
         detail,
         cached: false,
-    })
+    };
+    Ok((record, field))
 }
 
 /// Options of a report run.
@@ -407,6 +421,8 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         ),
         scene.jobs.len() as u64,
     );
+    let targets = super::fluctuations::targets(scene);
+    let mut kept = super::fluctuations::Kept::new();
     let mut jobs = Vec::with_capacity(scene.jobs.len());
     for job in &scene.jobs {
         let info = &assemblies[job.assembly];
@@ -418,13 +434,19 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         ));
         let key = job_key(&info.sha256, job);
         let path = options.cache.map(|c| c.join(format!("{key}.json")));
-        let compute = || {
-            compute_job(&networks[job.assembly], job, &info.name).map_err(|source| {
-                ReportError::Predict {
+        let keep =
+            super::fluctuations::needed(&targets, job.assembly, job.kt_kn, job.kind);
+        let mut field = None;
+        let mut compute = || {
+            compute_job(&networks[job.assembly], job, &info.name, keep)
+                .map(|(record, f)| {
+                    field = f;
+                    record
+                })
+                .map_err(|source| ReportError::Predict {
                     assembly: info.path.clone(),
                     source,
-                }
-            })
+                })
         };
         let record = match &path {
             // Locked per entry: concurrent reports on one cache compute each job once.
@@ -444,10 +466,22 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             }
             None => compute()?,
         };
+        if let Some(f) = field {
+            kept.insert((job.assembly, job.kt_kn.to_bits(), job.kind), f);
+        }
         jobs.push(record);
         progress.step();
     }
     progress.finish();
+    let fluctuations =
+        super::fluctuations::compute(
+        &targets,
+        &assemblies,
+        &networks,
+        kept,
+        options.cache,
+        progress,
+    )?;
 
     let mut truths = Vec::new();
     let mut engines = std::collections::BTreeSet::new();
@@ -529,6 +563,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
     Ok(Results {
         assemblies,
         jobs,
+        fluctuations,
         truths,
         engines: engines.into_iter().collect(),
     })

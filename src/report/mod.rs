@@ -16,6 +16,7 @@ pub mod claims;
 pub mod compute;
 pub mod cost;
 pub mod figures;
+pub mod fluctuations;
 pub mod meaningful;
 pub mod paper;
 pub mod plots;
@@ -67,7 +68,7 @@ pub struct Written {
 }
 
 /// Runs a scene and writes its report into `out`: `report.md`, `assemblies.csv`, `deviations.csv`,
-/// `truths.csv`, `speed.csv`, `results.json` and `figures/*.svg`, each through a temporary file and a
+/// `truths.csv`, `speed.csv`, `fluctuations.csv`, `results.json` and `figures/*.svg`, each through a temporary file and a
 /// rename. The cache of job results lives in `out/cache` unless `cache` is false.
 pub fn write(
     scene: &Scene,
@@ -129,6 +130,7 @@ pub fn render(
     put("deviations.csv", &sections::deviations_csv(scene, results))?;
     put("truths.csv", &sections::truths_csv(results))?;
     put("speed.csv", &sections::speed_csv(results))?;
+    put("fluctuations.csv", &fluctuations::csv(results))?;
     let json = serde_json::to_string_pretty(&serde_json::json!({
         "scene": scene.title,
         "assemblies": results.assemblies,

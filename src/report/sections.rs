@@ -837,6 +837,11 @@ pub fn markdown(scene: &Scene, results: &Results, figures: &[&str], command: &st
     out.push_str(&reproduce_section(scene, results, command));
     out.push_str(&super::paper::section(scene, results));
     out.push_str(&super::claims::section(scene, results));
+    out.push_str(&super::fluctuations::section(
+        scene,
+        &results.assemblies,
+        &results.fluctuations,
+    ));
     out
 }
 

@@ -283,3 +283,95 @@ fn a_bad_scene_is_refused_before_any_work_naming_the_line() {
         assert!(!out.exists(), "work was done before the refusal");
     }
 }
+
+#[test]
+fn fluctuations_snapshot_beside_the_physics() {
+    use lafield::model::fluctuation::Probe;
+    use lafield::report::fluctuations;
+    let (dir, results) = first_run();
+    let scene = default_scene();
+    let md = fs::read_to_string(dir.path().join("report.md")).unwrap();
+    insta::assert_snapshot!(
+        "default_scene_fluctuations",
+        section(&md, fluctuations::HEADING, "\n## ")
+    );
+    // One record per assembly at the coordination figure's kt/kn, every order of the scene's LAF jobs.
+    assert_eq!(results.fluctuations.len(), results.assemblies.len());
+    for r in &results.fluctuations {
+        let lattice = r.assembly == "sc-3" || r.assembly == "fcc-2";
+        for p in &r.probes {
+            // A perfect lattice has no fluctuation under these probes (every particle is a centre of
+            // symmetry); every disordered packing has some.
+            if lattice {
+                assert!(p.rms_displacement < fluctuations::ZERO_FIELD, "{} {:?}", r.assembly, p.probe);
+                assert!(p.laf.iter().all(|c| c.displacement.is_none()));
+            } else {
+                assert!(p.rms_displacement > 1e-4 && p.rms_rotation > 0.0, "{}", r.assembly);
+            }
+            for c in &p.laf {
+                for x in [c.displacement, c.rotation].into_iter().flatten() {
+                    assert!((-1.0..=1.0).contains(&x), "{} m {}: {x}", r.assembly, c.m);
+                }
+            }
+            // On the paper-like packings the LAF field approaches the exact one as m grows.
+            if r.assembly.starts_with("yade-") {
+                let u: Vec<f64> = p.laf.iter().map(|c| c.displacement.unwrap()).collect();
+                assert!(u.windows(2).all(|w| w[1] > w[0]), "{} {:?}: {u:?}", r.assembly, p.probe);
+                assert!(u[0] > 0.0 && *u.last().unwrap() < 1.0);
+            }
+        }
+    }
+    // The section's trend statement is what the numbers say: recomputed here from the records.
+    let (_, _, chosen) = scene.figures.coordination.as_ref().unwrap();
+    let points = fluctuations::rms_points(
+        &results.fluctuations,
+        &results.assemblies,
+        chosen,
+        Probe::PureShear,
+        lafield::model::fluctuation::Part::Displacement,
+    );
+    let decreasing = points.windows(2).all(|w| w[1].2 < w[0].2);
+    let line = md
+        .lines()
+        .find(|l| l.starts_with("- rms |u′| / R̄, pure-shear"))
+        .expect("the trend line");
+    assert_eq!(line.contains("strictly decreasing with Z"), decreasing, "{line}");
+
+    // The exact record of one packing equals a direct computation from predict's own field.
+    let a = results
+        .assemblies
+        .iter()
+        .position(|i| i.name == "jammed-z6-500")
+        .unwrap();
+    let net = Network::from_assembly(&Assembly::read(&scene.assemblies[a].path).unwrap());
+    let (_, fields) = lafield::estimate::predict::predict_with_fields(
+        &net,
+        &PredictOptions::new(0.8, vec![1, 2, 3]),
+        &lafield::progress::Silent,
+    )
+    .unwrap();
+    let laf: Vec<(usize, &lafield::model::field::Field)> =
+        fields.laf.iter().map(|(m, f)| (*m, f)).collect();
+    let direct = fluctuations::record(
+        "jammed-z6-500",
+        0.8,
+        net.mean_radius(),
+        fields.exact.as_ref().unwrap(),
+        &laf,
+    );
+    let got = results
+        .fluctuations
+        .iter()
+        .find(|r| r.assembly == "jammed-z6-500")
+        .unwrap();
+    // 1e-9 relative: the same solves; only the CG's summation order could differ between two runs.
+    let near = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs();
+    for (g, d) in got.probes.iter().zip(&direct.probes) {
+        assert!(near(g.rms_displacement, d.rms_displacement) && near(g.rms_rotation, d.rms_rotation));
+        for (x, y) in g.laf.iter().zip(&d.laf) {
+            assert_eq!(x.m, y.m);
+            assert!(near(x.displacement.unwrap(), y.displacement.unwrap()));
+            assert!(near(x.rotation.unwrap(), y.rotation.unwrap()));
+        }
+    }
+}
