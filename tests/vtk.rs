@@ -21,21 +21,33 @@ fn predict_writes_one_grid_per_estimator_and_the_collection() {
     let out = tempfile::tempdir().unwrap();
     let dir = out.path().join("new/fields");
     let run = bin()
-        .args(["predict", "--kt-kn", "0.8", "--shells", "1..2", "--json", "--vtk"])
+        .args([
+            "predict", "--kt-kn", "0.8", "--shells", "1..2", "--json", "--vtk",
+        ])
         .arg(&dir)
         .arg("--assembly")
         .arg(fixture("fcc-perturbed-3"))
         .output()
         .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let document: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     let pvd = std::fs::read_to_string(dir.join("fields.pvd")).unwrap();
-    for (step, (file, label)) in [("exact", "exact"), ("laf-m1", "LAF m = 1"), ("laf-m2", "LAF m = 2")]
-        .into_iter()
-        .enumerate()
+    for (step, (file, label)) in [
+        ("exact", "exact"),
+        ("laf-m1", "LAF m = 1"),
+        ("laf-m2", "LAF m = 2"),
+    ]
+    .into_iter()
+    .enumerate()
     {
         assert!(
-            pvd.contains(&format!("timestep=\"{step}\" group=\"\" part=\"0\" name=\"{label}\" file=\"{file}.vtu\"")),
+            pvd.contains(&format!(
+                "timestep=\"{step}\" group=\"\" part=\"0\" name=\"{label}\" file=\"{file}.vtu\""
+            )),
             "{pvd}"
         );
         let g = vtk::read_grid(&dir.join(format!("{file}.vtu"))).unwrap();
@@ -50,7 +62,10 @@ fn predict_writes_one_grid_per_estimator_and_the_collection() {
         for name in ["id", "radius", "u_isotropic", "Romega_pure-shear"] {
             assert!(g.point_array(name).is_some(), "{file}: {name}");
         }
-        assert_eq!(g.point_array("deviation_pure-shear").is_some(), file != "exact");
+        assert_eq!(
+            g.point_array("deviation_pure-shear").is_some(),
+            file != "exact"
+        );
         assert!(g.cell_array("fn_isotropic").is_some() && g.cell_array("ft_pure-shear").is_some());
     }
 }
@@ -70,7 +85,10 @@ fn an_unusable_dir_is_refused_before_any_work_naming_it() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert_eq!(run.status.code(), Some(1), "{stderr}");
     assert!(
-        stderr.contains(&format!("{}: cannot create the VTK output directory", file.display())),
+        stderr.contains(&format!(
+            "{}: cannot create the VTK output directory",
+            file.display()
+        )),
         "{stderr}"
     );
     // Refused before the prediction: no table was printed.
@@ -93,7 +111,12 @@ fn several_ratios_or_no_field_are_usage_errors() {
             .arg(fixture("fcc-perturbed-3"))
             .output()
             .unwrap();
-        assert_eq!(run.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&run.stderr));
+        assert_eq!(
+            run.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&run.stderr)
+        );
         assert!(String::from_utf8_lossy(&run.stderr).contains("--vtk"));
     }
 }

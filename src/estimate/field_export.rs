@@ -95,8 +95,14 @@ pub fn grids(network: &Network, fields: &EstimatedFields) -> Vec<(String, String
             ];
             let mut cell_data = vec![Array::scalars("periodic", periodic.clone())];
             for (k, &probe) in Probe::BOTH.iter().enumerate() {
-                let r = fluctuation::without_mean_translation(&fluctuation::response(n.field, probe));
-                let part = |part: Part| source.iter().map(|&i| xyz(part.of(&r[i]))).collect::<Vec<_>>();
+                let r =
+                    fluctuation::without_mean_translation(&fluctuation::response(n.field, probe));
+                let part = |part: Part| {
+                    source
+                        .iter()
+                        .map(|&i| xyz(part.of(&r[i])))
+                        .collect::<Vec<_>>()
+                };
                 point_data.push(Array::vectors(
                     format!("u_{}", probe.name()),
                     part(Part::Displacement),
@@ -179,10 +185,17 @@ mod tests {
             .iter()
             .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
             .collect();
-        assert_eq!(names, ["exact.vtu", "laf-m1.vtu", "laf-m2.vtu", "fields.pvd"]);
+        assert_eq!(
+            names,
+            ["exact.vtu", "laf-m1.vtu", "laf-m2.vtu", "fields.pvd"]
+        );
 
         let n = network.len();
-        let periodic = network.contacts.iter().filter(|c| c.shift != [0, 0, 0]).count();
+        let periodic = network
+            .contacts
+            .iter()
+            .filter(|c| c.shift != [0, 0, 0])
+            .count();
         assert!(periodic > 0, "the fixture has contacts across the boundary");
         let exact = fields.exact.as_ref().unwrap();
         let by_name: [(&str, &Field, Option<usize>); 3] = [
@@ -230,8 +243,14 @@ mod tests {
                     })
                     .collect();
                 let got = |name: String| g.point_array(&name).unwrap().values[..3 * n].to_vec();
-                assert!(close(&got(format!("u_{}", probe.name())), &want_u), "{file}");
-                assert!(close(&got(format!("Romega_{}", probe.name())), &want_w), "{file}");
+                assert!(
+                    close(&got(format!("u_{}", probe.name())), &want_u),
+                    "{file}"
+                );
+                assert!(
+                    close(&got(format!("Romega_{}", probe.name())), &want_w),
+                    "{file}"
+                );
 
                 // The forces are those of the estimator's stress (Eq. 4): ε̂ᵀ M ε̂ = (1/V) Σ f·(ε l).
                 let normal = g.cell_array(&format!("fn_{}", probe.name())).unwrap();
@@ -242,31 +261,51 @@ mod tests {
                     let t = &tangential.values[3 * k..3 * k + 3];
                     let f = c.branch.normalize() * normal.values[k]
                         + nalgebra::Vector3::new(t[0], t[1], t[2]);
-                    assert!(t.iter().zip(c.branch.iter()).map(|(a, b)| a * b).sum::<f64>().abs()
-                        <= 1e-12 * f.norm() * c.branch.norm());
+                    assert!(
+                        t.iter()
+                            .zip(c.branch.iter())
+                            .map(|(a, b)| a * b)
+                            .sum::<f64>()
+                            .abs()
+                            <= 1e-12 * f.norm() * c.branch.norm()
+                    );
                     work += f.dot(&(strain * c.branch));
                 }
-                let method = if m.is_some() { Method::Laf } else { Method::Exact };
+                let method = if m.is_some() {
+                    Method::Laf
+                } else {
+                    Method::Exact
+                };
                 let row = prediction.get(method, m, Basis::Stress).unwrap();
                 let stiffness = nalgebra::Matrix6::from_fn(|i, j| row.stiffness.unwrap()[i][j]);
                 // The rows are M R̄/kn with kn = 1.
                 let want = (e.transpose() * stiffness * e)[0] / network.mean_radius();
-                assert!((work / network.volume - want).abs() <= 1e-10 * want.abs(), "{file} {probe:?}");
+                assert!(
+                    (work / network.volume - want).abs() <= 1e-10 * want.abs(),
+                    "{file} {probe:?}"
+                );
 
                 let deviation = g.point_array(&format!("deviation_{}", probe.name()));
                 match m {
                     None => assert!(deviation.is_none()),
                     Some(_) => {
-                        let ex = fluctuation::without_mean_translation(&fluctuation::response(exact, probe));
-                        let rms = (ex.iter().map(|v| v.fixed_rows::<3>(0).norm_squared()).sum::<f64>()
+                        let ex = fluctuation::without_mean_translation(&fluctuation::response(
+                            exact, probe,
+                        ));
+                        let rms = (ex
+                            .iter()
+                            .map(|v| v.fixed_rows::<3>(0).norm_squared())
+                            .sum::<f64>()
                             / n as f64)
                             .sqrt();
                         let want: Vec<f64> = (0..n)
-                            .map(|i| (want_u[3 * i..3 * i + 3].iter().zip(ex[i].iter()))
-                                .map(|(a, b)| (a - b).powi(2))
-                                .sum::<f64>()
-                                .sqrt()
-                                / rms)
+                            .map(|i| {
+                                (want_u[3 * i..3 * i + 3].iter().zip(ex[i].iter()))
+                                    .map(|(a, b)| (a - b).powi(2))
+                                    .sum::<f64>()
+                                    .sqrt()
+                                    / rms
+                            })
                             .collect();
                         assert!(close(&deviation.unwrap().values[..n], &want), "{file}");
                     }

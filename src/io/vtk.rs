@@ -87,7 +87,12 @@ impl Grid {
     /// Why the grid cannot be written as it is (a line to a missing point, an array of the wrong length).
     fn inconsistency(&self) -> Option<String> {
         let n = self.points.len();
-        if let Some((i, l)) = self.lines.iter().enumerate().find(|(_, l)| l[0].max(l[1]) >= n) {
+        if let Some((i, l)) = self
+            .lines
+            .iter()
+            .enumerate()
+            .find(|(_, l)| l[0].max(l[1]) >= n)
+        {
             return Some(format!("line {i} joins {l:?}, but there are {n} points"));
         }
         let check = |arrays: &[Array], count: usize, of: &str| {
@@ -102,14 +107,17 @@ impl Grid {
                 })
             })
         };
-        check(&self.point_data, n, "point").or_else(|| check(&self.cell_data, self.lines.len(), "cell"))
+        check(&self.point_data, n, "point")
+            .or_else(|| check(&self.cell_data, self.lines.len(), "cell"))
     }
 }
 
 fn attributes(arrays: &[Array]) -> Vec<Attribute> {
     arrays
         .iter()
-        .map(|a| Attribute::generic(a.name.clone(), a.components as u32).with_data(a.values.clone()))
+        .map(|a| {
+            Attribute::generic(a.name.clone(), a.components as u32).with_data(a.values.clone())
+        })
         .collect()
 }
 
@@ -213,7 +221,10 @@ pub fn read_grid(path: &Path) -> Result<Grid, VtkError> {
         VertexNumbers::Legacy { .. } => return Err(format("legacy cell numbering".into())),
     };
     if piece.cells.types.iter().any(|t| *t != CellType::Line)
-        || offsets.iter().enumerate().any(|(k, &o)| o != 2 * (k as u64 + 1))
+        || offsets
+            .iter()
+            .enumerate()
+            .any(|(k, &o)| o != 2 * (k as u64 + 1))
     {
         return Err(format("cells other than lines".into()));
     }
@@ -298,11 +309,18 @@ mod tests {
 
     fn grid() -> Grid {
         Grid {
-            points: vec![[0.0, 0.5, 1.0], [1.0 / 3.0, -2.0e-300, 7.0], [1e300, 0.1, -0.0]],
+            points: vec![
+                [0.0, 0.5, 1.0],
+                [1.0 / 3.0, -2.0e-300, 7.0],
+                [1e300, 0.1, -0.0],
+            ],
             lines: vec![[0, 1], [1, 2]],
             point_data: vec![
                 Array::scalars("radius", vec![0.5, std::f64::consts::PI, 1e-17]),
-                Array::vectors("u", [[1.0, 2.0, 3.0], [0.1, 0.2, 0.3], [-1.0, f64::EPSILON, 5.0]]),
+                Array::vectors(
+                    "u",
+                    [[1.0, 2.0, 3.0], [0.1, 0.2, 0.3], [-1.0, f64::EPSILON, 5.0]],
+                ),
             ],
             cell_data: vec![Array::scalars("fn", vec![-0.25, 1.0 / 7.0])],
         }
@@ -354,6 +372,12 @@ mod tests {
         std::fs::write(&file, "x").unwrap();
         let e = write_all(&file, "all", &[("a".into(), "a".into(), grid())]).unwrap_err();
         let text = e.to_string();
-        assert!(text.starts_with(&format!("{}: cannot create the VTK output directory", file.display())), "{text}");
+        assert!(
+            text.starts_with(&format!(
+                "{}: cannot create the VTK output directory",
+                file.display()
+            )),
+            "{text}"
+        );
     }
 }

@@ -12,7 +12,9 @@ use crate::model::contact::ContactElement;
 use crate::model::mandel;
 
 /// The two probes of the moduli (docs/METHOD.md, Stress, energy and moduli).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Probe {
     /// `ε = I`: the bulk probe.
@@ -151,7 +153,10 @@ mod tests {
 
     #[test]
     fn the_gauge_removes_only_the_mean_translation() {
-        let a = [v([1.0, 2.0, 3.0, 1.0, 0.0, 0.0]), v([3.0, 2.0, -1.0, 1.0, 0.0, 0.0])];
+        let a = [
+            v([1.0, 2.0, 3.0, 1.0, 0.0, 0.0]),
+            v([3.0, 2.0, -1.0, 1.0, 0.0, 0.0]),
+        ];
         let b = without_mean_translation(&a);
         assert_eq!(b[0], v([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0]));
         assert_eq!(b[1], v([1.0, 0.0, -2.0, 1.0, 0.0, 0.0]));
@@ -159,7 +164,10 @@ mod tests {
 
     #[test]
     fn rms_and_correlation_of_known_fields() {
-        let a = [v([3.0, 4.0, 0.0, 0.0, 0.0, 1.0]), v([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])];
+        let a = [
+            v([3.0, 4.0, 0.0, 0.0, 0.0, 1.0]),
+            v([0.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
+        ];
         // |u|² = 25 and 0: rms = sqrt(12.5); |Rω|² = 1 and 1.
         assert!((rms(&a, Part::Displacement) - 12.5f64.sqrt()).abs() < 1e-15);
         assert_eq!(rms(&a, Part::Rotation), 1.0);
@@ -174,8 +182,14 @@ mod tests {
 
     #[test]
     fn deviation_is_in_units_of_the_reference_rms() {
-        let reference = [v([1.0, 0.0, 0.0, 9.0, 9.0, 9.0]), v([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0])];
-        let a = [v([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]), v([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])];
+        let reference = [
+            v([1.0, 0.0, 0.0, 9.0, 9.0, 9.0]),
+            v([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        ];
+        let a = [
+            v([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            v([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        ];
         // rms(u_ref) = 1; the rotations do not count.
         assert_eq!(deviation(&a, &reference), Some(vec![0.0, 2.0]));
         assert_eq!(deviation(&a, &[Vector6::zeros(); 2]), None);

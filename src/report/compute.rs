@@ -434,8 +434,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         ));
         let key = job_key(&info.sha256, job);
         let path = options.cache.map(|c| c.join(format!("{key}.json")));
-        let keep =
-            super::fluctuations::needed(&targets, job.assembly, job.kt_kn, job.kind);
+        let keep = super::fluctuations::needed(&targets, job.assembly, job.kt_kn, job.kind);
         let mut field = None;
         let mut compute = || {
             compute_job(&networks[job.assembly], job, &info.name, keep)
@@ -473,8 +472,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         progress.step();
     }
     progress.finish();
-    let fluctuations =
-        super::fluctuations::compute(
+    let fluctuations = super::fluctuations::compute(
         &targets,
         &assemblies,
         &networks,

@@ -116,9 +116,8 @@ pub fn record(
     let probes = Probe::BOTH
         .iter()
         .map(|&probe| {
-            let gauge = |f: &Field| {
-                fluctuation::without_mean_translation(&fluctuation::response(f, probe))
-            };
+            let gauge =
+                |f: &Field| fluctuation::without_mean_translation(&fluctuation::response(f, probe));
             let e = gauge(exact);
             ProbeRecord {
                 probe,
@@ -243,7 +242,10 @@ pub fn compute(
             let laf: Option<Vec<(usize, Field)>> = t
                 .orders
                 .iter()
-                .map(|&m| kept.remove(&(t.assembly, bits, JobKind::Laf(m))).map(|f| (m, f)))
+                .map(|&m| {
+                    kept.remove(&(t.assembly, bits, JobKind::Laf(m)))
+                        .map(|f| (m, f))
+                })
                 .collect();
             let (exact, laf) = match (exact, laf) {
                 (Some(e), Some(l)) => (e, l),
@@ -260,7 +262,10 @@ pub fn compute(
                                 assembly: info.path.clone(),
                                 source,
                             })?;
-                    (fields.exact.expect("the exact solve was asked for"), fields.laf)
+                    (
+                        fields.exact.expect("the exact solve was asked for"),
+                        fields.laf,
+                    )
                 }
             };
             let laf: Vec<(usize, &Field)> = laf.iter().map(|(m, f)| (*m, f)).collect();
@@ -364,7 +369,11 @@ pub fn rising_with_m(record: &Record) -> Vec<String> {
                     "{} {} {}: {}",
                     record.assembly,
                     p.probe.name(),
-                    if part == Part::Displacement { "u′" } else { "R ω′" },
+                    if part == Part::Displacement {
+                        "u′"
+                    } else {
+                        "R ω′"
+                    },
                     list(&p.laf, part)
                 ));
             }
@@ -474,7 +483,10 @@ pub fn section(scene: &Scene, assemblies: &[AssemblyInfo], records: &[Record]) -
                 if t.decreasing {
                     "strictly decreasing with Z (looser packings fluctuate more)".to_string()
                 } else {
-                    format!("not strictly decreasing with Z: {}", t.exceptions.join("; "))
+                    format!(
+                        "not strictly decreasing with Z: {}",
+                        t.exceptions.join("; ")
+                    )
                 },
                 t.slope.map_or("-".into(), |s| format!("{s:+.4}"))
             );
@@ -559,7 +571,11 @@ mod tests {
         let t = trend(&[p("a", 4.9, 0.3), p("b", 5.5, 0.35), p("c", 6.0, 0.1)]);
         assert!(!t.decreasing);
         assert_eq!(t.exceptions.len(), 1);
-        assert!(t.exceptions[0].starts_with("a (Z 4.900"), "{:?}", t.exceptions);
+        assert!(
+            t.exceptions[0].starts_with("a (Z 4.900"),
+            "{:?}",
+            t.exceptions
+        );
     }
 
     #[test]

@@ -303,10 +303,19 @@ fn fluctuations_snapshot_beside_the_physics() {
             // A perfect lattice has no fluctuation under these probes (every particle is a centre of
             // symmetry); every disordered packing has some.
             if lattice {
-                assert!(p.rms_displacement < fluctuations::ZERO_FIELD, "{} {:?}", r.assembly, p.probe);
+                assert!(
+                    p.rms_displacement < fluctuations::ZERO_FIELD,
+                    "{} {:?}",
+                    r.assembly,
+                    p.probe
+                );
                 assert!(p.laf.iter().all(|c| c.displacement.is_none()));
             } else {
-                assert!(p.rms_displacement > 1e-4 && p.rms_rotation > 0.0, "{}", r.assembly);
+                assert!(
+                    p.rms_displacement > 1e-4 && p.rms_rotation > 0.0,
+                    "{}",
+                    r.assembly
+                );
             }
             for c in &p.laf {
                 for x in [c.displacement, c.rotation].into_iter().flatten() {
@@ -316,7 +325,12 @@ fn fluctuations_snapshot_beside_the_physics() {
             // On the paper-like packings the LAF field approaches the exact one as m grows.
             if r.assembly.starts_with("yade-") {
                 let u: Vec<f64> = p.laf.iter().map(|c| c.displacement.unwrap()).collect();
-                assert!(u.windows(2).all(|w| w[1] > w[0]), "{} {:?}: {u:?}", r.assembly, p.probe);
+                assert!(
+                    u.windows(2).all(|w| w[1] > w[0]),
+                    "{} {:?}: {u:?}",
+                    r.assembly,
+                    p.probe
+                );
                 assert!(u[0] > 0.0 && *u.last().unwrap() < 1.0);
             }
         }
@@ -335,7 +349,11 @@ fn fluctuations_snapshot_beside_the_physics() {
         .lines()
         .find(|l| l.starts_with("- rms |u′| / R̄, pure-shear"))
         .expect("the trend line");
-    assert_eq!(line.contains("strictly decreasing with Z"), decreasing, "{line}");
+    assert_eq!(
+        line.contains("strictly decreasing with Z"),
+        decreasing,
+        "{line}"
+    );
 
     // The exact record of one packing equals a direct computation from predict's own field.
     let a = results
@@ -367,7 +385,9 @@ fn fluctuations_snapshot_beside_the_physics() {
     // 1e-9 relative: the same solves; only the CG's summation order could differ between two runs.
     let near = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs();
     for (g, d) in got.probes.iter().zip(&direct.probes) {
-        assert!(near(g.rms_displacement, d.rms_displacement) && near(g.rms_rotation, d.rms_rotation));
+        assert!(
+            near(g.rms_displacement, d.rms_displacement) && near(g.rms_rotation, d.rms_rotation)
+        );
         for (x, y) in g.laf.iter().zip(&d.laf) {
             assert_eq!(x.m, y.m);
             assert!(near(x.displacement.unwrap(), y.displacement.unwrap()));
