@@ -30,5 +30,6 @@ mod reader_fuzz;
 mod report;
 mod snapshots;
 mod stability;
+mod vtk;
 #[cfg(feature = "external-dem")]
 mod yade;

@@ -288,12 +288,11 @@ fn a_bad_scene_is_refused_before_any_work_naming_the_line() {
 fn fluctuations_snapshot_beside_the_physics() {
     use lafield::model::fluctuation::Probe;
     use lafield::report::fluctuations;
-    let (dir, results) = first_run();
+    let DefaultReport { results, md, .. } = default_report();
     let scene = default_scene();
-    let md = fs::read_to_string(dir.path().join("report.md")).unwrap();
     insta::assert_snapshot!(
         "default_scene_fluctuations",
-        section(&md, fluctuations::HEADING, "\n## ")
+        section(md, fluctuations::HEADING, "\n## ")
     );
     // One record per assembly at the coordination figure's kt/kn, every order of the scene's LAF jobs.
     assert_eq!(results.fluctuations.len(), results.assemblies.len());
@@ -350,7 +349,7 @@ fn fluctuations_snapshot_beside_the_physics() {
         .find(|l| l.starts_with("- rms |u′| / R̄, pure-shear"))
         .expect("the trend line");
     assert_eq!(
-        line.contains("strictly decreasing with Z"),
+        line.contains("): strictly decreasing with Z"),
         decreasing,
         "{line}"
     );

@@ -1,20 +1,9 @@
 //! `predict --vtk DIR` as a user runs it: the files ParaView opens, read back with vtkio and checked against
 //! the predicted moduli, and clear errors for an unusable DIR or a request with no single field.
 
-use std::path::PathBuf;
-use std::process::Command;
-
 use lafield::io::vtk;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_lafield-validate"))
-}
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures")
-        .join(name)
-}
+use crate::common::{bin, fixture_dir as fixture};
 
 #[test]
 fn predict_writes_one_grid_per_estimator_and_the_collection() {
