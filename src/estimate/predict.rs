@@ -379,7 +379,7 @@ fn run(
         shells,
         exact: exact_report,
     };
-    let fields = keep.then(|| EstimatedFields {
+    let fields = keep.then_some(EstimatedFields {
         elements,
         exact: exact_field,
         laf: laf_fields,
