@@ -23,6 +23,7 @@ fn request() -> ProbeRequest {
         max_steps: 1000,
         central: true,
         options: Default::default(),
+        auto_strain: None,
     }
 }
 
@@ -106,6 +107,8 @@ fn a_corrupt_cache_entry_is_ignored_not_trusted() {
         request: request(),
         paths: Vec::new(),
         reference: None,
+        strain_choice: None,
+        notes: Vec::new(),
     };
     dem::write_cache(&path, &sha, &result).unwrap();
     assert_eq!(dem::read_cache(&path, &sha).unwrap().k, 0.25);

@@ -69,6 +69,7 @@ fn request(strain: f64) -> ProbeRequest {
         max_steps: 2_000_000,
         central: true,
         options: Default::default(),
+        auto_strain: None,
     }
 }
 

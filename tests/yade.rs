@@ -40,6 +40,7 @@ fn request(kt_kn: f64, strain: f64, agr: bool) -> ProbeRequest {
         max_steps: 200_000,
         central: true,
         options,
+        auto_strain: None,
     }
 }
 

@@ -18,6 +18,10 @@ The parameter file is a JSON object (keys marked * are required):
   avoid_granular_ratcheting   Ig2_Sphere_Sphere_ScGeom6D.avoidGranularRatcheting (default true, YADE's
                 default; see CONVENTION.md for the kinematics either choice implies)
   damping       Cundall damping used for the relaxation (default 0.5)
+  auto_safety   prestress mode: if > 0, the strain is lowered after the first path's reference relaxation
+                to auto_safety * min_c delta_c/|l_c| (the smallest overlap of the state actually probed,
+                contacts in compression only) when that is below `strain` (then the cap); every path
+                uses the same strain. Output keys "strain_used", "reference_min_overlap_ratio" [0: off]
 
 Every path starts from the same reference state, rebuilt in a fresh scene from the assembly: the listed
 contacts only (no collider, so none can appear), each a linear spring (kn, kt) with zero force in the
@@ -84,7 +88,7 @@ from yade import utils
 import yade.config
 
 REQUIRED = ("assembly", "kn", "kt", "strain", "paths", "tol", "max_steps", "mode", "out")
-OPTIONAL = {"avoid_granular_ratcheting": True, "damping": 0.5}
+OPTIONAL = {"avoid_granular_ratcheting": True, "damping": 0.5, "auto_safety": 0.0}
 HUGE = 1e100  # cohesion large enough that no contact ever breaks or slides (its square stays finite)
 CHUNK = 50    # steps between residual evaluations
 MODES = ("frozen", "prestress")
@@ -117,7 +121,7 @@ def read_params(path):
     p = dict(OPTIONAL)
     p.update(params)
     try:
-        for k in ("kn", "kt", "strain", "tol", "damping"):
+        for k in ("kn", "kt", "strain", "tol", "damping", "auto_safety"):
             p[k] = float(p[k])
         p["max_steps"] = int(p["max_steps"])
         p["paths"] = [[float(x) for x in path] for path in p["paths"]]
@@ -378,9 +382,19 @@ def strain_tensor(p, direction):
     return e, np.array([[e[0], e[5], e[4]], [e[5], e[1], e[3]], [e[4], e[3], e[2]]])
 
 
+def min_overlap_ratio(inters):
+    """min delta/|l| over the contacts in compression (the strain that opens the first of them)."""
+    best = float("inf")
+    for I, _ in inters:
+        if I.phys.normalForce.dot(I.geom.normal) > 0:
+            d = I.geom.penetrationDepth
+            l = O.bodies[I.id1].shape.radius + O.bodies[I.id2].shape.radius - d
+            best = min(best, d / l)
+    return best
+
+
 def probe_path_prestress(p, direction, H, X, R, contacts, prestress):
     t0 = time.time()
-    e, eps = strain_tensor(p, direction)
     inters = build_scene(p, H, X, R, contacts, prestress)
     check_reference(inters, H, X, R)
     nc = len(inters)
@@ -398,6 +412,14 @@ def probe_path_prestress(p, direction, H, X, R, contacts, prestress):
     ref_res, ref_res_max, ref_steps = relax(p, inters, R, nc, 0, watch=watch, what="reference relaxation")
     sig0 = stress(inters)
     f0 = np.array(contact_forces(inters))
+    fn0 = normal_forces(inters)
+    if p["auto_safety"] > 0 and "strain_used" not in p:
+        # The strain is chosen on the state probed: after this relaxation (the same for every path).
+        ratio = min_overlap_ratio(inters)
+        p["reference_min_overlap_ratio"] = ratio
+        p["strain"] = min(p["strain"], p["auto_safety"] * ratio)
+        p["strain_used"] = p["strain"]
+    e, eps = strain_tensor(p, direction)
     # The same one-step strain as frozen mode (see probe_path).
     O.cell.velGrad = mat3(eps / O.dt)
     O.run(1, True)
@@ -416,7 +438,8 @@ def probe_path_prestress(p, direction, H, X, R, contacts, prestress):
             "initial_residual_max": float(init_res_max),
             "reference_stress": sig0.tolist(), "reference_residual": float(ref_res),
             "reference_residual_max": float(ref_res_max), "reference_steps": ref_steps,
-            "min_normal_force": fn_min[0], "tension_contacts": int(np.sum(fn < 0))}
+            "min_normal_force": fn_min[0], "tension_contacts": int(np.sum(fn < 0)),
+            "opened_contacts": int(np.sum((fn0 > 0) & (fn < 0)))}
 
 
 def probe_path(p, direction, H, X, R, contacts):
@@ -500,6 +523,9 @@ def main():
            "assembly": os.path.abspath(p["assembly"]), "paths": results,
            "contacts": len(contacts), "particles": len(ids), "seconds": time.time() - t0}
     out.update(extra)
+    if "strain_used" in p:
+        out["strain_used"] = p["strain_used"]
+        out["reference_min_overlap_ratio"] = p["reference_min_overlap_ratio"]
     tmp = p["out"] + ".tmp"
     with open(tmp, "w") as fh:
         json.dump(out, fh, indent=1)  # floats are written with repr()

@@ -255,9 +255,18 @@ struct ProbeArgs {
     /// Stiffness ratio kt/kn.
     #[arg(long, default_value_t = 0.8)]
     kt_kn: f64,
-    /// Strain amplitude e of every path.
-    #[arg(long, default_value_t = 1e-6)]
-    strain: f64,
+    /// Strain amplitude e, or `auto`: the safety factor times the strain that opens the smallest overlap
+    /// or closes the smallest gap of the state the engine probes (at most 1e-6), retried ten times
+    /// smaller (up to 3 times) if the contact set changes anyway.
+    #[arg(long, default_value = "auto")]
+    strain: dem::strain::StrainSpec,
+    /// Safety factor of `--strain auto`.
+    #[arg(long, default_value_t = 0.1)]
+    strain_safety: f64,
+    /// The contact stiffness the recorded forces were made with, when meta.json has no `kn` (else kn = 1,
+    /// which gives the same dimensionless moduli for linear springs).
+    #[arg(long)]
+    kn: Option<f64>,
     /// Strain paths: `k,g` (isotropic and pure shear) or `full` (the six Mandel strains).
     #[arg(long, value_enum, default_value = "k,g")]
     paths: Paths,
@@ -923,7 +932,29 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
 
 fn run_probe(args: &ProbeArgs) -> Result<()> {
     let engine = args.engine.engine_with_mpi(args.mpi);
-    let mut request = ProbeRequest::defaults(args.engine, args.kt_kn, args.strain);
+    let mut request = match args.strain {
+        dem::strain::StrainSpec::Auto => {
+            let rule = dem::strain::AutoStrain {
+                safety: args.strain_safety,
+                ..Default::default()
+            };
+            if !(rule.safety > 0.0 && rule.safety.is_finite()) {
+                return Err(Usage(format!(
+                    "--strain-safety {}: must be a positive number",
+                    rule.safety
+                ))
+                .into());
+            }
+            ProbeRequest::defaults(args.engine, args.kt_kn, rule.cap).with_auto_strain(rule)
+        }
+        dem::strain::StrainSpec::Fixed(e) => ProbeRequest::defaults(args.engine, args.kt_kn, e),
+    };
+    if let Some(kn) = args.kn {
+        if !(kn > 0.0 && kn.is_finite()) {
+            return Err(Usage(format!("--kn {kn}: must be a positive number")).into());
+        }
+        request.options.variables.insert("kn".into(), json!(kn));
+    }
     if let EngineKind::Yade = args.engine {
         request.options.avoid_granular_ratcheting = Some(!args.no_agr);
         if args.prestress {
@@ -976,6 +1007,19 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
             result.strain,
             if cached { " [cached]" } else { "" }
         );
+        if let Some(c) = &result.strain_choice {
+            println!(
+                "  strain auto: e = {:e} (safety {} × {}; cap {:e}){}",
+                c.used,
+                c.rule.safety,
+                if c.applies.is_empty() { "nothing binds".to_string() } else { c.applies.join("; ") },
+                c.rule.cap,
+                if c.retried.is_empty() { String::new() } else { format!(", after {} retries", c.retried.len()) }
+            );
+        }
+        for note in &result.notes {
+            println!("  note: {note}");
+        }
         println!(
             "  DEM:   K R/kn = {:.7}  G R/kn = {:.7}  (residual {:.1e}, {} steps, {:.1} s)",
             result.k, result.g, result.residual, result.steps, result.seconds

@@ -319,11 +319,10 @@ impl Engine for Liggghts {
         directions: &[[f64; 6]],
         work: &Path,
     ) -> Result<EngineOutput, DemError> {
-        let kn = assembly.meta.get("kn").and_then(Value::as_f64).ok_or_else(|| {
-            DemError::BadRequest(
-                "LIGGGHTS probes start from the compressed state: meta.json needs the `kn` the packing was made with".into(),
-            )
-        })?;
+        // LIGGGHTS re-detects the contacts from the overlaps and restarts the tangential springs, so it
+        // needs no recorded forces; without a recorded kn it runs with kn = 1 (moduli are dimensionless).
+        let (kn, kn_note) = request.contact_kn(assembly);
+        let mut notes: Vec<String> = kn_note.into_iter().collect();
         if directions
             .iter()
             .any(|d| d[3] != 0.0 || d[4] != 0.0 || d[5] != 0.0)
@@ -343,7 +342,7 @@ impl Engine for Liggghts {
             ("maxsteps", request.max_steps.to_string()),
         ];
         // Engine options are the scripts' own variables (damping, visc, dtfac, chunk, nramp).
-        for (k, v) in request.options.to_map() {
+        for (k, v) in request.options.script_map() {
             let name = ["damping", "visc", "dtfac", "chunk", "nramp"]
                 .into_iter()
                 .find(|n| *n == k)
@@ -424,29 +423,92 @@ impl Engine for Liggghts {
             (reference, atom_ids) =
                 reference_assembly(work, &prefix, assembly, [f[10], f[11], f[12]])?;
         }
+        // Its forces are in units of the kn LIGGGHTS ran with: record it beside them.
+        reference.meta.insert("kn".into(), Value::from(kn));
         let ref_pairs = pair_set(&dump_rows(&work.join(format!("{prefix}.contacts")))?);
-        let reference_contacts = ref_pairs.len();
-        // A probe must stay below the strain that opens or closes a contact; the smallest overlap bounds it.
-        let rmean = assembly.particles.iter().map(|p| p.radius).sum::<f64>()
-            / assembly.particles.len() as f64;
-        let bound = delta_min / (2.0 * rmean);
-        if request.strain > 0.1 * bound {
-            return Err(DemError::BadRequest(format!(
-                "strain {:e} is too large for this network: its smallest overlap {delta_min:e} opens at a strain of about {bound:e}; use --strain below {:e}",
-                request.strain,
-                0.1 * bound
-            )));
+        // The reference LIGGGHTS probes is its own relaxed state: the strain is chosen on it.
+        let mut choice = None;
+        let mut e = request.strain;
+        if let Some(rule) = &request.auto_strain {
+            let m = super::strain::margins(&reference);
+            let c = super::strain::choose(rule, &m, super::strain::Binding::OverlapAndGap)
+                .map_err(|msg| DemError::BadRequest(format!("--strain auto on LIGGGHTS's relaxed reference: {msg}")))?;
+            e = c.chosen;
+            choice = Some(c);
+        } else {
+            // An explicit strain must stay below the one that opens the smallest overlap.
+            let rmean = assembly.particles.iter().map(|p| p.radius).sum::<f64>()
+                / assembly.particles.len() as f64;
+            let bound = delta_min / (2.0 * rmean);
+            if request.strain > 0.1 * bound {
+                return Err(DemError::BadRequest(format!(
+                    "strain {:e} is too large for this network: its smallest overlap {delta_min:e} opens at a strain of about {bound:e}; use --strain below {:e} (or --strain auto)",
+                    request.strain,
+                    0.1 * bound
+                )));
+            }
         }
+        let mut attempt = 0;
+        let paths = loop {
+            match self.paths_at(work, &indir, &prefix, &model, directions, e, kn, &ref_pairs)? {
+                Ok(paths) => break paths,
+                Err(change) => {
+                    let Some(c) = choice.as_mut().filter(|c| attempt < c.rule.retries) else {
+                        return Err(DemError::BadRequest(format!(
+                            "{change} at strain {e:e}: result refused; use a smaller --strain{}",
+                            if choice.is_some() { " (the retries of --strain auto are used up)" } else { " or --strain auto" }
+                        )));
+                    };
+                    attempt += 1;
+                    let why = format!("{change} at strain {e:e}: retry {attempt} at {:e}", e / 10.0);
+                    eprintln!("liggghts probe: {why}");
+                    c.retried.push(why);
+                    e /= 10.0;
+                    c.used = e;
+                }
+            }
+        };
+        if let Some(c) = &choice {
+            notes.extend(c.retried.iter().cloned());
+        }
+        Ok(EngineOutput {
+            paths,
+            version: self.version()?,
+            reference: Some(reference),
+            prestress: true,
+            strain: e,
+            strain_choice: choice,
+            notes,
+        })
+    }
+}
+
+impl Liggghts {
+    /// Runs every path at strain `e` from the reference `prefix`; `Ok(Err(why))` when the contact set
+    /// changed (the caller may retry smaller).
+    #[allow(clippy::too_many_arguments)]
+    fn paths_at(
+        &self,
+        work: &Path,
+        indir: &str,
+        prefix: &str,
+        model: &[(&'static str, String)],
+        directions: &[[f64; 6]],
+        e: f64,
+        kn: f64,
+        ref_pairs: &HashSet<(i64, i64)>,
+    ) -> Result<Result<Vec<PathResult>, String>, DemError> {
+        let reference_contacts = ref_pairs.len();
         let mut paths = Vec::new();
         for (k, d) in directions.iter().enumerate() {
             let name = format!("path{k}");
             let mut vars = vec![
-                ("indir", indir.clone()),
-                ("ref", work.join(&prefix).display().to_string()),
+                ("indir", indir.to_string()),
+                ("ref", work.join(prefix).display().to_string()),
                 ("out", work.join(&name).display().to_string()),
-                ("e11", format!("{:e}", d[0] * request.strain)),
-                ("e22", format!("{:e}", d[1] * request.strain)),
-                ("e33", format!("{:e}", d[2] * request.strain)),
+                ("e11", format!("{:e}", d[0] * e)),
+                ("e22", format!("{:e}", d[1] * e)),
+                ("e33", format!("{:e}", d[2] * e)),
             ];
             vars.extend(model.iter().cloned());
             let start = std::time::Instant::now();
@@ -458,14 +520,14 @@ impl Engine for Liggghts {
             }
             let (nc, nc_min, nc_max) = (f[5] as usize, f[6] as usize, f[7] as usize);
             let pairs = pair_set(&dump_rows(&work.join(format!("{name}.contacts")))?);
-            if nc != reference_contacts || nc_min != nc || nc_max != nc || pairs != ref_pairs {
-                return Err(DemError::BadRequest(format!(
-                    "the contact set changed during probe {k} ({reference_contacts} contacts in the reference, {nc_min}..{nc_max} during the probe): result refused; use a smaller --strain"
+            if nc != reference_contacts || nc_min != nc || nc_max != nc || pairs != *ref_pairs {
+                return Ok(Err(format!(
+                    "the contact set changed during probe {k} ({reference_contacts} contacts in the reference, {nc_min}..{nc_max} during the probe)"
                 )));
             }
             let sig = [f[14], f[15], f[16], f[17], f[18], f[19]].map(|x| x / kn);
             paths.push(PathResult {
-                strain: d.map(|x| x * request.strain),
+                strain: d.map(|x| x * e),
                 stress: [
                     [sig[0], sig[3], sig[4]],
                     [sig[3], sig[1], sig[5]],
@@ -476,12 +538,7 @@ impl Engine for Liggghts {
                 seconds: start.elapsed().as_secs_f64(),
             });
         }
-        Ok(EngineOutput {
-            paths,
-            version: self.version()?,
-            reference: Some(reference),
-            prestress: true,
-        })
+        Ok(Ok(paths))
     }
 }
 

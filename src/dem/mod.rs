@@ -1,8 +1,10 @@
 //! The DEM engines that measure the true moduli (YADE, LIGGGHTS): one probe interface, a result cache next
 //! to the assembly, and the subprocess plumbing they share.
 
+pub mod forces;
 pub mod liggghts;
 pub mod options;
+pub mod strain;
 pub mod yade;
 
 pub use options::{EngineKind, EngineOptions, ProbeMode};
@@ -122,6 +124,10 @@ pub struct ProbeRequest {
     pub central: bool,
     /// Engine-specific switches (YADE: `avoid_granular_ratcheting`), part of the cache key.
     pub options: EngineOptions,
+    /// `--strain auto`: the engine chooses the amplitude on its reference state (`strain` is then the
+    /// cap). Absent from the serialised request when `None`, so explicit strains keep their cache keys.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub auto_strain: Option<strain::AutoStrain>,
 }
 
 impl ProbeRequest {
@@ -138,6 +144,29 @@ impl ProbeRequest {
             max_steps: if yade { 200_000 } else { 2_000_000 },
             central: true,
             options: EngineOptions::defaults(engine),
+            auto_strain: None,
+        }
+    }
+
+    /// The same request with `--strain auto` under `rule` (the cap becomes `strain`).
+    pub fn with_auto_strain(mut self, rule: strain::AutoStrain) -> Self {
+        self.strain = rule.cap;
+        self.auto_strain = Some(rule);
+        self
+    }
+
+    /// The stiffness the engine is given (`--kn`, else meta.json's `kn`, else 1), and a note when it
+    /// is the last: for linear springs the dimensionless moduli depend only on overlaps and kt/kn.
+    pub fn contact_kn(&self, assembly: &Assembly) -> (f64, Option<String>) {
+        if let Some(kn) = self.options.kn() {
+            return (kn, None);
+        }
+        match assembly.meta.get("kn").and_then(serde_json::Value::as_f64) {
+            Some(kn) => (kn, None),
+            None => (
+                1.0,
+                Some("meta.json records no `kn`: probed with kn = 1 (the dimensionless moduli depend only on the overlaps and kt/kn; give --kn for the recorded forces' scale)".into()),
+            ),
         }
     }
 }
@@ -178,6 +207,12 @@ pub struct ProbeResult {
     /// Directory (beside the cache entry) of the reference state the engine probed, if it differs.
     #[serde(default)]
     pub reference: Option<String>,
+    /// How `--strain auto` chose the strain (margins, rule, retries); absent for an explicit strain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strain_choice: Option<strain::StrainChoice>,
+    /// What the user should know about how the probe was set up (e.g. kn = 1 assumed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
 }
 
 /// One DEM program that can probe a network.
@@ -212,6 +247,12 @@ pub struct EngineOutput {
     pub reference: Option<Assembly>,
     /// Whether the probe started from the prestressed (compressed) state.
     pub prestress: bool,
+    /// The strain actually used (differs from the request's under `--strain auto`).
+    pub strain: f64,
+    /// How the strain was chosen, under `--strain auto`.
+    pub strain_choice: Option<strain::StrainChoice>,
+    /// Notes for the output (kn assumed, forces from overlaps, retries).
+    pub notes: Vec<String>,
 }
 
 /// The network's particles and contacts as an assembly: what a frozen probe must see, since a particle
@@ -477,7 +518,9 @@ pub fn probe(
         Some(r) => Network::from_assembly(r).mean_radius(),
         None => net.mean_radius(),
     };
-    let (moduli, stiffness) = moduli_from_paths(&paths, request.paths, request.strain, rbar);
+    // The strain the engine used (under `--strain auto` its own choice, after any retries).
+    let e = output.strain;
+    let (moduli, stiffness) = moduli_from_paths(&paths, request.paths, e, rbar);
     let reference = match &output.reference {
         Some(r) => {
             r.write_atomic(&path.with_file_name(&reference_name))?;
@@ -495,7 +538,7 @@ pub fn probe(
         g_iso: iso(moduli.g_iso),
         stiffness,
         prestress: output.prestress,
-        strain: request.strain,
+        strain: e,
         residual: paths.iter().map(|p| p.residual).fold(0.0, f64::max),
         steps: paths.iter().map(|p| p.steps).sum(),
         seconds,
@@ -504,6 +547,8 @@ pub fn probe(
         request: request.clone(),
         paths,
         reference,
+        strain_choice: output.strain_choice,
+        notes: output.notes,
     };
     write_cache(&path, &sha, &result)?;
     Ok((result, false))
@@ -661,8 +706,11 @@ pub fn compare_with_exact(
         // The engine probed the assembly's own compressed state: the prestressed solution with the
         // force columns (mid-overlap arms, projected tangential springs: LIGGGHTS's linearisation, which
         // YADE's differs from by its AGR kinematics and its rotation of the shear force).
+        // The forces the engine was given: the recorded ones, or kn δ where none are recorded.
+        let (kn, _) = result.request.contact_kn(&assembly);
+        let (with_forces, _) = forces::with_reference_forces(&assembly, kn)?;
         out.push(prestressed_comparison(
-            &assembly,
+            &with_forces,
             result.request.kt_kn,
             true,
             false,

@@ -117,6 +117,19 @@ impl EngineOptions {
         Ok(())
     }
 
+    /// The contact stiffness the recorded forces were made with (`--kn`), when given: part of the key,
+    /// but not a script variable (it goes into the probed network's meta.json).
+    pub fn kn(&self) -> Option<f64> {
+        self.variables.get("kn").and_then(Value::as_f64)
+    }
+
+    /// The switches the engine's script is given: every one but `kn`, in key order.
+    pub fn script_map(&self) -> Map<String, Value> {
+        let mut map = self.to_map();
+        map.remove("kn");
+        map
+    }
+
     /// Every switch as the flat JSON map it serialises to, in key order.
     pub fn to_map(&self) -> Map<String, Value> {
         match serde_json::to_value(self).expect("options serialise") {

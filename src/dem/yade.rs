@@ -49,6 +49,11 @@ pub struct GenerateParams {
 struct ProbeOutput {
     engine_version: String,
     paths: Vec<RawPath>,
+    /// The strain probe.py used (its own choice with `auto_safety`).
+    #[serde(default)]
+    strain_used: Option<f64>,
+    #[serde(default)]
+    reference_min_overlap_ratio: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -58,6 +63,9 @@ struct RawPath {
     residual: f64,
     steps: u64,
     seconds: f64,
+    /// Contacts in compression in the reference and in tension at the end (prestress mode).
+    #[serde(default)]
+    opened_contacts: u64,
 }
 
 impl Yade {
@@ -168,33 +176,154 @@ impl Engine for Yade {
         directions: &[[f64; 6]],
         work: &Path,
     ) -> Result<EngineOutput, DemError> {
+        let prestress = request.options.prestress();
+        let mut notes = Vec::new();
         let dir = work.join("network");
-        assembly.write(&dir)?;
+        let mut choice = None;
+        if prestress {
+            // The reference forces in the units of the kn they were made with (probe.py rescales them).
+            let (kn, note) = request.contact_kn(assembly);
+            notes.extend(note);
+            let (network, note) = super::forces::with_reference_forces(assembly, kn)?;
+            notes.extend(note);
+            network.write(&dir)?;
+        } else {
+            assembly.write(&dir)?;
+        }
+        if let Some(rule) = &request.auto_strain {
+            // Frozen: no collider and unbreakable force-free contacts, nothing can change (the cap
+            // applies). Prestressed: probe.py takes min δ/|l| after its own reference relaxation; the
+            // listed state's margins are recorded here for comparison.
+            let binding = if prestress {
+                super::strain::Binding::Overlap
+            } else {
+                super::strain::Binding::Nothing
+            };
+            let c = super::strain::choose(rule, &super::strain::margins(assembly), binding)
+                .map_err(|m| DemError::BadRequest(format!("--strain auto: {m}")))?;
+            choice = Some(c);
+        }
         let script = work.join("probe.py");
         fs::write(&script, PROBE_PY).map_err(io_error(&script))?;
         let out = work.join("result.json");
+        let mut e = choice.as_ref().map_or(request.strain, |c| c.chosen);
+        let mut auto_safety = match (&choice, prestress) {
+            (Some(c), true) => c.rule.safety,
+            _ => 0.0,
+        };
+        let mut attempt = 0;
+        loop {
+            let parsed = self.run_probe_py(
+                work,
+                &script,
+                &dir,
+                &out,
+                request,
+                directions,
+                e,
+                auto_safety,
+            )?;
+            let used = parsed.strain_used.unwrap_or(e);
+            let opened: u64 = parsed.paths.iter().map(|p| p.opened_contacts).sum();
+            if let Some(c) = choice.as_mut() {
+                if attempt == 0 {
+                    c.chosen = used;
+                    if let Some(r) = parsed.reference_min_overlap_ratio {
+                        c.applies = vec![format!(
+                            "smallest overlap δ/|l| = {r:e} after YADE's reference relaxation"
+                        )];
+                    }
+                }
+                c.used = used;
+            }
+            if opened > 0 {
+                let auto = choice.is_some();
+                let why = format!(
+                    "{opened} contact(s) went from compression to tension during the probe at strain {used:e}"
+                );
+                match choice.as_mut().filter(|c| attempt < c.rule.retries) {
+                    Some(c) => {
+                        attempt += 1;
+                        let why = format!("{why}: retry {attempt} at {:e}", used / 10.0);
+                        eprintln!("yade probe: {why}");
+                        c.retried.push(why);
+                        e = used / 10.0;
+                        auto_safety = 0.0;
+                        continue;
+                    }
+                    None if auto => {
+                        return Err(DemError::BadRequest(format!(
+                            "{why}: result refused (the retries of --strain auto are used up); use a smaller --strain"
+                        )));
+                    }
+                    None => notes.push(format!(
+                        "{why} (their springs carried tension, which a real contact could not)"
+                    )),
+                }
+            }
+            if let Some(c) = &choice {
+                notes.extend(c.retried.iter().cloned());
+            }
+            return self.output(parsed, &out, directions, prestress, used, choice, notes);
+        }
+    }
+}
+
+impl Yade {
+    /// One run of probe.py at strain `e` (`auto_safety` > 0: probe.py lowers it after the reference
+    /// relaxation to that factor times the smallest δ/|l|).
+    #[allow(clippy::too_many_arguments)]
+    fn run_probe_py(
+        &self,
+        work: &Path,
+        script: &Path,
+        dir: &Path,
+        out: &Path,
+        request: &ProbeRequest,
+        directions: &[[f64; 6]],
+        e: f64,
+        auto_safety: f64,
+    ) -> Result<ProbeOutput, DemError> {
         let mut p = json!({
-            "assembly": dir, "kn": 1.0, "kt": request.kt_kn, "strain": request.strain,
+            "assembly": dir, "kn": 1.0, "kt": request.kt_kn, "strain": e,
             "paths": directions, "tol": request.tolerance,
             "max_steps": request.max_steps, "mode": "frozen", "out": out,
         });
-        for (k, v) in request.options.to_map() {
+        if auto_safety > 0.0 {
+            p["auto_safety"] = json!(auto_safety);
+        }
+        // `kn` is the recorded forces' scale, written into the network's meta.json, not the probe's.
+        for (k, v) in request.options.script_map() {
             p[k] = v;
         }
         let params = work.join("params.json");
         fs::write(&params, p.to_string()).map_err(io_error(&params))?;
         let log = work.join("yade.log");
         run_logged("yade", "yade", self.command(&script, &params), &log, |_| {})?;
-        let text = fs::read_to_string(&out).map_err(io_error(&out))?;
-        let parsed: ProbeOutput = serde_json::from_str(&text).map_err(|e| DemError::BadOutput {
+        let text = fs::read_to_string(out).map_err(io_error(out))?;
+        serde_json::from_str(&text).map_err(|e| DemError::BadOutput {
             program: "yade",
-            path: out.clone(),
+            path: out.to_path_buf(),
             message: e.to_string(),
-        })?;
+        })
+    }
+
+    /// The engine output of a parsed probe.py result.
+    #[allow(clippy::too_many_arguments)]
+    fn output(
+        &self,
+        parsed: ProbeOutput,
+        out: &Path,
+        directions: &[[f64; 6]],
+        prestress: bool,
+        strain: f64,
+        strain_choice: Option<super::strain::StrainChoice>,
+        notes: Vec<String>,
+    ) -> Result<EngineOutput, DemError> {
         if parsed.paths.len() != directions.len() {
             return Err(DemError::BadOutput {
                 program: "yade",
-                path: out,
+                path: out.to_path_buf(),
                 message: format!("{} paths in the output", parsed.paths.len()),
             });
         }
@@ -209,12 +338,14 @@ impl Engine for Yade {
                 seconds: r.seconds,
             })
             .collect();
-        let prestress = request.options.prestress();
         Ok(EngineOutput {
             paths,
             version: parsed.engine_version,
             reference: None,
             prestress,
+            strain,
+            strain_choice,
+            notes,
         })
     }
 }

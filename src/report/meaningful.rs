@@ -311,6 +311,8 @@ mod tests {
             request,
             paths: Vec::new(),
             reference: None,
+            strain_choice: None,
+            notes: Vec::new(),
         }
     }
 
