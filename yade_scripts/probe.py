@@ -62,14 +62,17 @@ and meta.json the "kn" the forces were computed with (generate.py writes both). 
   - "stress" is the total stress sigma (not sigma - sigma0), in the current configuration. Its increment
     therefore includes the change of V and l under the strain acting on sigma0 (for an isotropic sigma0 =
     -p I: +2 e p I for e I), part of what a DEM user measures; take differences of +d and -d paths.
-  Extra output keys: top level "assembly_kn" (meta["kn"]), "force_scale" and "listed_normal_mismatch"
+  Extra output keys: top level "reference_state" ({"positions": Np x 3, "forces": Nc x 3}: the state
+  after the reference relaxation, forces on p by q in contacts.csv order and orientation, in units of the
+  probe's kn), "assembly_kn" (meta["kn"]), "force_scale" and "listed_normal_mismatch"
   (max_c |f.n + meta_kn*overlap| / mean_c |f| of the listed forces: the normal component of YADE's stored
   shear force, dropped here, see check_listed_forces); per path "initial_stress",
   "initial_residual", "initial_residual_max" (the listed, rescaled forces, before any motion),
   "reference_stress" (sigma0, 3x3), "reference_residual", "reference_residual_max", "reference_steps",
   "min_normal_force" (smallest kn*delta over all contacts and all residual evaluations of the path, i.e.
   compression positive: negative means a contact went into tension, which a real contact could not carry)
-  and "tension_contacts" (contacts in tension at the end of the path).
+  and "tension_contacts" (contacts in tension at the end of the path), "opened_contacts" (in compression
+  after the reference relaxation and in tension at the end).
 
 On any failure the script writes "probe.py: error: ..." on stderr and exits with status 1 (2 for bad
 parameters).
@@ -413,6 +416,12 @@ def probe_path_prestress(p, direction, H, X, R, contacts, prestress):
     sig0 = stress(inters)
     f0 = np.array(contact_forces(inters))
     fn0 = normal_forces(inters)
+    if "reference_state" not in p:
+        # The state every path probes (the same relaxation each time): its positions and the forces on
+        # p by q in the assembly's orientation, for the prestressed solution on exactly this state.
+        p["reference_state"] = {
+            "positions": [[float(O.bodies[i].state.pos[k]) for k in range(3)] for i in range(len(X))],
+            "forces": [[float(x) for x in (-f if flip else f)] for f, (_, flip) in zip(f0, inters)]}
     if p["auto_safety"] > 0 and "strain_used" not in p:
         # The strain is chosen on the state probed: after this relaxation (the same for every path).
         ratio = min_overlap_ratio(inters)
@@ -523,6 +532,8 @@ def main():
            "assembly": os.path.abspath(p["assembly"]), "paths": results,
            "contacts": len(contacts), "particles": len(ids), "seconds": time.time() - t0}
     out.update(extra)
+    if "reference_state" in p:
+        out["reference_state"] = p["reference_state"]
     if "strain_used" in p:
         out["strain_used"] = p["strain_used"]
         out["reference_min_overlap_ratio"] = p["reference_min_overlap_ratio"]

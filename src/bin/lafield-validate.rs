@@ -10,7 +10,7 @@ use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade}
 use lafield::estimate::budget;
 use lafield::estimate::method::Method;
 use lafield::estimate::predict::{self, AssemblySummary, PredictDocument, PredictOptions};
-use lafield::estimate::prestress::{LeverArm, ReferenceForces};
+use lafield::estimate::prestress::{Kinematics, LeverArm, ReferenceForces, Spring};
 use lafield::estimate::shell_orders::ShellOrders;
 use lafield::io::assembly::{Assembly, GapReport, MaxGap, ReadOptions};
 use lafield::model::contact::Convention;
@@ -156,6 +156,11 @@ struct PredictArgs {
     /// Lever arm of the prestressed solution.
     #[arg(long, value_enum, default_value = "mid-overlap")]
     lever: LeverArm,
+    /// Tangential-spring kinematics of the prestressed solution: `liggghts` (projected spring) or `yade`
+    /// (ScGeom: spring turned with the particles' spin; with `--convention yade` also α-scaled
+    /// translations, YADE's AGR) [default: yade with --convention yade, else liggghts].
+    #[arg(long, value_enum)]
+    spring: Option<Spring>,
     /// Compute only the LAF shells of slice I of N of the centres (`I/N`), written to `--out`; combine
     /// the slices with `merge`.
     #[arg(long, requires = "out")]
@@ -754,6 +759,7 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         options.exact_options.tolerance = args.tolerance;
         options.convention = convention;
         options.prestress = prestress.clone();
+        options.prestress_kinematics = Kinematics::of(args.spring, convention);
         let p = predict::predict_with_progress(&network, &options, bars.as_ref()).with_context(
             || format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display()),
         )?;

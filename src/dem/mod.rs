@@ -615,6 +615,8 @@ pub struct ExactComparison {
     pub convention: crate::model::contact::Convention,
     /// Whether the reference forces (prestress terms) are included.
     pub prestressed: bool,
+    /// The tangential spring's kinematics of a prestressed solution (LIGGGHTS's projected, YADE's).
+    pub spring: crate::estimate::prestress::Kinematics,
     /// Whether it was solved on the engine's own reference network (else on the assembly's).
     pub engine_network: bool,
     pub k: f64,
@@ -631,8 +633,10 @@ fn prestressed_comparison(
     kt_kn: f64,
     prestressed: bool,
     engine_network: bool,
+    kinematics: crate::estimate::prestress::Kinematics,
 ) -> Result<ExactComparison, DemError> {
-    use crate::estimate::prestress::{self, LeverArm, ReferenceForces};
+    use crate::estimate::prestress::{self, Kinematics, LeverArm, ReferenceForces};
+    use crate::model::contact::Convention;
     let net = Network::from_assembly(assembly);
     let kn = assembly
         .meta
@@ -646,15 +650,20 @@ fn prestressed_comparison(
         ReferenceForces::Zero
     };
     let forces = prestress::reference_forces(assembly, &net, source, kn)?;
-    let s = prestress::solve(
+    let s = prestress::solve_with(
         &net,
         &forces,
         &law,
         LeverArm::MidOverlap,
+        kinematics,
         &Default::default(),
     )?;
     Ok(ExactComparison {
-        convention: crate::model::contact::Convention::MidOverlap,
+        convention: match kinematics {
+            Kinematics::Yade { agr: true } => Convention::Yade,
+            _ => Convention::MidOverlap,
+        },
+        spring: kinematics,
         prestressed,
         engine_network,
         k: s.moduli.k,
@@ -693,6 +702,7 @@ pub fn compare_with_exact(
             .expect("exact ran");
         out.push(ExactComparison {
             convention,
+            spring: crate::estimate::prestress::Kinematics::Projected,
             prestressed: false,
             engine_network: false,
             k: e.k,
@@ -702,7 +712,11 @@ pub fn compare_with_exact(
             residual: p.exact.as_ref().map_or(f64::NAN, |x| x.residual),
         });
     }
-    if result.prestress && result.reference.is_none() {
+    use crate::estimate::prestress::Kinematics;
+    let yade_spring = (result.engine == EngineKind::Yade && result.prestress).then_some(Kinematics::Yade {
+        agr: engine_convention == Convention::Yade,
+    });
+    if result.prestress && (result.reference.is_none() || result.engine == EngineKind::Yade) {
         // The engine probed the assembly's own compressed state: the prestressed solution with the
         // force columns (mid-overlap arms, projected tangential springs: LIGGGHTS's linearisation, which
         // YADE's differs from by its AGR kinematics and its rotation of the shear force).
@@ -714,7 +728,18 @@ pub fn compare_with_exact(
             result.request.kt_kn,
             true,
             false,
+            Kinematics::Projected,
         )?);
+        if let Some(yade) = yade_spring {
+            // YADE's own prestressed kinematics (CONVENTION.md), on the listed state.
+            out.push(prestressed_comparison(
+                &with_forces,
+                result.request.kt_kn,
+                true,
+                false,
+                yade,
+            )?);
+        }
     }
     let reference_dir = result
         .reference
@@ -723,13 +748,30 @@ pub fn compare_with_exact(
     // Recorded results are committed without their (large) reference states: compare what is there.
     if let Some(reference_dir) = reference_dir.filter(|d| d.is_dir()) {
         // The engine probed its own reference state: the solution on it, with and without its forces.
-        let reference = Assembly::read(&reference_dir)?;
+        // A relaxed YADE reference may hold contacts pulled slightly open (its springs carry tension).
+        let reference = Assembly::read_with(
+            &reference_dir,
+            crate::io::assembly::ReadOptions {
+                touch_tolerance: 1e-2,
+                ..Default::default()
+            },
+        )?;
         for prestressed in [true, false] {
             out.push(prestressed_comparison(
                 &reference,
                 result.request.kt_kn,
                 prestressed,
                 true,
+                Kinematics::Projected,
+            )?);
+        }
+        if let Some(yade) = yade_spring {
+            out.push(prestressed_comparison(
+                &reference,
+                result.request.kt_kn,
+                true,
+                true,
+                yade,
             )?);
         }
     }

@@ -54,6 +54,52 @@ struct ProbeOutput {
     strain_used: Option<f64>,
     #[serde(default)]
     reference_min_overlap_ratio: Option<f64>,
+    /// Prestress mode: the relaxed reference state every path probed.
+    #[serde(default)]
+    reference_state: Option<ReferenceState>,
+}
+
+#[derive(Deserialize)]
+struct ReferenceState {
+    positions: Vec<[f64; 3]>,
+    forces: Vec<[f64; 3]>,
+}
+
+/// The state YADE probed as an assembly: `network` with the relaxed positions and forces (units of the
+/// probe's kn = 1), so the prestressed solution can be evaluated on exactly it.
+fn reference_assembly(network: &Assembly, state: &ReferenceState, out: &Path) -> Result<Assembly, DemError> {
+    if state.positions.len() != network.particles.len() || state.forces.len() != network.contacts.len() {
+        return Err(DemError::BadOutput {
+            program: "yade",
+            path: out.to_path_buf(),
+            message: format!(
+                "reference state of {} particles and {} contacts for a network of {} and {}",
+                state.positions.len(),
+                state.forces.len(),
+                network.particles.len(),
+                network.contacts.len()
+            ),
+        });
+    }
+    let mut a = network.clone();
+    for (p, x) in a.particles.iter_mut().zip(&state.positions) {
+        p.position = nalgebra::Vector3::from(*x);
+    }
+    let mut rows = Vec::with_capacity(a.contacts.len());
+    for (c, f) in a.contacts.iter().zip(&state.forces) {
+        let overlap = a.particles[c.p].radius + a.particles[c.q].radius - a.branch(c).norm();
+        rows.push([f[0], f[1], f[2], overlap].map(|v| format!("{v:?}")).to_vec());
+    }
+    a.contact_extra = crate::io::assembly::ExtraColumns {
+        names: ["fx", "fy", "fz", "overlap"].map(String::from).to_vec(),
+        rows,
+    };
+    a.meta.insert("kn".into(), json!(1.0));
+    a.meta.insert(
+        "provenance_reference".into(),
+        json!("YADE probe.py reference state (positions and forces after its reference relaxation, kn = 1)"),
+    );
+    Ok(a)
 }
 
 #[derive(Deserialize)]
@@ -180,16 +226,17 @@ impl Engine for Yade {
         let mut notes = Vec::new();
         let dir = work.join("network");
         let mut choice = None;
-        if prestress {
+        let network = if prestress {
             // The reference forces in the units of the kn they were made with (probe.py rescales them).
             let (kn, note) = request.contact_kn(assembly);
             notes.extend(note);
             let (network, note) = super::forces::with_reference_forces(assembly, kn)?;
             notes.extend(note);
-            network.write(&dir)?;
+            network
         } else {
-            assembly.write(&dir)?;
-        }
+            assembly.clone()
+        };
+        network.write(&dir)?;
         if let Some(rule) = &request.auto_strain {
             // Frozen: no collider and unbreakable force-free contacts, nothing can change (the cap
             // applies). Prestressed: probe.py takes min δ/|l| after its own reference relaxation; the
@@ -206,7 +253,12 @@ impl Engine for Yade {
         let script = work.join("probe.py");
         fs::write(&script, PROBE_PY).map_err(io_error(&script))?;
         let out = work.join("result.json");
-        let mut e = choice.as_ref().map_or(request.strain, |c| c.chosen);
+        // Prestressed: probe.py lowers the cap on the state it probes, after its own relaxation.
+        let mut e = match (&choice, prestress) {
+            (Some(c), true) => c.rule.cap,
+            (Some(c), false) => c.chosen,
+            (None, _) => request.strain,
+        };
         let mut auto_safety = match (&choice, prestress) {
             (Some(c), true) => c.rule.safety,
             _ => 0.0,
@@ -264,7 +316,13 @@ impl Engine for Yade {
             if let Some(c) = &choice {
                 notes.extend(c.retried.iter().cloned());
             }
-            return self.output(parsed, &out, directions, prestress, used, choice, notes);
+            let reference = match (&parsed.reference_state, prestress) {
+                (Some(state), true) => Some(reference_assembly(&network, state, &out)?),
+                _ => None,
+            };
+            let mut output = self.output(parsed, &out, directions, prestress, used, choice, notes)?;
+            output.reference = reference;
+            return Ok(output);
         }
     }
 }

@@ -35,6 +35,8 @@ pub struct PredictOptions {
         Vec<nalgebra::Vector3<f64>>,
         crate::estimate::prestress::LeverArm,
     )>,
+    /// The tangential spring's kinematics of the prestressed solve (LIGGGHTS's or YADE's).
+    pub prestress_kinematics: crate::estimate::prestress::Kinematics,
     /// Parallelism of the LAF shells (`Par::Seq` or `Par::rayon(n)`, 0: every thread of rayon's pool).
     pub par: faer::Par,
     /// Checked before the exact solve and before each shell order: once set, `predict` stops with
@@ -53,6 +55,7 @@ impl PredictOptions {
             exact_options: ExactOptions::default(),
             convention: Convention::Paper,
             prestress: None,
+            prestress_kinematics: crate::estimate::prestress::Kinematics::Projected,
             par: faer::Par::rayon(0),
             cancel: None,
         }
@@ -272,11 +275,12 @@ pub fn predict_with_progress(
         let start = Instant::now();
         // Forces are given per unit kn; the solve takes them in the units of `law`.
         let scaled: Vec<_> = forces.iter().map(|f| f * law.kn).collect();
-        let s = crate::estimate::prestress::solve(
+        let s = crate::estimate::prestress::solve_with(
             network,
             &scaled,
             &law,
             *lever,
+            options.prestress_kinematics,
             &options.exact_options,
         )?;
         let seconds = start.elapsed().as_secs_f64();

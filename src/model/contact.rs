@@ -92,7 +92,8 @@ pub struct ContactElement {
     pub probe: Matrix3x6<f64>,
 }
 
-fn kinematic_block(translation: Matrix3<f64>, rotation: Matrix3<f64>) -> Matrix3x6<f64> {
+/// The 3×6 block `[translation | rotation]` that maps one end's `U = [u; R θ]` to a displacement.
+pub(crate) fn kinematic_block(translation: Matrix3<f64>, rotation: Matrix3<f64>) -> Matrix3x6<f64> {
     let mut b = Matrix3x6::zeros();
     b.fixed_view_mut::<3, 3>(0, 0).copy_from(&translation);
     b.fixed_view_mut::<3, 3>(0, 3).copy_from(&rotation);
