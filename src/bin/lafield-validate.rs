@@ -1035,8 +1035,12 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         }
         for c in &comparison {
             println!(
-                "  exact ({:?} convention{}): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
+                "  exact ({:?} convention{}{}): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
                 c.convention,
+                match c.spring {
+                    lafield::estimate::prestress::Kinematics::Yade { .. } => ", YADE's spring",
+                    lafield::estimate::prestress::Kinematics::Projected => "",
+                },
                 match (c.prestressed, c.engine_network) {
                     (true, true) => ", prestressed, engine's reference network",
                     (true, false) => ", prestressed",
