@@ -44,7 +44,11 @@ fn both_engines_probe_a_loose_packing_without_options() {
     let (l, _) = dem::probe(&Liggghts::default(), &dir, &auto("liggghts")).unwrap();
     let c = l.strain_choice.as_ref().expect("the choice is in the JSON");
     assert!(l.strain <= c.rule.cap && l.strain > 0.0);
-    assert!(l.notes.iter().any(|n| n.contains("kn = 1")), "{:?}", l.notes);
+    assert!(
+        l.notes.iter().any(|n| n.contains("kn = 1")),
+        "{:?}",
+        l.notes
+    );
     // Chosen on LIGGGHTS's relaxed reference: both its overlap and its gap bound it.
     assert_eq!(c.applies.len(), 2, "{:?}", c.applies);
     for (mode, overlap_binds) in [(None, false), (Some("prestress"), true)] {
@@ -54,10 +58,19 @@ fn both_engines_probe_a_loose_packing_without_options() {
         }
         let (y, _) = dem::probe(&Yade::default(), &dir, &r).unwrap();
         let c = y.strain_choice.as_ref().unwrap();
-        assert_eq!(!c.applies.is_empty(), overlap_binds, "{mode:?}: {:?}", c.applies);
+        assert_eq!(
+            !c.applies.is_empty(),
+            overlap_binds,
+            "{mode:?}: {:?}",
+            c.applies
+        );
         assert!(y.k > 0.0 && y.g > 0.0 && y.residual < 1e-8);
         if overlap_binds {
-            assert!(y.notes.iter().any(|n| n.contains("no forces")), "{:?}", y.notes);
+            assert!(
+                y.notes.iter().any(|n| n.contains("no forces")),
+                "{:?}",
+                y.notes
+            );
         }
     }
 }
@@ -77,7 +90,11 @@ fn a_strain_forced_too_large_is_reduced_and_reported() {
     let (r, _) = dem::probe(&Liggghts::default(), &dir, &request).unwrap();
     let c = r.strain_choice.unwrap();
     assert!(!c.retried.is_empty(), "no retry at {:e}", c.chosen);
-    assert!(c.retried[0].contains("contact set changed"), "{:?}", c.retried);
+    assert!(
+        c.retried[0].contains("contact set changed"),
+        "{:?}",
+        c.retried
+    );
     let factor = 10f64.powi(c.retried.len() as i32);
     assert!((c.used * factor / c.chosen - 1.0).abs() < 1e-12);
     assert_eq!(r.strain, c.used);

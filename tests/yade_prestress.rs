@@ -40,7 +40,10 @@ fn prestressed_yade_probe_matches_yades_own_kinematics() {
                 .expect("the YADE-kinematics solution on YADE's reference");
             for (dem, model, what) in [(result.k, own.k, "K"), (result.g, own.g, "G")] {
                 let rel = (dem / model - 1.0).abs();
-                assert!(rel < 1e-5, "kt/kn {kt_kn}, AGR {agr}: {what} {dem} vs {model} ({rel:e})");
+                assert!(
+                    rel < 1e-5,
+                    "kt/kn {kt_kn}, AGR {agr}: {what} {dem} vs {model} ({rel:e})"
+                );
             }
             // The model is not trivially close: the LIGGGHTS spring on the same state is farther off.
             let projected = exact

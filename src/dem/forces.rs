@@ -123,7 +123,12 @@ mod tests {
         assert!(note.unwrap().contains("no forces"));
         assert_eq!(b.meta["kn"], 2.0);
         // Every fcc contact: δ = 2.002 − 2 = 0.002, |f| = kn δ = 0.004, pointing from q to p.
-        let ix = b.contact_extra.names.iter().position(|n| n == "fx").unwrap();
+        let ix = b
+            .contact_extra
+            .names
+            .iter()
+            .position(|n| n == "fx")
+            .unwrap();
         for (k, row) in b.contact_extra.rows.iter().enumerate() {
             let f: Vec<f64> = row[ix..ix + 3].iter().map(|x| x.parse().unwrap()).collect();
             let f = nalgebra::Vector3::new(f[0], f[1], f[2]);
@@ -135,6 +140,9 @@ mod tests {
         assert!(note.is_none());
         assert_eq!(c.contact_extra.rows, b.contact_extra.rows);
         let err = with_reference_forces(&b, 1.0).unwrap_err().to_string();
-        assert!(err.contains("contradicts") && err.contains("kn ≈ 2"), "{err}");
+        assert!(
+            err.contains("contradicts") && err.contains("kn ≈ 2"),
+            "{err}"
+        );
     }
 }

@@ -432,7 +432,11 @@ impl Engine for Liggghts {
         if let Some(rule) = &request.auto_strain {
             let m = super::strain::margins(&reference);
             let c = super::strain::choose(rule, &m, super::strain::Binding::OverlapAndGap)
-                .map_err(|msg| DemError::BadRequest(format!("--strain auto on LIGGGHTS's relaxed reference: {msg}")))?;
+                .map_err(|msg| {
+                    DemError::BadRequest(format!(
+                        "--strain auto on LIGGGHTS's relaxed reference: {msg}"
+                    ))
+                })?;
             e = c.chosen;
             choice = Some(c);
         } else {
@@ -456,11 +460,18 @@ impl Engine for Liggghts {
                     let Some(c) = choice.as_mut().filter(|c| attempt < c.rule.retries) else {
                         return Err(DemError::BadRequest(format!(
                             "{change} at strain {e:e}: result refused; use a smaller --strain{}",
-                            if choice.is_some() { " (the retries of --strain auto are used up)" } else { " or --strain auto" }
+                            if choice.is_some() {
+                                " (the retries of --strain auto are used up)"
+                            } else {
+                                " or --strain auto"
+                            }
                         )));
                     };
                     attempt += 1;
-                    let why = format!("{change} at strain {e:e}: retry {attempt} at {:e}", e / 10.0);
+                    let why = format!(
+                        "{change} at strain {e:e}: retry {attempt} at {:e}",
+                        e / 10.0
+                    );
                     eprintln!("liggghts probe: {why}");
                     c.retried.push(why);
                     e /= 10.0;

@@ -67,8 +67,14 @@ struct ReferenceState {
 
 /// The state YADE probed as an assembly: `network` with the relaxed positions and forces (units of the
 /// probe's kn = 1), so the prestressed solution can be evaluated on exactly it.
-fn reference_assembly(network: &Assembly, state: &ReferenceState, out: &Path) -> Result<Assembly, DemError> {
-    if state.positions.len() != network.particles.len() || state.forces.len() != network.contacts.len() {
+fn reference_assembly(
+    network: &Assembly,
+    state: &ReferenceState,
+    out: &Path,
+) -> Result<Assembly, DemError> {
+    if state.positions.len() != network.particles.len()
+        || state.forces.len() != network.contacts.len()
+    {
         return Err(DemError::BadOutput {
             program: "yade",
             path: out.to_path_buf(),
@@ -88,7 +94,11 @@ fn reference_assembly(network: &Assembly, state: &ReferenceState, out: &Path) ->
     let mut rows = Vec::with_capacity(a.contacts.len());
     for (c, f) in a.contacts.iter().zip(&state.forces) {
         let overlap = a.particles[c.p].radius + a.particles[c.q].radius - a.branch(c).norm();
-        rows.push([f[0], f[1], f[2], overlap].map(|v| format!("{v:?}")).to_vec());
+        rows.push(
+            [f[0], f[1], f[2], overlap]
+                .map(|v| format!("{v:?}"))
+                .to_vec(),
+        );
     }
     a.contact_extra = crate::io::assembly::ExtraColumns {
         names: ["fx", "fy", "fz", "overlap"].map(String::from).to_vec(),
@@ -320,7 +330,8 @@ impl Engine for Yade {
                 (Some(state), true) => Some(reference_assembly(&network, state, &out)?),
                 _ => None,
             };
-            let mut output = self.output(parsed, &out, directions, prestress, used, choice, notes)?;
+            let mut output =
+                self.output(parsed, &out, directions, prestress, used, choice, notes)?;
             output.reference = reference;
             return Ok(output);
         }
