@@ -109,6 +109,7 @@ fn a_corrupt_cache_entry_is_ignored_not_trusted() {
         reference: None,
         strain_choice: None,
         notes: Vec::new(),
+        model: None,
     };
     dem::write_cache(&path, &sha, &result).unwrap();
     assert_eq!(dem::read_cache(&path, &sha).unwrap().k, 0.25);

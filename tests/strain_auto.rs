@@ -9,7 +9,7 @@ use std::path::Path;
 use lafield::dem::liggghts::Liggghts;
 use lafield::dem::strain::AutoStrain;
 use lafield::dem::yade::{GenerateParams, Yade};
-use lafield::dem::{self, ProbeRequest};
+use lafield::dem::{self, EngineKind, ProbeMode, ProbeRequest};
 use lafield::io::assembly::{Assembly, ExtraColumns};
 
 /// A loose YADE packing (p R̄/kn = 0.9e-3, 1,000 spheres) with positions and contacts only.
@@ -24,14 +24,14 @@ fn loose(dir: &Path) {
         max_seconds: 900.0,
     };
     let full = dir.with_extension("full");
-    let mut a = Yade::default().generate(&params, &full, false).unwrap();
+    let mut a = Yade::default().generate(&params, &full, &lafield::progress::Silent).unwrap();
     a.contact_extra = ExtraColumns::default();
     a.meta.remove("kn");
     a.write(dir).unwrap();
     fs::remove_dir_all(full).unwrap();
 }
 
-fn auto(engine: &str) -> ProbeRequest {
+fn auto(engine: EngineKind) -> ProbeRequest {
     ProbeRequest::defaults(engine, 0.8, 1e-6).with_auto_strain(AutoStrain::default())
 }
 
@@ -41,7 +41,7 @@ fn both_engines_probe_a_loose_packing_without_options() {
     let dir = root.path().join("loose");
     loose(&dir);
     assert!(Assembly::read(&dir).unwrap().meta.get("kn").is_none());
-    let (l, _) = dem::probe(&Liggghts::default(), &dir, &auto("liggghts")).unwrap();
+    let (l, _) = dem::probe(&Liggghts::default(), &dir, &auto(EngineKind::Liggghts)).unwrap();
     let c = l.strain_choice.as_ref().expect("the choice is in the JSON");
     assert!(l.strain <= c.rule.cap && l.strain > 0.0);
     assert!(
@@ -51,11 +51,9 @@ fn both_engines_probe_a_loose_packing_without_options() {
     );
     // Chosen on LIGGGHTS's relaxed reference: both its overlap and its gap bound it.
     assert_eq!(c.applies.len(), 2, "{:?}", c.applies);
-    for (mode, overlap_binds) in [(None, false), (Some("prestress"), true)] {
-        let mut r = auto("yade");
-        if let Some(m) = mode {
-            r.options.insert("mode".into(), m.into());
-        }
+    for (mode, overlap_binds) in [(None, false), (Some(ProbeMode::Prestress), true)] {
+        let mut r = auto(EngineKind::Yade);
+        r.options.mode = mode;
         let (y, _) = dem::probe(&Yade::default(), &dir, &r).unwrap();
         let c = y.strain_choice.as_ref().unwrap();
         assert_eq!(
@@ -82,7 +80,7 @@ fn a_strain_forced_too_large_is_reduced_and_reported() {
     let root = tempfile::tempdir().unwrap();
     let dir = root.path().join("loose");
     loose(&dir);
-    let request = ProbeRequest::defaults("liggghts", 0.8, 1e-3).with_auto_strain(AutoStrain {
+    let request = ProbeRequest::defaults(EngineKind::Liggghts, 0.8, 1e-3).with_auto_strain(AutoStrain {
         safety: 30.0,
         cap: 1e-3,
         retries: 4,

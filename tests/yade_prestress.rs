@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use lafield::dem::{self, Engine, ProbeRequest, yade::Yade};
+use lafield::dem::{self, Engine, EngineKind, ProbeMode, ProbeRequest, yade::Yade};
 use lafield::estimate::prestress::Kinematics;
 
 fn fixture_copy(name: &str) -> tempfile::TempDir {
@@ -25,11 +25,9 @@ fn prestressed_yade_probe_matches_yades_own_kinematics() {
     let copy = fixture_copy("yade-p7e-3-500");
     for kt_kn in [0.8, 0.2] {
         for agr in [true, false] {
-            let mut request = ProbeRequest::defaults("yade", kt_kn, 1e-6);
-            request
-                .options
-                .insert("avoid_granular_ratcheting".into(), agr.into());
-            request.options.insert("mode".into(), "prestress".into());
+            let mut request = ProbeRequest::defaults(EngineKind::Yade, kt_kn, 1e-6);
+            request.options.avoid_granular_ratcheting = Some(agr);
+            request.options.mode = Some(ProbeMode::Prestress);
             let (result, _) = dem::probe(&engine, copy.path(), &request).unwrap();
             assert!(result.reference.is_some(), "the relaxed reference is saved");
             let exact =

@@ -299,6 +299,9 @@ struct ProbeArgs {
     /// LIGGGHTS: run under `mpirun -np K` (the Debian build is MPI).
     #[arg(long, default_value_t = 1)]
     mpi: usize,
+    /// Largest gap (absolute) a listed contact may show, as for `stats` and `predict`.
+    #[arg(long)]
+    max_gap: Option<f64>,
     /// Print one JSON object (the result, `cached` and the exact comparisons) instead of text.
     #[arg(long)]
     json: bool,
@@ -989,13 +992,22 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
     request.tolerance = args.tolerance.unwrap_or(request.tolerance);
     request.max_steps = args.max_steps.unwrap_or(request.max_steps);
     request.central = !args.one_sided;
-    let (result, cached) = dem::probe(engine.as_ref(), &args.assembly, &request)
+    let read = ReadOptions {
+        max_gap: args.max_gap.map_or(MaxGap::Detect, MaxGap::Absolute),
+        ..Default::default()
+    };
+    let (result, cached) = dem::probe_with(engine.as_ref(), &args.assembly, &request, &read)
         .with_context(|| format!("probing {} with {}", args.assembly.display(), engine.name()))?;
     meaningful::check(
         &args.assembly.display().to_string(),
         meaningful::probe(&result),
     )?;
-    let comparison = dem::compare_with_exact(&args.assembly, &result, engine.convention(&request))?;
+    let comparison = dem::compare_with_exact_with(
+        &args.assembly,
+        &result,
+        engine.convention(&request),
+        &read,
+    )?;
     if args.json {
         let mut v = serde_json::to_value(&result)?;
         v["cached"] = json!(cached);
@@ -1032,6 +1044,16 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         );
         if let (Some(k), Some(g)) = (result.k_iso, result.g_iso) {
             println!("         K_iso = {k:.7}  G_iso = {g:.7}");
+        }
+        if let Some(m) = &result.model {
+            println!(
+                "  the engine's own model ({}): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
+                m.label(),
+                m.k,
+                result.k / m.k - 1.0,
+                m.g,
+                result.g / m.g - 1.0
+            );
         }
         for c in &comparison {
             println!(

@@ -63,19 +63,83 @@ fn bad_output(path: &Path, message: impl Into<String>) -> DemError {
     }
 }
 
-/// The numbers of a one-line `.summary` file after its tag.
-fn summary(path: &Path, tag: &str) -> Result<Vec<f64>, DemError> {
+/// The numbers of a one-line `.summary` file after its tag, at least `fields` of them.
+fn summary(path: &Path, tag: &str, fields: usize) -> Result<Vec<f64>, DemError> {
     let text = fs::read_to_string(path).map_err(io_error(path))?;
     let rest = text
         .trim()
         .strip_prefix(tag)
         .ok_or_else(|| bad_output(path, format!("expected a line starting with {tag}")))?;
-    rest.split_whitespace()
+    let values = rest
+        .split_whitespace()
         .map(|v| {
             v.parse::<f64>()
                 .map_err(|_| bad_output(path, format!("`{v}` is not a number")))
         })
-        .collect()
+        .collect::<Result<Vec<f64>, DemError>>()?;
+    if values.len() < fields {
+        return Err(bad_output(
+            path,
+            format!("{} fields after {tag}, {fields} expected", values.len()),
+        ));
+    }
+    Ok(values)
+}
+
+/// The `RELAX_DONE` line of relax.in (layout in its header):
+/// `steps res nc delta_min ekin lx ly lz vol s11 s22 s33 s12 s13 s23`.
+struct RelaxSummary {
+    /// The smallest overlap of the relaxed state.
+    delta_min: f64,
+    /// The periodic box's edge lengths after the relaxation.
+    box_lengths: [f64; 3],
+}
+
+impl RelaxSummary {
+    fn read(path: &Path) -> Result<Self, DemError> {
+        let f = summary(path, "RELAX_DONE", 15)?;
+        Ok(Self {
+            delta_min: f[3],
+            box_lengths: [f[5], f[6], f[7]],
+        })
+    }
+}
+
+/// The `PROBE_DONE` line of probe.in (layout in its header): `e11 e22 e33 steps res nc nc_ramp_min
+/// nc_ramp_max delta_min ekin lx ly lz vol s11 s22 s33 s12 s13 s23`.
+struct ProbeSummary {
+    steps: u64,
+    residual: f64,
+    /// Contacts at the end, and the fewest and most during the strain ramp.
+    contacts: usize,
+    contacts_min: usize,
+    contacts_max: usize,
+    delta_min: f64,
+    box_lengths: [f64; 3],
+    /// `[s11, s22, s33, s12, s13, s23]` in the units of the kn LIGGGHTS ran with.
+    stress: [f64; 6],
+}
+
+impl ProbeSummary {
+    fn read(path: &Path) -> Result<Self, DemError> {
+        let f = summary(path, "PROBE_DONE", 20)?;
+        Ok(Self {
+            steps: f[3] as u64,
+            residual: f[4],
+            contacts: f[5] as usize,
+            contacts_min: f[6] as usize,
+            contacts_max: f[7] as usize,
+            delta_min: f[8],
+            box_lengths: [f[10], f[11], f[12]],
+            stress: [f[14], f[15], f[16], f[17], f[18], f[19]],
+        })
+    }
+
+    /// The stress tensor per unit kn.
+    fn stress_per_kn(&self, kn: f64) -> [[f64; 3]; 3] {
+        let [s11, s22, s33, s12, s13, s23] = self.stress.map(|x| x / kn);
+        [[s11, s12, s13], [s12, s22, s23], [s13, s23, s33]]
+    }
 }
 
 /// Rows of a LIGGGHTS dump file (9 header lines).
@@ -335,126 +399,15 @@ impl Engine for Liggghts {
             let path = work.join(name);
             fs::write(&path, text).map_err(io_error(&path))?;
         }
-        let mut model = vec![
-            ("kn", format!("{kn:e}")),
-            ("kt", format!("{:e}", kn * request.kt_kn)),
-            ("tol", format!("{:e}", request.tolerance)),
-            ("maxsteps", request.max_steps.to_string()),
-        ];
-        // Engine options are the scripts' own variables (damping, visc, dtfac, chunk, nramp).
-        for (k, v) in request.options.script_map() {
-            let name = ["damping", "visc", "dtfac", "chunk", "nramp"]
-                .into_iter()
-                .find(|n| *n == k)
-                .ok_or_else(|| {
-                    DemError::BadRequest(format!(
-                        "LIGGGHTS has no option `{k}` (damping, visc, dtfac, chunk, nramp)"
-                    ))
-                })?;
-            let value = match v {
-                Value::String(s) => s,
-                other => other.to_string(),
-            };
-            model.push((name, value));
-        }
-        let indir = work.display().to_string();
-        // LIGGGHTS re-detects contacts from the overlaps and restarts the tangential springs at zero, so a
-        // few contacts open on the first relaxation and a particle can become a rattler. Its zero modes
-        // would drift during the probe and it is not in the paper's network: delete it inside LIGGGHTS
-        // (probe.in with zero strain and a `rattlers` group), which keeps the other springs, and relax
-        // again, until the network is rattler-free.
-        let data = work.join("ref.lmpdata");
-        fs::write(&data, data_file(assembly)?).map_err(io_error(&data))?;
-        let mut vars = vec![
-            ("indir", indir.clone()),
-            ("data", data.display().to_string()),
-            ("out", work.join("ref").display().to_string()),
-        ];
-        vars.extend(model.iter().cloned());
-        self.run(work, "relax.in", "relax", &vars)?;
-        let s = summary(&work.join("ref.summary"), "RELAX_DONE")?;
-        if s.len() < 15 {
-            return Err(bad_output(&work.join("ref.summary"), "too few fields"));
-        }
-        let mut delta_min = s[3];
-        let mut prefix = "ref".to_string();
-        let (mut reference, mut atom_ids) =
-            reference_assembly(work, &prefix, assembly, [s[5], s[6], s[7]])?;
-        let mut round = 0;
-        loop {
-            let is_rattler = crate::model::network::rattlers(&reference);
-            if !is_rattler.contains(&true) {
-                break;
-            }
-            round += 1;
-            if round > 20 {
-                return Err(DemError::BadRequest(
-                    "LIGGGHTS's reference network kept producing rattlers after 20 prunings".into(),
-                ));
-            }
-            let ids: Vec<String> = atom_ids
-                .iter()
-                .zip(&is_rattler)
-                .filter(|(_, r)| **r)
-                .map(|(id, _)| id.to_string())
-                .collect();
-            let group = work.join(format!("prune{round}.in"));
-            fs::write(&group, format!("group rattlers id {}\n", ids.join(" ")))
-                .map_err(io_error(&group))?;
-            let next = format!("prune{round}");
-            let mut vars = vec![
-                ("indir", indir.clone()),
-                ("ref", work.join(&prefix).display().to_string()),
-                ("out", work.join(&next).display().to_string()),
-                ("prune", group.display().to_string()),
-                ("doprune", "1".to_string()),
-            ];
-            vars.extend(model.iter().cloned());
-            self.run(work, "probe.in", &next, &vars)?;
-            let f = summary(&work.join(format!("{next}.summary")), "PROBE_DONE")?;
-            if f.len() < 20 {
-                return Err(bad_output(
-                    &work.join(format!("{next}.summary")),
-                    "too few fields",
-                ));
-            }
-            delta_min = f[8];
-            prefix = next;
-            (reference, atom_ids) =
-                reference_assembly(work, &prefix, assembly, [f[10], f[11], f[12]])?;
-        }
+        let model = model_variables(request, kn)?;
+        let mut reference = self.relaxed_reference(work, assembly, &model)?;
         // Its forces are in units of the kn LIGGGHTS ran with: record it beside them.
-        reference.meta.insert("kn".into(), Value::from(kn));
-        let ref_pairs = pair_set(&dump_rows(&work.join(format!("{prefix}.contacts")))?);
-        // The reference LIGGGHTS probes is its own relaxed state: the strain is chosen on it.
-        let mut choice = None;
-        let mut e = request.strain;
-        if let Some(rule) = &request.auto_strain {
-            let m = super::strain::margins(&reference);
-            let c = super::strain::choose(rule, &m, super::strain::Binding::OverlapAndGap)
-                .map_err(|msg| {
-                    DemError::BadRequest(format!(
-                        "--strain auto on LIGGGHTS's relaxed reference: {msg}"
-                    ))
-                })?;
-            e = c.chosen;
-            choice = Some(c);
-        } else {
-            // An explicit strain must stay below the one that opens the smallest overlap.
-            let rmean = assembly.particles.iter().map(|p| p.radius).sum::<f64>()
-                / assembly.particles.len() as f64;
-            let bound = delta_min / (2.0 * rmean);
-            if request.strain > 0.1 * bound {
-                return Err(DemError::BadRequest(format!(
-                    "strain {:e} is too large for this network: its smallest overlap {delta_min:e} opens at a strain of about {bound:e}; use --strain below {:e} (or --strain auto)",
-                    request.strain,
-                    0.1 * bound
-                )));
-            }
-        }
+        reference.assembly.meta.insert("kn".into(), Value::from(kn));
+        let mut choice = strain_choice(request, assembly, &reference)?;
+        let mut e = choice.as_ref().map_or(request.strain, |c| c.chosen);
         let mut attempt = 0;
         let paths = loop {
-            match self.paths_at(work, &indir, &prefix, &model, directions, e, kn, &ref_pairs)? {
+            match self.paths_at(work, &reference, &model, directions, e, kn)? {
                 Ok(paths) => break paths,
                 Err(change) => {
                     let Some(c) = choice.as_mut().filter(|c| attempt < c.rule.retries) else {
@@ -485,7 +438,7 @@ impl Engine for Liggghts {
         Ok(EngineOutput {
             paths,
             version: self.version()?,
-            reference: Some(reference),
+            reference: Some(reference.assembly),
             prestress: true,
             strain: e,
             strain_choice: choice,
@@ -494,28 +447,168 @@ impl Engine for Liggghts {
     }
 }
 
+/// The relaxed, rattler-free state LIGGGHTS probes: its files' prefix in the work directory, as an
+/// assembly with its forces, its contact pairs (atom ids) and its smallest overlap.
+struct Reference {
+    prefix: String,
+    assembly: Assembly,
+    pairs: HashSet<(i64, i64)>,
+    delta_min: f64,
+}
+
+/// The scripts' model variables: the springs (kn, kt = kt/kn · kn), the relaxation's tolerance and step
+/// budget, and the request's engine options (the scripts' own variables damping, visc, dtfac, chunk,
+/// nramp).
+fn model_variables(
+    request: &ProbeRequest,
+    kn: f64,
+) -> Result<Vec<(&'static str, String)>, DemError> {
+    let mut model = vec![
+        ("kn", format!("{kn:e}")),
+        ("kt", format!("{:e}", kn * request.kt_kn)),
+        ("tol", format!("{:e}", request.tolerance)),
+        ("maxsteps", request.max_steps.to_string()),
+    ];
+    for (k, v) in request.options.script_map() {
+        let name = ["damping", "visc", "dtfac", "chunk", "nramp"]
+            .into_iter()
+            .find(|n| *n == k)
+            .ok_or_else(|| {
+                DemError::BadRequest(format!(
+                    "LIGGGHTS has no option `{k}` (damping, visc, dtfac, chunk, nramp)"
+                ))
+            })?;
+        let value = match v {
+            Value::String(s) => s,
+            other => other.to_string(),
+        };
+        model.push((name, value));
+    }
+    Ok(model)
+}
+
+/// `--strain auto`'s choice on LIGGGHTS's own relaxed reference (its overlaps and gaps both bind); for
+/// an explicit strain, `None` after checking it stays below the one that opens the smallest overlap.
+fn strain_choice(
+    request: &ProbeRequest,
+    assembly: &Assembly,
+    reference: &Reference,
+) -> Result<Option<super::strain::StrainChoice>, DemError> {
+    if let Some(rule) = &request.auto_strain {
+        let m = super::strain::margins(&reference.assembly);
+        let c = super::strain::choose(rule, &m, super::strain::Binding::OverlapAndGap).map_err(
+            |msg| DemError::BadRequest(format!("--strain auto on LIGGGHTS's relaxed reference: {msg}")),
+        )?;
+        return Ok(Some(c));
+    }
+    let rmean =
+        assembly.particles.iter().map(|p| p.radius).sum::<f64>() / assembly.particles.len() as f64;
+    let delta_min = reference.delta_min;
+    let bound = delta_min / (2.0 * rmean);
+    if request.strain > 0.1 * bound {
+        return Err(DemError::BadRequest(format!(
+            "strain {:e} is too large for this network: its smallest overlap {delta_min:e} opens at a strain of about {bound:e}; use --strain below {:e} (or --strain auto)",
+            request.strain,
+            0.1 * bound
+        )));
+    }
+    Ok(None)
+}
+
 impl Liggghts {
-    /// Runs every path at strain `e` from the reference `prefix`; `Ok(Err(why))` when the contact set
-    /// changed (the caller may retry smaller).
-    #[allow(clippy::too_many_arguments)]
+    /// Relaxes the given state (relax.in), then prunes its rattlers until there are none.
+    ///
+    /// LIGGGHTS re-detects contacts from the overlaps and restarts the tangential springs at zero, so a
+    /// few contacts open on the first relaxation and a particle can become a rattler. Its zero modes
+    /// would drift during the probe and it is not in the paper's network: delete it inside LIGGGHTS
+    /// (probe.in with zero strain and a `rattlers` group), which keeps the other springs, and relax
+    /// again, until the network is rattler-free.
+    fn relaxed_reference(
+        &self,
+        work: &Path,
+        assembly: &Assembly,
+        model: &[(&'static str, String)],
+    ) -> Result<Reference, DemError> {
+        let indir = work.display().to_string();
+        let data = work.join("ref.lmpdata");
+        fs::write(&data, data_file(assembly)?).map_err(io_error(&data))?;
+        let mut vars = vec![
+            ("indir", indir.clone()),
+            ("data", data.display().to_string()),
+            ("out", work.join("ref").display().to_string()),
+        ];
+        vars.extend(model.iter().cloned());
+        self.run(work, "relax.in", "relax", &vars)?;
+        let relaxed = RelaxSummary::read(&work.join("ref.summary"))?;
+        let mut delta_min = relaxed.delta_min;
+        let mut prefix = "ref".to_string();
+        let (mut state, mut atom_ids) =
+            reference_assembly(work, &prefix, assembly, relaxed.box_lengths)?;
+        let mut round = 0;
+        loop {
+            let is_rattler = crate::model::network::rattlers(&state);
+            if !is_rattler.contains(&true) {
+                break;
+            }
+            round += 1;
+            if round > 20 {
+                return Err(DemError::BadRequest(
+                    "LIGGGHTS's reference network kept producing rattlers after 20 prunings".into(),
+                ));
+            }
+            let ids: Vec<String> = atom_ids
+                .iter()
+                .zip(&is_rattler)
+                .filter(|(_, r)| **r)
+                .map(|(id, _)| id.to_string())
+                .collect();
+            let group = work.join(format!("prune{round}.in"));
+            fs::write(&group, format!("group rattlers id {}\n", ids.join(" ")))
+                .map_err(io_error(&group))?;
+            let next = format!("prune{round}");
+            let mut vars = vec![
+                ("indir", indir.clone()),
+                ("ref", work.join(&prefix).display().to_string()),
+                ("out", work.join(&next).display().to_string()),
+                ("prune", group.display().to_string()),
+                ("doprune", "1".to_string()),
+            ];
+            vars.extend(model.iter().cloned());
+            self.run(work, "probe.in", &next, &vars)?;
+            let pruned = ProbeSummary::read(&work.join(format!("{next}.summary")))?;
+            delta_min = pruned.delta_min;
+            prefix = next;
+            (state, atom_ids) = reference_assembly(work, &prefix, assembly, pruned.box_lengths)?;
+        }
+        let pairs = pair_set(&dump_rows(&work.join(format!("{prefix}.contacts")))?);
+        Ok(Reference {
+            prefix,
+            assembly: state,
+            pairs,
+            delta_min,
+        })
+    }
+}
+
+impl Liggghts {
+    /// Runs every path at strain `e` from the reference; `Ok(Err(why))` when the contact set changed
+    /// (the caller may retry smaller).
     fn paths_at(
         &self,
         work: &Path,
-        indir: &str,
-        prefix: &str,
+        reference: &Reference,
         model: &[(&'static str, String)],
         directions: &[[f64; 6]],
         e: f64,
         kn: f64,
-        ref_pairs: &HashSet<(i64, i64)>,
     ) -> Result<Result<Vec<PathResult>, String>, DemError> {
-        let reference_contacts = ref_pairs.len();
+        let reference_contacts = reference.pairs.len();
         let mut paths = Vec::new();
         for (k, d) in directions.iter().enumerate() {
             let name = format!("path{k}");
             let mut vars = vec![
-                ("indir", indir.to_string()),
-                ("ref", work.join(prefix).display().to_string()),
+                ("indir", work.display().to_string()),
+                ("ref", work.join(&reference.prefix).display().to_string()),
                 ("out", work.join(&name).display().to_string()),
                 ("e11", format!("{:e}", d[0] * e)),
                 ("e22", format!("{:e}", d[1] * e)),
@@ -524,28 +617,20 @@ impl Liggghts {
             vars.extend(model.iter().cloned());
             let start = std::time::Instant::now();
             self.run(work, "probe.in", &name, &vars)?;
-            let sp = work.join(format!("{name}.summary"));
-            let f = summary(&sp, "PROBE_DONE")?;
-            if f.len() < 20 {
-                return Err(bad_output(&sp, "too few fields"));
-            }
-            let (nc, nc_min, nc_max) = (f[5] as usize, f[6] as usize, f[7] as usize);
+            let f = ProbeSummary::read(&work.join(format!("{name}.summary")))?;
             let pairs = pair_set(&dump_rows(&work.join(format!("{name}.contacts")))?);
-            if nc != reference_contacts || nc_min != nc || nc_max != nc || pairs != *ref_pairs {
+            let steady = f.contacts_min == f.contacts && f.contacts_max == f.contacts;
+            if f.contacts != reference_contacts || !steady || pairs != reference.pairs {
                 return Ok(Err(format!(
-                    "the contact set changed during probe {k} ({reference_contacts} contacts in the reference, {nc_min}..{nc_max} during the probe)"
+                    "the contact set changed during probe {k} ({reference_contacts} contacts in the reference, {}..{} during the probe)",
+                    f.contacts_min, f.contacts_max
                 )));
             }
-            let sig = [f[14], f[15], f[16], f[17], f[18], f[19]].map(|x| x / kn);
             paths.push(PathResult {
                 strain: d.map(|x| x * e),
-                stress: [
-                    [sig[0], sig[3], sig[4]],
-                    [sig[3], sig[1], sig[5]],
-                    [sig[4], sig[5], sig[2]],
-                ],
-                residual: f[4],
-                steps: f[3] as u64,
+                stress: f.stress_per_kn(kn),
+                residual: f.residual,
+                steps: f.steps,
                 seconds: start.elapsed().as_secs_f64(),
             });
         }

@@ -17,7 +17,7 @@ use std::process::{Command, Stdio};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle};
+use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle, ReadOptions};
 use crate::model::mandel::{self, Moduli};
 use crate::model::network::Network;
 
@@ -213,6 +213,11 @@ pub struct ProbeResult {
     /// What the user should know about how the probe was set up (e.g. kn = 1 assumed).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub notes: Vec<String>,
+    /// The exact solution of the engine's own linear model on the network it probed ([`engine_model`]),
+    /// solved when the probe ran: what the result should equal, kept because the reference states are
+    /// not committed beside the fixtures.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<ExactComparison>,
 }
 
 /// One DEM program that can probe a network.
@@ -436,6 +441,17 @@ pub fn probe(
     dir: &Path,
     request: &ProbeRequest,
 ) -> Result<(ProbeResult, bool), DemError> {
+    probe_with(engine, dir, request, &ReadOptions::default())
+}
+
+/// `probe`, reading the assembly with `read` (e.g. the `max_gap` of a scene's assembly or `--max-gap`):
+/// the engine must see the contacts every other command sees.
+pub fn probe_with(
+    engine: &dyn Engine,
+    dir: &Path,
+    request: &ProbeRequest,
+    read: &ReadOptions,
+) -> Result<(ProbeResult, bool), DemError> {
     if !(request.strain > 0.0 && request.strain < 1e-2) {
         return Err(DemError::BadRequest(format!(
             "strain {} is not a small positive amplitude (0 < e < 1e-2)",
@@ -473,7 +489,7 @@ pub fn probe(
     lock.remove_stale_temporaries(&path.with_file_name(&reference_name));
     // A missing or different program is found before any work, not after the first relaxation.
     engine.version()?;
-    let assembly = Assembly::read(dir)?;
+    let assembly = Assembly::read_with(dir, *read)?;
     let reduced = network_assembly(&assembly);
     let net = Network::from_assembly(&reduced);
     let work = crate::io::workdir::WorkDir::new().map_err(io_error(&std::env::temp_dir()))?;
@@ -529,7 +545,7 @@ pub fn probe(
         None => None,
     };
     let iso = |x: f64| if x.is_nan() { None } else { Some(x) };
-    let result = ProbeResult {
+    let mut result = ProbeResult {
         engine: engine.kind(),
         engine_version: output.version,
         k: moduli.k,
@@ -549,7 +565,17 @@ pub fn probe(
         reference,
         strain_choice: output.strain_choice,
         notes: output.notes,
+        model: None,
     };
+    // Solved now, on the state in memory: the reference is not kept where the probes are committed. A
+    // failed solve must not throw away the measurement: it is noted instead.
+    let convention = engine.convention(request);
+    match engine_model(&assembly, output.reference.as_ref(), &result, convention) {
+        Ok(m) => result.model = Some(m),
+        Err(e) => result
+            .notes
+            .push(format!("the engine's own model could not be solved: {e}")),
+    }
     write_cache(&path, &sha, &result)?;
     Ok((result, false))
 }
@@ -610,7 +636,7 @@ pub fn run_logged(
 }
 
 /// The exact solution on the probe's network under a convention, for comparison with a DEM result.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ExactComparison {
     pub convention: crate::model::contact::Convention,
     /// Whether the reference forces (prestress terms) are included.
@@ -624,6 +650,34 @@ pub struct ExactComparison {
     pub k_iso: f64,
     pub g_iso: f64,
     pub residual: f64,
+}
+
+impl ExactComparison {
+    /// What was solved, in words: `frozen, yade convention` or `prestressed, YADE's spring, mid-overlap
+    /// convention, engine's reference network`.
+    pub fn label(&self) -> String {
+        use crate::estimate::prestress::Kinematics;
+        let convention = match self.convention {
+            crate::model::contact::Convention::Paper => "paper",
+            crate::model::contact::Convention::MidOverlap => "mid-overlap",
+            crate::model::contact::Convention::Yade => "yade",
+        };
+        let mut out = if self.prestressed {
+            let spring = match self.spring {
+                Kinematics::Yade { .. } => "YADE's spring",
+                Kinematics::Projected => "projected spring",
+            };
+            format!("prestressed, {spring}, {convention} convention")
+        } else {
+            format!("frozen, {convention} convention")
+        };
+        out.push_str(if self.engine_network {
+            ", engine's reference network"
+        } else {
+            ", listed network"
+        });
+        out
+    }
 }
 
 /// The mid-overlap solution on an assembly's network, with its `fx,fy,fz` reference forces (in units of
@@ -674,15 +728,110 @@ fn prestressed_comparison(
     })
 }
 
+/// The spring kinematics of an engine's prestressed probe: YADE's `ScGeom` (with its AGR switch), or
+/// LIGGGHTS's projected spring.
+pub fn engine_spring(result: &ProbeResult) -> crate::estimate::prestress::Kinematics {
+    use crate::estimate::prestress::Kinematics;
+    match result.engine {
+        EngineKind::Yade => Kinematics::Yade {
+            agr: result.request.options.avoid_granular_ratcheting(),
+        },
+        EngineKind::Liggghts => Kinematics::Projected,
+    }
+}
+
+/// The exact solution of the linear problem the engine's probe measures (the "truth table" of the
+/// report): frozen probes, the frozen network under the engine's contact convention; prestressed ones,
+/// the prestressed solution with the engine's spring kinematics and the forces it was given, on the
+/// engine's own relaxed `reference` when it has one (else on the listed state: an old recorded probe,
+/// whose relaxation the model then misses).
+pub fn engine_model(
+    assembly: &Assembly,
+    reference: Option<&Assembly>,
+    result: &ProbeResult,
+    convention: crate::model::contact::Convention,
+) -> Result<ExactComparison, DemError> {
+    let kt_kn = result.request.kt_kn;
+    if !result.prestress {
+        return frozen_comparison(&Network::from_assembly(assembly), kt_kn, convention);
+    }
+    let spring = engine_spring(result);
+    match reference {
+        Some(r) => prestressed_comparison(r, kt_kn, true, true, spring),
+        None => {
+            let (kn, _) = result.request.contact_kn(assembly);
+            let (with_forces, _) = forces::with_reference_forces(assembly, kn)?;
+            prestressed_comparison(&with_forces, kt_kn, true, false, spring)
+        }
+    }
+}
+
+/// The frozen exact solution (stress-based) of a network under a convention.
+fn frozen_comparison(
+    net: &Network,
+    kt_kn: f64,
+    convention: crate::model::contact::Convention,
+) -> Result<ExactComparison, DemError> {
+    use crate::estimate::method::{Basis, Method};
+    let mut options = crate::estimate::predict::PredictOptions::new(kt_kn, Vec::new());
+    options.convention = convention;
+    let p = crate::estimate::predict::predict(net, &options)?;
+    let e = p
+        .get(Method::Exact, None, Basis::Stress)
+        .expect("exact ran");
+    Ok(ExactComparison {
+        convention,
+        spring: crate::estimate::prestress::Kinematics::Projected,
+        prestressed: false,
+        engine_network: false,
+        k: e.k,
+        g: e.g,
+        k_iso: e.k_iso,
+        g_iso: e.g_iso,
+        residual: p.exact.as_ref().map_or(f64::NAN, |x| x.residual),
+    })
+}
+
+/// The directory of a result's saved reference state, when it is there (recorded results are committed
+/// without it).
+pub fn reference_dir(dir: &Path, result: &ProbeResult) -> Option<PathBuf> {
+    result
+        .reference
+        .as_ref()
+        .map(|name| dir.join("probes").join(name))
+        .filter(|d| d.is_dir())
+}
+
+/// Reads a saved reference state. A relaxed YADE reference may hold contacts pulled slightly open (its
+/// springs carry tension): 1e-2 of R_p + R_q is accepted.
+pub fn read_reference(dir: &Path) -> Result<Assembly, DemError> {
+    Ok(Assembly::read_with(
+        dir,
+        ReadOptions {
+            touch_tolerance: 1e-2,
+            ..Default::default()
+        },
+    )?)
+}
+
 /// Exact stress-based moduli of the assembly's network under the paper's and the engine's conventions.
 pub fn compare_with_exact(
     dir: &Path,
     result: &ProbeResult,
     engine_convention: crate::model::contact::Convention,
 ) -> Result<Vec<ExactComparison>, DemError> {
-    use crate::estimate::predict::{PredictOptions, predict};
+    compare_with_exact_with(dir, result, engine_convention, &ReadOptions::default())
+}
+
+/// `compare_with_exact`, reading the assembly with `read`.
+pub fn compare_with_exact_with(
+    dir: &Path,
+    result: &ProbeResult,
+    engine_convention: crate::model::contact::Convention,
+    read: &ReadOptions,
+) -> Result<Vec<ExactComparison>, DemError> {
     use crate::model::contact::Convention;
-    let assembly = Assembly::read(dir)?;
+    let assembly = Assembly::read_with(dir, *read)?;
     let net = Network::from_assembly(&assembly);
     let mut out = Vec::new();
     let mut conventions = vec![Convention::Paper];
@@ -690,72 +839,31 @@ pub fn compare_with_exact(
         conventions.push(engine_convention);
     }
     for convention in conventions {
-        let mut options = PredictOptions::new(result.request.kt_kn, Vec::new());
-        options.convention = convention;
-        let p = predict(&net, &options)?;
-        let e = p
-            .get(
-                crate::estimate::method::Method::Exact,
-                None,
-                crate::estimate::method::Basis::Stress,
-            )
-            .expect("exact ran");
-        out.push(ExactComparison {
-            convention,
-            spring: crate::estimate::prestress::Kinematics::Projected,
-            prestressed: false,
-            engine_network: false,
-            k: e.k,
-            g: e.g,
-            k_iso: e.k_iso,
-            g_iso: e.g_iso,
-            residual: p.exact.as_ref().map_or(f64::NAN, |x| x.residual),
-        });
+        out.push(frozen_comparison(&net, result.request.kt_kn, convention)?);
     }
     use crate::estimate::prestress::Kinematics;
-    let yade_spring = (result.engine == EngineKind::Yade && result.prestress).then_some(Kinematics::Yade {
-        agr: engine_convention == Convention::Yade,
-    });
+    let yade_spring =
+        (result.engine == EngineKind::Yade && result.prestress).then(|| engine_spring(result));
     if result.prestress && (result.reference.is_none() || result.engine == EngineKind::Yade) {
         // The engine probed the assembly's own compressed state: the prestressed solution with the
-        // force columns (mid-overlap arms, projected tangential springs: LIGGGHTS's linearisation, which
-        // YADE's differs from by its AGR kinematics and its rotation of the shear force).
-        // The forces the engine was given: the recorded ones, or kn δ where none are recorded.
+        // forces the engine was given (the recorded ones, or kn δ where none are recorded), with
+        // LIGGGHTS's projected spring and, for YADE, with its own kinematics (CONVENTION.md).
         let (kn, _) = result.request.contact_kn(&assembly);
         let (with_forces, _) = forces::with_reference_forces(&assembly, kn)?;
-        out.push(prestressed_comparison(
-            &with_forces,
-            result.request.kt_kn,
-            true,
-            false,
-            Kinematics::Projected,
-        )?);
-        if let Some(yade) = yade_spring {
-            // YADE's own prestressed kinematics (CONVENTION.md), on the listed state.
+        for spring in std::iter::once(Kinematics::Projected).chain(yade_spring) {
             out.push(prestressed_comparison(
                 &with_forces,
                 result.request.kt_kn,
                 true,
                 false,
-                yade,
+                spring,
             )?);
         }
     }
-    let reference_dir = result
-        .reference
-        .as_ref()
-        .map(|name| dir.join("probes").join(name));
     // Recorded results are committed without their (large) reference states: compare what is there.
-    if let Some(reference_dir) = reference_dir.filter(|d| d.is_dir()) {
+    if let Some(reference_dir) = reference_dir(dir, result) {
         // The engine probed its own reference state: the solution on it, with and without its forces.
-        // A relaxed YADE reference may hold contacts pulled slightly open (its springs carry tension).
-        let reference = Assembly::read_with(
-            &reference_dir,
-            crate::io::assembly::ReadOptions {
-                touch_tolerance: 1e-2,
-                ..Default::default()
-            },
-        )?;
+        let reference = read_reference(&reference_dir)?;
         for prestressed in [true, false] {
             out.push(prestressed_comparison(
                 &reference,

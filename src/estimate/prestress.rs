@@ -43,7 +43,7 @@ pub enum LeverArm {
 }
 
 /// How the tangential spring follows the contact's motion (see yade_scripts/CONVENTION.md).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Kinematics {
     /// LIGGGHTS `hooke/stiffness`: shear increments with the lever arms, the spring projected onto the

@@ -68,6 +68,53 @@ pub struct TruthRecord {
     pub residual: Option<f64>,
     /// For LIGGGHTS: it probed its own relaxed reference network, not exactly the assembly's.
     pub note: Option<String>,
+    /// Beside a DEM truth, the exact solution of the engine's own linear model (`dem::engine_model`):
+    /// what the truth must equal to the probe's accuracy.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<TruthModel>,
+}
+
+/// The engine's own model beside a DEM truth, and where its numbers come from.
+#[derive(Clone, Debug, Serialize)]
+pub struct TruthModel {
+    pub solution: dem::ExactComparison,
+    /// `solved` (for this report, from the assembly or the saved reference state) or `recorded` (solved
+    /// when the probe ran, on the reference state the engine probed, which is not committed).
+    pub origin: &'static str,
+}
+
+/// The engine's own model beside a probe result: solved now when its input is here (a frozen probe's
+/// network, or a saved reference state), else the one recorded with the probe, else, for a prestressed
+/// probe recorded before models were, solved on the listed state (which misses the engine's own
+/// relaxation; LIGGGHTS restarts its tangential springs, so for it there is no such fallback).
+fn truth_model(
+    dir: &Path,
+    assembly: &Assembly,
+    result: &ProbeResult,
+) -> Result<Option<TruthModel>, ReportError> {
+    let convention = result.engine.engine().convention(&result.request);
+    let solved = |reference: Option<&Assembly>| -> Result<Option<TruthModel>, ReportError> {
+        let solution = dem::engine_model(assembly, reference, result, convention)
+            .map_err(ReportError::Dem)?;
+        Ok(Some(TruthModel {
+            solution,
+            origin: "solved",
+        }))
+    };
+    if let Some(r) = dem::reference_dir(dir, result) {
+        let reference = dem::read_reference(&r).map_err(ReportError::Dem)?;
+        return solved(Some(&reference));
+    }
+    if let Some(m) = &result.model {
+        return Ok(Some(TruthModel {
+            solution: m.clone(),
+            origin: "recorded",
+        }));
+    }
+    match (result.prestress, result.engine) {
+        (false, _) | (true, EngineKind::Yade) => solved(None),
+        (true, EngineKind::Liggghts) => Ok(None),
+    }
 }
 
 /// An assembly as the report sees it.
@@ -336,6 +383,17 @@ fn preflight(scene: &Scene) -> Result<HashMap<(usize, u64, Truth), ProbeResult>,
     Ok(recorded)
 }
 
+/// How an assembly of the scene is read: its `max_gap`, if it gives one.
+fn read_options(spec: &crate::report::scene::SceneAssembly) -> crate::io::assembly::ReadOptions {
+    crate::io::assembly::ReadOptions {
+        max_gap: spec.max_gap.map_or(
+            crate::io::assembly::MaxGap::Detect,
+            crate::io::assembly::MaxGap::Absolute,
+        ),
+        ..Default::default()
+    }
+}
+
 /// Carries out the scene's plan.
 pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> {
     let recorded = preflight(scene)?;
@@ -365,15 +423,9 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
 
     let mut assemblies = Vec::new();
     let mut networks = Vec::new();
+    let mut assemblies_read = Vec::new();
     for spec in &scene.assemblies {
-        let options = crate::io::assembly::ReadOptions {
-            max_gap: spec.max_gap.map_or(
-                crate::io::assembly::MaxGap::Detect,
-                crate::io::assembly::MaxGap::Absolute,
-            ),
-            ..Default::default()
-        };
-        let assembly = Assembly::read_with(&spec.path, options)?;
+        let assembly = Assembly::read_with(&spec.path, read_options(spec))?;
         let provenance = assembly.meta.get("provenance");
         let pressure = provenance
             .and_then(|p| p.get("pressure_measured"))
@@ -391,6 +443,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             command,
         });
         networks.push(Network::from_assembly(&assembly));
+        assemblies_read.push(assembly);
     }
 
     let progress = options.progress;
@@ -475,6 +528,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
                 strain: None,
                 residual: job.detail.get("residual").and_then(Value::as_f64),
                 note: None,
+                model: None,
             });
             continue;
         }
@@ -489,13 +543,15 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
                     engine.name()
                 ));
                 let request = live_request(scene, t.truth, t.kt_kn);
+                // The engine sees the contacts the estimators see: the same gap bound.
+                let read = read_options(&scene.assemblies[t.assembly]);
                 if scene.dem == DemPolicy::Live {
                     let copy = dem::private_copy(&info.path).map_err(ReportError::Dem)?;
-                    let (r, _) = dem::probe(engine.as_ref(), copy.path(), &request)
+                    let (r, _) = dem::probe_with(engine.as_ref(), copy.path(), &request, &read)
                         .map_err(ReportError::Dem)?;
                     (r, "live")
                 } else {
-                    let (r, cached) = dem::probe(engine.as_ref(), &info.path, &request)
+                    let (r, cached) = dem::probe_with(engine.as_ref(), &info.path, &request, &read)
                         .map_err(ReportError::Dem)?;
                     (r, if cached { "recorded" } else { "live" })
                 }
@@ -505,6 +561,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             &info.path.display().to_string(),
             crate::report::meaningful::probe(&result),
         )?;
+        let model = truth_model(&info.path, &assemblies_read[t.assembly], &result)?;
         let producer = format!("{} {}", result.engine, result.engine_version);
         engines.insert(producer.clone());
         truths.push(TruthRecord {
@@ -524,6 +581,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
                     result.particles, result.contacts
                 )
             }),
+            model,
         });
     }
     Ok(Results {

@@ -313,6 +313,7 @@ mod tests {
             reference: None,
             strain_choice: None,
             notes: Vec::new(),
+            model: None,
         }
     }
 

@@ -741,8 +741,8 @@ fn truth_section(scene: &Scene, results: &Results) -> String {
         "## 8. Truth agreement\n\nEvery truth of every assembly and kt/kn, and its difference from the exact solution \
          of the paper's linear problem. The engines solve slightly different linear problems (docs/METHOD.md, \
          yade_scripts/CONVENTION.md): YADE's `avoidGranularRatcheting` (frozen) and LIGGGHTS's prestressed probe \
-         of its own relaxed network differ from the paper's by O(δ/R); the like-with-like agreement (exact under \
-         the engine's convention) is tested to 1e-4 in the test suite.\n\n\
+         of its own relaxed network differ from the paper's by O(δ/R); the second table puts each DEM truth beside \
+         the exact solution of its engine's own model.\n\n\
          | assembly | kt/kn | truth | source | producer | K R/kn | G R/kn | K vs exact | G vs exact | e | residual |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut notes = Vec::new();
@@ -784,6 +784,95 @@ fn truth_section(scene: &Scene, results: &Results) -> String {
         }
     }
     out.push('\n');
+    out.push_str(&model_table(scene, results));
+    out
+}
+
+/// The agreement a DEM truth must show with its engine's own model, relative, in K and in G: the probes
+/// relax to a residual force of 1e-8 (YADE) or 1e-11 (LIGGGHTS) of the mean contact force and take
+/// central differences, which leaves ~1e-8 (measured ≤ 5e-9 where the model is complete); 1e-5 is
+/// issue 16's target, three orders above that and far below the conventions' own O(δ/R) differences.
+pub const MODEL_AGREEMENT: f64 = 1e-5;
+
+/// `truth / model − 1` in K and G, the agreement of a DEM truth with its engine's own model.
+pub fn model_differences(t: &TruthRecord) -> Option<(f64, f64)> {
+    t.model
+        .as_ref()
+        .map(|m| (t.k / m.solution.k - 1.0, t.g / m.solution.g - 1.0))
+}
+
+/// Each DEM truth beside the exact solution of its engine's own model, and their difference; a
+/// difference above `MODEL_AGREEMENT`, or a model that cannot be had, is said in words.
+fn model_table(scene: &Scene, results: &Results) -> String {
+    let mut out = format!(
+        "Each DEM truth beside the exact solution of its engine's own linear model (`dem::engine_model`): \
+         frozen probes, the frozen network under the engine's contact convention (YADE: `yade`, or \
+         `mid-overlap` without `avoidGranularRatcheting`); prestressed probes, the prestressed solution with \
+         the engine's spring kinematics and forces, on the reference network the engine relaxed to and \
+         probed (yade_scripts/CONVENTION.md). \"solved\": for this report; \"recorded\": solved when the \
+         probe ran, on its reference state (not committed). Every difference must be within \
+         {MODEL_AGREEMENT:e} in K and G.\n\n\
+         | assembly | kt/kn | truth | engine's model | origin | K R/kn | model K | ΔK | G R/kn | model G | ΔG | agreement |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    );
+    let (mut within, mut over, mut missing) = (0, 0, 0);
+    for (a, info) in results.assemblies.iter().enumerate() {
+        for kt in scene.ratios(a) {
+            for t in truths_of(results, a, kt)
+                .into_iter()
+                .filter(|t| t.truth.engine().is_some())
+            {
+                let Some(m) = &t.model else {
+                    missing += 1;
+                    let _ = writeln!(
+                        out,
+                        "| {} | {kt} | {} | - | - | {:.8} | - | - | {:.8} | - | - | **no model: the probe was recorded without its reference network** |",
+                        info.name,
+                        t.truth.name(),
+                        t.k,
+                        t.g
+                    );
+                    continue;
+                };
+                let (dk, dg) = model_differences(t).expect("a model");
+                let ok = dk.abs() <= MODEL_AGREEMENT && dg.abs() <= MODEL_AGREEMENT;
+                if ok {
+                    within += 1;
+                } else {
+                    over += 1;
+                }
+                let _ = writeln!(
+                    out,
+                    "| {} | {kt} | {} | {} | {} | {:.8} | {:.8} | {dk:+.1e} | {:.8} | {:.8} | {dg:+.1e} | {} |",
+                    info.name,
+                    t.truth.name(),
+                    m.solution.label(),
+                    m.origin,
+                    t.k,
+                    m.solution.k,
+                    t.g,
+                    m.solution.g,
+                    if ok {
+                        "within".to_string()
+                    } else {
+                        format!("**exceeds {MODEL_AGREEMENT:e}**")
+                    }
+                );
+            }
+        }
+    }
+    let _ = writeln!(
+        out,
+        "\n{within} DEM truths agree with their engine's model within {MODEL_AGREEMENT:e}; {over} exceed it{}; \
+         {missing} have no model (LIGGGHTS probes recorded before the model was kept with them: probing them \
+         again records it).\n",
+        if over > 0 {
+            " (YADE prestressed probes recorded before their reference network was kept: their model is \
+             solved on the listed state, which misses YADE's own relaxation)"
+        } else {
+            ""
+        }
+    );
     out
 }
 
