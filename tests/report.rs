@@ -143,6 +143,20 @@ fn exact_agrees_with_the_recorded_frozen_dem_probes_like_with_like() {
         options.convention = convention;
         let p = predict(&Network::from_assembly(&assembly), &options).unwrap();
         let e = p.get(Method::Exact, None, Basis::Stress).unwrap();
+        // The report's model of the probe is this linear problem (solved by CG to 1e-10 relative
+        // residual, twice: 1e-8 apart at most).
+        let m = t.model.as_ref().expect("a frozen probe always has its model");
+        assert!(!m.solution.prestressed && m.solution.convention == convention);
+        assert!(
+            (m.solution.k / e.k - 1.0).abs() < 1e-8 && (m.solution.g / e.g - 1.0).abs() < 1e-8,
+            "{:?} kt {}: model {} {} vs exact {} {}",
+            t.truth,
+            t.kt_kn,
+            m.solution.k,
+            m.solution.g,
+            e.k,
+            e.g
+        );
         // 1e-4: the probes relax to a residual force of 1e-8 of the mean contact force; measured ≤ 2e-8.
         assert!(
             (t.k / e.k - 1.0).abs() < 1e-4 && (t.g / e.g - 1.0).abs() < 1e-4,
@@ -158,6 +172,49 @@ fn exact_agrees_with_the_recorded_frozen_dem_probes_like_with_like() {
         checked += 1;
     }
     assert!(checked >= 20, "only {checked} frozen probes checked");
+}
+
+/// The truth-agreement table: each DEM truth beside its engine's own model. Its physics, checked
+/// independently of the report's code: every printed difference is recomputed from the printed moduli,
+/// every difference above 1e-5 is flagged in words, and the table covers every DEM truth.
+#[test]
+fn truth_agreement_snapshot_beside_the_physics() {
+    let (dir, results) = first_run();
+    let md = fs::read_to_string(dir.path().join("report.md")).unwrap();
+    let table = section(&md, "Each DEM truth beside", "## 9.");
+    insta::assert_snapshot!("default_scene_truth_agreement", table);
+
+    let rows: Vec<Vec<&str>> = table
+        .lines()
+        .filter(|l| l.starts_with("| yade-"))
+        .map(|l| l.trim_matches('|').split('|').map(str::trim).collect())
+        .collect();
+    let dem_truths = results.truths.iter().filter(|t| t.truth.engine().is_some());
+    assert_eq!(rows.len(), dem_truths.clone().count(), "one row per DEM truth");
+    for row in &rows {
+        let [_, _, _, model, _, k, mk, dk, g, mg, dg, verdict] = row[..] else {
+            panic!("{row:?}");
+        };
+        if model == "-" {
+            assert!(verdict.contains("**no model"), "{row:?}");
+            continue;
+        }
+        let num = |x: &str| x.parse::<f64>().unwrap();
+        // The printed moduli have 8 decimals (≥ 7 significant digits at R/kn ~ 0.05..0.2): the recomputed
+        // difference matches the printed one to 2e-7 absolute, plus its own rounding to 2 digits.
+        for (d, t, m) in [(dk, k, mk), (dg, g, mg)] {
+            let recomputed = num(t) / num(m) - 1.0;
+            assert!(
+                (recomputed - num(d)).abs() <= 2e-7 + 0.051 * num(d).abs(),
+                "{row:?}: {recomputed:e} vs {d}"
+            );
+        }
+        let over = num(dk).abs() > 1e-5 || num(dg).abs() > 1e-5;
+        assert_eq!(verdict.contains("**exceeds 1e-5**"), over, "{row:?}");
+        assert_eq!(verdict == "within", !over, "{row:?}");
+    }
+    // The frozen models are solved again independently in
+    // `exact_agrees_with_the_recorded_frozen_dem_probes_like_with_like`.
 }
 
 fn tables(dir: &Path) -> Vec<(String, String)> {

@@ -24,7 +24,9 @@ fn loose(dir: &Path) {
         max_seconds: 900.0,
     };
     let full = dir.with_extension("full");
-    let mut a = Yade::default().generate(&params, &full, &lafield::progress::Silent).unwrap();
+    let mut a = Yade::default()
+        .generate(&params, &full, &lafield::progress::Silent)
+        .unwrap();
     a.contact_extra = ExtraColumns::default();
     a.meta.remove("kn");
     a.write(dir).unwrap();
@@ -80,11 +82,12 @@ fn a_strain_forced_too_large_is_reduced_and_reported() {
     let root = tempfile::tempdir().unwrap();
     let dir = root.path().join("loose");
     loose(&dir);
-    let request = ProbeRequest::defaults(EngineKind::Liggghts, 0.8, 1e-3).with_auto_strain(AutoStrain {
-        safety: 30.0,
-        cap: 1e-3,
-        retries: 4,
-    });
+    let request =
+        ProbeRequest::defaults(EngineKind::Liggghts, 0.8, 1e-3).with_auto_strain(AutoStrain {
+            safety: 30.0,
+            cap: 1e-3,
+            retries: 4,
+        });
     let (r, _) = dem::probe(&Liggghts::default(), &dir, &request).unwrap();
     let c = r.strain_choice.unwrap();
     assert!(!c.retried.is_empty(), "no retry at {:e}", c.chosen);

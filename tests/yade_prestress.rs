@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use lafield::dem::{self, Engine, EngineKind, ProbeMode, ProbeRequest, yade::Yade};
 use lafield::estimate::prestress::Kinematics;
 
-fn fixture_copy(name: &str) -> tempfile::TempDir {
+fn fixture_copy(name: &str) -> lafield::io::workdir::WorkDir {
     let src = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("fixtures")
         .join(name);

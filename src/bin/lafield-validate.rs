@@ -996,18 +996,17 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         max_gap: args.max_gap.map_or(MaxGap::Detect, MaxGap::Absolute),
         ..Default::default()
     };
-    let (result, cached) = dem::probe_with(engine.as_ref(), &args.assembly, &request, &read)
+    let (mut result, cached) = dem::probe_with(engine.as_ref(), &args.assembly, &request, &read)
         .with_context(|| format!("probing {} with {}", args.assembly.display(), engine.name()))?;
+    if cached && dem::record_model(&args.assembly, &mut result, &read)? {
+        eprintln!("the engine's own model was added to the cached result");
+    }
     meaningful::check(
         &args.assembly.display().to_string(),
         meaningful::probe(&result),
     )?;
-    let comparison = dem::compare_with_exact_with(
-        &args.assembly,
-        &result,
-        engine.convention(&request),
-        &read,
-    )?;
+    let comparison =
+        dem::compare_with_exact_with(&args.assembly, &result, engine.convention(&request), &read)?;
     if args.json {
         let mut v = serde_json::to_value(&result)?;
         v["cached"] = json!(cached);
@@ -1030,9 +1029,17 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
                 "  strain auto: e = {:e} (safety {} × {}; cap {:e}){}",
                 c.used,
                 c.rule.safety,
-                if c.applies.is_empty() { "nothing binds".to_string() } else { c.applies.join("; ") },
+                if c.applies.is_empty() {
+                    "nothing binds".to_string()
+                } else {
+                    c.applies.join("; ")
+                },
                 c.rule.cap,
-                if c.retried.is_empty() { String::new() } else { format!(", after {} retries", c.retried.len()) }
+                if c.retried.is_empty() {
+                    String::new()
+                } else {
+                    format!(", after {} retries", c.retried.len())
+                }
             );
         }
         for note in &result.notes {

@@ -106,7 +106,7 @@ pub fn with_reference_forces(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::io::synth::{Lattice, lattice};
+    use crate::model::synth::{Lattice, lattice};
 
     fn compressed() -> Assembly {
         let mut a = lattice(Lattice::FaceCentredCubic, 2, 1.0).unwrap();

@@ -497,7 +497,11 @@ fn strain_choice(
     if let Some(rule) = &request.auto_strain {
         let m = super::strain::margins(&reference.assembly);
         let c = super::strain::choose(rule, &m, super::strain::Binding::OverlapAndGap).map_err(
-            |msg| DemError::BadRequest(format!("--strain auto on LIGGGHTS's relaxed reference: {msg}")),
+            |msg| {
+                DemError::BadRequest(format!(
+                    "--strain auto on LIGGGHTS's relaxed reference: {msg}"
+                ))
+            },
         )?;
         return Ok(Some(c));
     }

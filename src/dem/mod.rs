@@ -766,6 +766,37 @@ pub fn engine_model(
     }
 }
 
+/// Adds the engine's own model to a cached result recorded without one, where it can be solved without
+/// the engine (a frozen probe, or a prestressed one whose reference state is saved), and rewrites its
+/// cache entry (the same key: the request is unchanged). Returns whether it did.
+pub fn record_model(
+    dir: &Path,
+    result: &mut ProbeResult,
+    read: &ReadOptions,
+) -> Result<bool, DemError> {
+    if result.model.is_some() {
+        return Ok(false);
+    }
+    let reference = match reference_dir(dir, result) {
+        Some(d) => Some(read_reference(&d)?),
+        None if result.prestress => return Ok(false),
+        None => None,
+    };
+    let assembly = Assembly::read_with(dir, *read)?;
+    let convention = result.engine.engine().convention(&result.request);
+    result.model = Some(engine_model(
+        &assembly,
+        reference.as_ref(),
+        result,
+        convention,
+    )?);
+    let sha = assembly_hash(dir)?;
+    let path = cache_path(dir, result.engine.name(), &sha, &result.request);
+    let _lock = crate::io::lock::EntryLock::acquire(&path, |_| {}).map_err(io_error(&path))?;
+    write_cache(&path, &sha, result)?;
+    Ok(true)
+}
+
 /// The frozen exact solution (stress-based) of a network under a convention.
 fn frozen_comparison(
     net: &Network,

@@ -231,20 +231,20 @@ fn min_gap(
 pub fn choose(rule: &AutoStrain, m: &Margins, binding: Binding) -> Result<StrainChoice, String> {
     let mut applies = Vec::new();
     let mut bound = f64::INFINITY;
-    if binding != Binding::Nothing {
-        if let Some((o, ids)) = m.overlap {
-            if o <= 0.0 {
-                return Err(format!(
-                    "contact {}-{} of the reference state does not overlap (δ/|l| = {o:e}): no strain keeps it closed",
-                    ids[0], ids[1]
-                ));
-            }
-            bound = bound.min(o);
-            applies.push(format!(
-                "smallest overlap δ/|l| = {o:e} (contact {}-{})",
+    if binding != Binding::Nothing
+        && let Some((o, ids)) = m.overlap
+    {
+        if o <= 0.0 {
+            return Err(format!(
+                "contact {}-{} of the reference state does not overlap (δ/|l| = {o:e}): no strain keeps it closed",
                 ids[0], ids[1]
             ));
         }
+        bound = bound.min(o);
+        applies.push(format!(
+            "smallest overlap δ/|l| = {o:e} (contact {}-{})",
+            ids[0], ids[1]
+        ));
     }
     if binding == Binding::OverlapAndGap {
         match m.gap {
@@ -262,7 +262,8 @@ pub fn choose(rule: &AutoStrain, m: &Margins, binding: Binding) -> Result<Strain
         }
     }
     let chosen = (rule.safety * bound).min(rule.cap);
-    if !(chosen >= MIN_STRAIN) {
+    // NaN (no margin at all) is refused too.
+    if chosen.is_nan() || chosen < MIN_STRAIN {
         return Err(format!(
             "the largest safe strain is {chosen:e} ({}), below {MIN_STRAIN:e}, where rounding of the positions swamps the probe",
             applies.join("; ")

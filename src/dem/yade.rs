@@ -368,7 +368,7 @@ impl Yade {
         let params = work.join("params.json");
         fs::write(&params, p.to_string()).map_err(io_error(&params))?;
         let log = work.join("yade.log");
-        run_logged("yade", "yade", self.command(&script, &params), &log, |_| {})?;
+        run_logged("yade", "yade", self.command(script, &params), &log, |_| {})?;
         let text = fs::read_to_string(out).map_err(io_error(out))?;
         serde_json::from_str(&text).map_err(|e| DemError::BadOutput {
             program: "yade",

@@ -131,7 +131,15 @@ fn element(
 ) -> Element {
     let contact = &network.contacts[c];
     let radii = (network.radius[contact.p], network.radius[contact.q]);
-    element_of((contact.p, contact.q), contact.branch, radii, f0, law, lever, kinematics)
+    element_of(
+        (contact.p, contact.q),
+        contact.branch,
+        radii,
+        f0,
+        law,
+        lever,
+        kinematics,
+    )
 }
 
 /// The element of one contact `(p, q)` with branch vector `l` and radii `(R_p, R_q)`.
@@ -182,10 +190,7 @@ fn element_of(
         Kinematics::Projected => None,
         Kinematics::Yade { .. } => {
             let t = n.cross(&ft0) * n.transpose() * 0.5;
-            Some([
-                kin(Matrix3::zeros(), t / rp),
-                kin(Matrix3::zeros(), t / rq),
-            ])
+            Some([kin(Matrix3::zeros(), t / rp), kin(Matrix3::zeros(), t / rq)])
         }
     };
     // Generalised forces on [p; q] per unit Δ (M_Δ) and per unit dl (M_l), 6×3 each end.
@@ -493,14 +498,18 @@ mod tests {
         let l = Vector3::new(1.3, -0.9, 0.7);
         let (rp, rq) = (0.9, 0.95);
         let delta = rp + rq - l.norm();
-        assert!(delta > 0.05, "a deep overlap makes every term visible: {delta}");
+        assert!(
+            delta > 0.05,
+            "a deep overlap makes every term visible: {delta}"
+        );
         let law = ContactLaw { kn: 1.0, kt: 0.6 };
         let n = l.normalize();
         // A compressive normal force kn δ and a tangential force of 30 % of it.
         let t = n.cross(&Vector3::new(0.2, 1.0, -0.4)).normalize();
         let f0 = -n * (law.kn * delta) + t * (0.3 * law.kn * delta);
-        let u = nalgebra::SVector::<f64, 12>::from_fn(|i, _| ((i * 7 + 3) % 11) as f64 / 11.0 - 0.45)
-            * 1e-7;
+        let u =
+            nalgebra::SVector::<f64, 12>::from_fn(|i, _| ((i * 7 + 3) % 11) as f64 / 11.0 - 0.45)
+                * 1e-7;
         for agr in [true, false] {
             let g0 = yade_steps(l, (rp, rq), f0, &law, agr, &(u * 0.0), 1);
             // Central differences: ±u removes the second-order terms.
@@ -522,9 +531,21 @@ mod tests {
             let liggghts = predicted(Kinematics::Projected);
             let rel = |x: &nalgebra::SVector<f64, 12>| (x - measured).norm() / measured.norm();
             // Steps of 5e-9: the incremental rotations' error is O(step) relative, ~1e-8.
-            eprintln!("agr {agr}: YADE element {:e}, LIGGGHTS element {:e}", rel(&yade), rel(&liggghts));
-            assert!(rel(&yade) < 1e-6, "agr {agr}: YADE element off by {:e}", rel(&yade));
-            assert!(rel(&liggghts) > 1e-3, "agr {agr}: LIGGGHTS element too close ({:e})", rel(&liggghts));
+            eprintln!(
+                "agr {agr}: YADE element {:e}, LIGGGHTS element {:e}",
+                rel(&yade),
+                rel(&liggghts)
+            );
+            assert!(
+                rel(&yade) < 1e-6,
+                "agr {agr}: YADE element off by {:e}",
+                rel(&yade)
+            );
+            assert!(
+                rel(&liggghts) > 1e-3,
+                "agr {agr}: LIGGGHTS element too close ({:e})",
+                rel(&liggghts)
+            );
         }
     }
 }

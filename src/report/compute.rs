@@ -94,8 +94,8 @@ fn truth_model(
 ) -> Result<Option<TruthModel>, ReportError> {
     let convention = result.engine.engine().convention(&result.request);
     let solved = |reference: Option<&Assembly>| -> Result<Option<TruthModel>, ReportError> {
-        let solution = dem::engine_model(assembly, reference, result, convention)
-            .map_err(ReportError::Dem)?;
+        let solution =
+            dem::engine_model(assembly, reference, result, convention).map_err(ReportError::Dem)?;
         Ok(Some(TruthModel {
             solution,
             origin: "solved",
