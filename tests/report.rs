@@ -145,7 +145,10 @@ fn exact_agrees_with_the_recorded_frozen_dem_probes_like_with_like() {
         let e = p.get(Method::Exact, None, Basis::Stress).unwrap();
         // The report's model of the probe is this linear problem (solved by CG to 1e-10 relative
         // residual, twice: 1e-8 apart at most).
-        let m = t.model.as_ref().expect("a frozen probe always has its model");
+        let m = t
+            .model
+            .as_ref()
+            .expect("a frozen probe always has its model");
         assert!(!m.solution.prestressed && m.solution.convention == convention);
         assert!(
             (m.solution.k / e.k - 1.0).abs() < 1e-8 && (m.solution.g / e.g - 1.0).abs() < 1e-8,
@@ -190,7 +193,11 @@ fn truth_agreement_snapshot_beside_the_physics() {
         .map(|l| l.trim_matches('|').split('|').map(str::trim).collect())
         .collect();
     let dem_truths = results.truths.iter().filter(|t| t.truth.engine().is_some());
-    assert_eq!(rows.len(), dem_truths.clone().count(), "one row per DEM truth");
+    assert_eq!(
+        rows.len(),
+        dem_truths.clone().count(),
+        "one row per DEM truth"
+    );
     for row in &rows {
         let [_, _, _, model, _, k, mk, dk, g, mg, dg, verdict] = row[..] else {
             panic!("{row:?}");
