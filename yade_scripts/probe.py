@@ -18,6 +18,10 @@ The parameter file is a JSON object (keys marked * are required):
   avoid_granular_ratcheting   Ig2_Sphere_Sphere_ScGeom6D.avoidGranularRatcheting (default true, YADE's
                 default; see CONVENTION.md for the kinematics either choice implies)
   damping       Cundall damping used for the relaxation (default 0.5)
+  auto_safety   prestress mode: if > 0, the strain is lowered after the first path's reference relaxation
+                to auto_safety * min_c delta_c/|l_c| (the smallest overlap of the state actually probed,
+                contacts in compression only) when that is below `strain` (then the cap); every path
+                uses the same strain. Output keys "strain_used", "reference_min_overlap_ratio" [0: off]
 
 Every path starts from the same reference state, rebuilt in a fresh scene from the assembly: the listed
 contacts only (no collider, so none can appear), each a linear spring (kn, kt) with zero force in the
@@ -58,14 +62,17 @@ and meta.json the "kn" the forces were computed with (generate.py writes both). 
   - "stress" is the total stress sigma (not sigma - sigma0), in the current configuration. Its increment
     therefore includes the change of V and l under the strain acting on sigma0 (for an isotropic sigma0 =
     -p I: +2 e p I for e I), part of what a DEM user measures; take differences of +d and -d paths.
-  Extra output keys: top level "assembly_kn" (meta["kn"]), "force_scale" and "listed_normal_mismatch"
+  Extra output keys: top level "reference_state" ({"positions": Np x 3, "forces": Nc x 3}: the state
+  after the reference relaxation, forces on p by q in contacts.csv order and orientation, in units of the
+  probe's kn), "assembly_kn" (meta["kn"]), "force_scale" and "listed_normal_mismatch"
   (max_c |f.n + meta_kn*overlap| / mean_c |f| of the listed forces: the normal component of YADE's stored
   shear force, dropped here, see check_listed_forces); per path "initial_stress",
   "initial_residual", "initial_residual_max" (the listed, rescaled forces, before any motion),
   "reference_stress" (sigma0, 3x3), "reference_residual", "reference_residual_max", "reference_steps",
   "min_normal_force" (smallest kn*delta over all contacts and all residual evaluations of the path, i.e.
   compression positive: negative means a contact went into tension, which a real contact could not carry)
-  and "tension_contacts" (contacts in tension at the end of the path).
+  and "tension_contacts" (contacts in tension at the end of the path), "opened_contacts" (in compression
+  after the reference relaxation and in tension at the end).
 
 On any failure the script writes "probe.py: error: ..." on stderr and exits with status 1 (2 for bad
 parameters).
@@ -84,7 +91,7 @@ from yade import utils
 import yade.config
 
 REQUIRED = ("assembly", "kn", "kt", "strain", "paths", "tol", "max_steps", "mode", "out")
-OPTIONAL = {"avoid_granular_ratcheting": True, "damping": 0.5}
+OPTIONAL = {"avoid_granular_ratcheting": True, "damping": 0.5, "auto_safety": 0.0}
 HUGE = 1e100  # cohesion large enough that no contact ever breaks or slides (its square stays finite)
 CHUNK = 50    # steps between residual evaluations
 MODES = ("frozen", "prestress")
@@ -117,7 +124,7 @@ def read_params(path):
     p = dict(OPTIONAL)
     p.update(params)
     try:
-        for k in ("kn", "kt", "strain", "tol", "damping"):
+        for k in ("kn", "kt", "strain", "tol", "damping", "auto_safety"):
             p[k] = float(p[k])
         p["max_steps"] = int(p["max_steps"])
         p["paths"] = [[float(x) for x in path] for path in p["paths"]]
@@ -378,9 +385,19 @@ def strain_tensor(p, direction):
     return e, np.array([[e[0], e[5], e[4]], [e[5], e[1], e[3]], [e[4], e[3], e[2]]])
 
 
+def min_overlap_ratio(inters):
+    """min delta/|l| over the contacts in compression (the strain that opens the first of them)."""
+    best = float("inf")
+    for I, _ in inters:
+        if I.phys.normalForce.dot(I.geom.normal) > 0:
+            d = I.geom.penetrationDepth
+            l = O.bodies[I.id1].shape.radius + O.bodies[I.id2].shape.radius - d
+            best = min(best, d / l)
+    return best
+
+
 def probe_path_prestress(p, direction, H, X, R, contacts, prestress):
     t0 = time.time()
-    e, eps = strain_tensor(p, direction)
     inters = build_scene(p, H, X, R, contacts, prestress)
     check_reference(inters, H, X, R)
     nc = len(inters)
@@ -398,6 +415,20 @@ def probe_path_prestress(p, direction, H, X, R, contacts, prestress):
     ref_res, ref_res_max, ref_steps = relax(p, inters, R, nc, 0, watch=watch, what="reference relaxation")
     sig0 = stress(inters)
     f0 = np.array(contact_forces(inters))
+    fn0 = normal_forces(inters)
+    if "reference_state" not in p:
+        # The state every path probes (the same relaxation each time): its positions and the forces on
+        # p by q in the assembly's orientation, for the prestressed solution on exactly this state.
+        p["reference_state"] = {
+            "positions": [[float(O.bodies[i].state.pos[k]) for k in range(3)] for i in range(len(X))],
+            "forces": [[float(x) for x in (-f if flip else f)] for f, (_, flip) in zip(f0, inters)]}
+    if p["auto_safety"] > 0 and "strain_used" not in p:
+        # The strain is chosen on the state probed: after this relaxation (the same for every path).
+        ratio = min_overlap_ratio(inters)
+        p["reference_min_overlap_ratio"] = ratio
+        p["strain"] = min(p["strain"], p["auto_safety"] * ratio)
+        p["strain_used"] = p["strain"]
+    e, eps = strain_tensor(p, direction)
     # The same one-step strain as frozen mode (see probe_path).
     O.cell.velGrad = mat3(eps / O.dt)
     O.run(1, True)
@@ -416,7 +447,8 @@ def probe_path_prestress(p, direction, H, X, R, contacts, prestress):
             "initial_residual_max": float(init_res_max),
             "reference_stress": sig0.tolist(), "reference_residual": float(ref_res),
             "reference_residual_max": float(ref_res_max), "reference_steps": ref_steps,
-            "min_normal_force": fn_min[0], "tension_contacts": int(np.sum(fn < 0))}
+            "min_normal_force": fn_min[0], "tension_contacts": int(np.sum(fn < 0)),
+            "opened_contacts": int(np.sum((fn0 > 0) & (fn < 0)))}
 
 
 def probe_path(p, direction, H, X, R, contacts):
@@ -500,6 +532,11 @@ def main():
            "assembly": os.path.abspath(p["assembly"]), "paths": results,
            "contacts": len(contacts), "particles": len(ids), "seconds": time.time() - t0}
     out.update(extra)
+    if "reference_state" in p:
+        out["reference_state"] = p["reference_state"]
+    if "strain_used" in p:
+        out["strain_used"] = p["strain_used"]
+        out["reference_min_overlap_ratio"] = p["reference_min_overlap_ratio"]
     tmp = p["out"] + ".tmp"
     with open(tmp, "w") as fh:
         json.dump(out, fh, indent=1)  # floats are written with repr()

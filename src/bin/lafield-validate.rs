@@ -10,7 +10,7 @@ use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade}
 use lafield::estimate::budget;
 use lafield::estimate::method::Method;
 use lafield::estimate::predict::{self, AssemblySummary, PredictDocument, PredictOptions};
-use lafield::estimate::prestress::{LeverArm, ReferenceForces};
+use lafield::estimate::prestress::{Kinematics, LeverArm, ReferenceForces, Spring};
 use lafield::estimate::shell_orders::ShellOrders;
 use lafield::io::assembly::{Assembly, GapReport, MaxGap, ReadOptions};
 use lafield::model::contact::Convention;
@@ -156,6 +156,11 @@ struct PredictArgs {
     /// Lever arm of the prestressed solution.
     #[arg(long, value_enum, default_value = "mid-overlap")]
     lever: LeverArm,
+    /// Tangential-spring kinematics of the prestressed solution: `liggghts` (projected spring) or `yade`
+    /// (ScGeom: spring turned with the particles' spin; with `--convention yade` also α-scaled
+    /// translations, YADE's AGR) [default: yade with --convention yade, else liggghts].
+    #[arg(long, value_enum)]
+    spring: Option<Spring>,
     /// Compute only the LAF shells of slice I of N of the centres (`I/N`), written to `--out`; combine
     /// the slices with `merge`.
     #[arg(long, requires = "out")]
@@ -259,9 +264,18 @@ struct ProbeArgs {
     /// Stiffness ratio kt/kn.
     #[arg(long, default_value_t = 0.8)]
     kt_kn: f64,
-    /// Strain amplitude e of every path.
-    #[arg(long, default_value_t = 1e-6)]
-    strain: f64,
+    /// Strain amplitude e, or `auto`: the safety factor times the strain that opens the smallest overlap
+    /// or closes the smallest gap of the state the engine probes (at most 1e-6), retried ten times
+    /// smaller (up to 3 times) if the contact set changes anyway.
+    #[arg(long, default_value = "auto")]
+    strain: dem::strain::StrainSpec,
+    /// Safety factor of `--strain auto`.
+    #[arg(long, default_value_t = 0.1)]
+    strain_safety: f64,
+    /// The contact stiffness the recorded forces were made with, when meta.json has no `kn` (else kn = 1,
+    /// which gives the same dimensionless moduli for linear springs).
+    #[arg(long)]
+    kn: Option<f64>,
     /// Strain paths: `k,g` (isotropic and pure shear) or `full` (the six Mandel strains).
     #[arg(long, value_enum, default_value = "k,g")]
     paths: Paths,
@@ -289,6 +303,9 @@ struct ProbeArgs {
     /// LIGGGHTS: run under `mpirun -np K` (the Debian build is MPI).
     #[arg(long, default_value_t = 1)]
     mpi: usize,
+    /// Largest gap (absolute) a listed contact may show, as for `stats` and `predict`.
+    #[arg(long)]
+    max_gap: Option<f64>,
     /// Print one JSON object (the result, `cached` and the exact comparisons) instead of text.
     #[arg(long)]
     json: bool,
@@ -758,6 +775,7 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         options.exact_options.tolerance = args.tolerance;
         options.convention = convention;
         options.prestress = prestress.clone();
+        options.prestress_kinematics = Kinematics::of(args.spring, convention);
         let context = || format!("predicting {} at kt/kn = {kt_kn}", args.assembly.display());
         let (p, fields) = if args.vtk.is_some() {
             let (p, f) = predict::predict_with_fields(&network, &options, bars.as_ref())
@@ -952,7 +970,29 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
 
 fn run_probe(args: &ProbeArgs) -> Result<()> {
     let engine = args.engine.engine_with_mpi(args.mpi);
-    let mut request = ProbeRequest::defaults(args.engine, args.kt_kn, args.strain);
+    let mut request = match args.strain {
+        dem::strain::StrainSpec::Auto => {
+            let rule = dem::strain::AutoStrain {
+                safety: args.strain_safety,
+                ..Default::default()
+            };
+            if !(rule.safety > 0.0 && rule.safety.is_finite()) {
+                return Err(Usage(format!(
+                    "--strain-safety {}: must be a positive number",
+                    rule.safety
+                ))
+                .into());
+            }
+            ProbeRequest::defaults(args.engine, args.kt_kn, rule.cap).with_auto_strain(rule)
+        }
+        dem::strain::StrainSpec::Fixed(e) => ProbeRequest::defaults(args.engine, args.kt_kn, e),
+    };
+    if let Some(kn) = args.kn {
+        if !(kn > 0.0 && kn.is_finite()) {
+            return Err(Usage(format!("--kn {kn}: must be a positive number")).into());
+        }
+        request.options.variables.insert("kn".into(), json!(kn));
+    }
     if let EngineKind::Yade = args.engine {
         request.options.avoid_granular_ratcheting = Some(!args.no_agr);
         if args.prestress {
@@ -981,13 +1021,21 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
     request.tolerance = args.tolerance.unwrap_or(request.tolerance);
     request.max_steps = args.max_steps.unwrap_or(request.max_steps);
     request.central = !args.one_sided;
-    let (result, cached) = dem::probe(engine.as_ref(), &args.assembly, &request)
+    let read = ReadOptions {
+        max_gap: args.max_gap.map_or(MaxGap::Detect, MaxGap::Absolute),
+        ..Default::default()
+    };
+    let (mut result, cached) = dem::probe_with(engine.as_ref(), &args.assembly, &request, &read)
         .with_context(|| format!("probing {} with {}", args.assembly.display(), engine.name()))?;
+    if cached && dem::record_model(&args.assembly, &mut result, &read)? {
+        eprintln!("the engine's own model was added to the cached result");
+    }
     meaningful::check(
         &args.assembly.display().to_string(),
         meaningful::probe(&result),
     )?;
-    let comparison = dem::compare_with_exact(&args.assembly, &result, engine.convention(&request))?;
+    let comparison =
+        dem::compare_with_exact_with(&args.assembly, &result, engine.convention(&request), &read)?;
     if args.json {
         let mut v = serde_json::to_value(&result)?;
         v["cached"] = json!(cached);
@@ -1005,6 +1053,27 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
             result.strain,
             if cached { " [cached]" } else { "" }
         );
+        if let Some(c) = &result.strain_choice {
+            println!(
+                "  strain auto: e = {:e} (safety {} × {}; cap {:e}){}",
+                c.used,
+                c.rule.safety,
+                if c.applies.is_empty() {
+                    "nothing binds".to_string()
+                } else {
+                    c.applies.join("; ")
+                },
+                c.rule.cap,
+                if c.retried.is_empty() {
+                    String::new()
+                } else {
+                    format!(", after {} retries", c.retried.len())
+                }
+            );
+        }
+        for note in &result.notes {
+            println!("  note: {note}");
+        }
         println!(
             "  DEM:   K R/kn = {:.7}  G R/kn = {:.7}  (residual {:.1e}, {} steps, {:.1} s)",
             result.k, result.g, result.residual, result.steps, result.seconds
@@ -1012,10 +1081,24 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         if let (Some(k), Some(g)) = (result.k_iso, result.g_iso) {
             println!("         K_iso = {k:.7}  G_iso = {g:.7}");
         }
+        if let Some(m) = &result.model {
+            println!(
+                "  the engine's own model ({}): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
+                m.label(),
+                m.k,
+                result.k / m.k - 1.0,
+                m.g,
+                result.g / m.g - 1.0
+            );
+        }
         for c in &comparison {
             println!(
-                "  exact ({:?} convention{}): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
+                "  exact ({:?} convention{}{}): K = {:.7} ({:+.2e} rel.), G = {:.7} ({:+.2e} rel.)",
                 c.convention,
+                match c.spring {
+                    lafield::estimate::prestress::Kinematics::Yade { .. } => ", YADE's spring",
+                    lafield::estimate::prestress::Kinematics::Projected => "",
+                },
                 match (c.prestressed, c.engine_network) {
                     (true, true) => ", prestressed, engine's reference network",
                     (true, false) => ", prestressed",

@@ -1,8 +1,10 @@
 //! The DEM engines that measure the true moduli (YADE, LIGGGHTS): one probe interface, a result cache next
 //! to the assembly, and the subprocess plumbing they share.
 
+pub mod forces;
 pub mod liggghts;
 pub mod options;
+pub mod strain;
 pub mod yade;
 
 pub use options::{EngineKind, EngineOptions, ProbeMode};
@@ -15,7 +17,7 @@ use std::process::{Command, Stdio};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle};
+use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle, ReadOptions};
 use crate::model::mandel::{self, Moduli};
 use crate::model::network::Network;
 
@@ -122,6 +124,10 @@ pub struct ProbeRequest {
     pub central: bool,
     /// Engine-specific switches (YADE: `avoid_granular_ratcheting`), part of the cache key.
     pub options: EngineOptions,
+    /// `--strain auto`: the engine chooses the amplitude on its reference state (`strain` is then the
+    /// cap). Absent from the serialised request when `None`, so explicit strains keep their cache keys.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub auto_strain: Option<strain::AutoStrain>,
 }
 
 impl ProbeRequest {
@@ -138,6 +144,29 @@ impl ProbeRequest {
             max_steps: if yade { 200_000 } else { 2_000_000 },
             central: true,
             options: EngineOptions::defaults(engine),
+            auto_strain: None,
+        }
+    }
+
+    /// The same request with `--strain auto` under `rule` (the cap becomes `strain`).
+    pub fn with_auto_strain(mut self, rule: strain::AutoStrain) -> Self {
+        self.strain = rule.cap;
+        self.auto_strain = Some(rule);
+        self
+    }
+
+    /// The stiffness the engine is given (`--kn`, else meta.json's `kn`, else 1), and a note when it
+    /// is the last: for linear springs the dimensionless moduli depend only on overlaps and kt/kn.
+    pub fn contact_kn(&self, assembly: &Assembly) -> (f64, Option<String>) {
+        if let Some(kn) = self.options.kn() {
+            return (kn, None);
+        }
+        match assembly.meta.get("kn").and_then(serde_json::Value::as_f64) {
+            Some(kn) => (kn, None),
+            None => (
+                1.0,
+                Some("meta.json records no `kn`: probed with kn = 1 (the dimensionless moduli depend only on the overlaps and kt/kn; give --kn for the recorded forces' scale)".into()),
+            ),
         }
     }
 }
@@ -178,6 +207,17 @@ pub struct ProbeResult {
     /// Directory (beside the cache entry) of the reference state the engine probed, if it differs.
     #[serde(default)]
     pub reference: Option<String>,
+    /// How `--strain auto` chose the strain (margins, rule, retries); absent for an explicit strain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strain_choice: Option<strain::StrainChoice>,
+    /// What the user should know about how the probe was set up (e.g. kn = 1 assumed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
+    /// The exact solution of the engine's own linear model on the network it probed ([`engine_model`]),
+    /// solved when the probe ran: what the result should equal, kept because the reference states are
+    /// not committed beside the fixtures.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<ExactComparison>,
 }
 
 /// One DEM program that can probe a network.
@@ -212,6 +252,12 @@ pub struct EngineOutput {
     pub reference: Option<Assembly>,
     /// Whether the probe started from the prestressed (compressed) state.
     pub prestress: bool,
+    /// The strain actually used (differs from the request's under `--strain auto`).
+    pub strain: f64,
+    /// How the strain was chosen, under `--strain auto`.
+    pub strain_choice: Option<strain::StrainChoice>,
+    /// Notes for the output (kn assumed, forces from overlaps, retries).
+    pub notes: Vec<String>,
 }
 
 /// The network's particles and contacts as an assembly: what a frozen probe must see, since a particle
@@ -395,6 +441,17 @@ pub fn probe(
     dir: &Path,
     request: &ProbeRequest,
 ) -> Result<(ProbeResult, bool), DemError> {
+    probe_with(engine, dir, request, &ReadOptions::default())
+}
+
+/// `probe`, reading the assembly with `read` (e.g. the `max_gap` of a scene's assembly or `--max-gap`):
+/// the engine must see the contacts every other command sees.
+pub fn probe_with(
+    engine: &dyn Engine,
+    dir: &Path,
+    request: &ProbeRequest,
+    read: &ReadOptions,
+) -> Result<(ProbeResult, bool), DemError> {
     if !(request.strain > 0.0 && request.strain < 1e-2) {
         return Err(DemError::BadRequest(format!(
             "strain {} is not a small positive amplitude (0 < e < 1e-2)",
@@ -432,7 +489,7 @@ pub fn probe(
     lock.remove_stale_temporaries(&path.with_file_name(&reference_name));
     // A missing or different program is found before any work, not after the first relaxation.
     engine.version()?;
-    let assembly = Assembly::read(dir)?;
+    let assembly = Assembly::read_with(dir, *read)?;
     let reduced = network_assembly(&assembly);
     let net = Network::from_assembly(&reduced);
     let work = crate::io::workdir::WorkDir::new().map_err(io_error(&std::env::temp_dir()))?;
@@ -477,7 +534,9 @@ pub fn probe(
         Some(r) => Network::from_assembly(r).mean_radius(),
         None => net.mean_radius(),
     };
-    let (moduli, stiffness) = moduli_from_paths(&paths, request.paths, request.strain, rbar);
+    // The strain the engine used (under `--strain auto` its own choice, after any retries).
+    let e = output.strain;
+    let (moduli, stiffness) = moduli_from_paths(&paths, request.paths, e, rbar);
     let reference = match &output.reference {
         Some(r) => {
             r.write_atomic(&path.with_file_name(&reference_name))?;
@@ -486,7 +545,7 @@ pub fn probe(
         None => None,
     };
     let iso = |x: f64| if x.is_nan() { None } else { Some(x) };
-    let result = ProbeResult {
+    let mut result = ProbeResult {
         engine: engine.kind(),
         engine_version: output.version,
         k: moduli.k,
@@ -495,7 +554,7 @@ pub fn probe(
         g_iso: iso(moduli.g_iso),
         stiffness,
         prestress: output.prestress,
-        strain: request.strain,
+        strain: e,
         residual: paths.iter().map(|p| p.residual).fold(0.0, f64::max),
         steps: paths.iter().map(|p| p.steps).sum(),
         seconds,
@@ -504,7 +563,19 @@ pub fn probe(
         request: request.clone(),
         paths,
         reference,
+        strain_choice: output.strain_choice,
+        notes: output.notes,
+        model: None,
     };
+    // Solved now, on the state in memory: the reference is not kept where the probes are committed. A
+    // failed solve must not throw away the measurement: it is noted instead.
+    let convention = engine.convention(request);
+    match engine_model(&assembly, output.reference.as_ref(), &result, convention) {
+        Ok(m) => result.model = Some(m),
+        Err(e) => result
+            .notes
+            .push(format!("the engine's own model could not be solved: {e}")),
+    }
     write_cache(&path, &sha, &result)?;
     Ok((result, false))
 }
@@ -565,11 +636,13 @@ pub fn run_logged(
 }
 
 /// The exact solution on the probe's network under a convention, for comparison with a DEM result.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ExactComparison {
     pub convention: crate::model::contact::Convention,
     /// Whether the reference forces (prestress terms) are included.
     pub prestressed: bool,
+    /// The tangential spring's kinematics of a prestressed solution (LIGGGHTS's projected, YADE's).
+    pub spring: crate::estimate::prestress::Kinematics,
     /// Whether it was solved on the engine's own reference network (else on the assembly's).
     pub engine_network: bool,
     pub k: f64,
@@ -579,6 +652,34 @@ pub struct ExactComparison {
     pub residual: f64,
 }
 
+impl ExactComparison {
+    /// What was solved, in words: `frozen, yade convention` or `prestressed, YADE's spring, mid-overlap
+    /// convention, engine's reference network`.
+    pub fn label(&self) -> String {
+        use crate::estimate::prestress::Kinematics;
+        let convention = match self.convention {
+            crate::model::contact::Convention::Paper => "paper",
+            crate::model::contact::Convention::MidOverlap => "mid-overlap",
+            crate::model::contact::Convention::Yade => "yade",
+        };
+        let mut out = if self.prestressed {
+            let spring = match self.spring {
+                Kinematics::Yade { .. } => "YADE's spring",
+                Kinematics::Projected => "projected spring",
+            };
+            format!("prestressed, {spring}, {convention} convention")
+        } else {
+            format!("frozen, {convention} convention")
+        };
+        out.push_str(if self.engine_network {
+            ", engine's reference network"
+        } else {
+            ", listed network"
+        });
+        out
+    }
+}
+
 /// The mid-overlap solution on an assembly's network, with its `fx,fy,fz` reference forces (in units of
 /// its meta.json `kn`) or without them.
 fn prestressed_comparison(
@@ -586,8 +687,10 @@ fn prestressed_comparison(
     kt_kn: f64,
     prestressed: bool,
     engine_network: bool,
+    kinematics: crate::estimate::prestress::Kinematics,
 ) -> Result<ExactComparison, DemError> {
-    use crate::estimate::prestress::{self, LeverArm, ReferenceForces};
+    use crate::estimate::prestress::{self, Kinematics, LeverArm, ReferenceForces};
+    use crate::model::contact::Convention;
     let net = Network::from_assembly(assembly);
     let kn = assembly
         .meta
@@ -601,15 +704,20 @@ fn prestressed_comparison(
         ReferenceForces::Zero
     };
     let forces = prestress::reference_forces(assembly, &net, source, kn)?;
-    let s = prestress::solve(
+    let s = prestress::solve_with(
         &net,
         &forces,
         &law,
         LeverArm::MidOverlap,
+        kinematics,
         &Default::default(),
     )?;
     Ok(ExactComparison {
-        convention: crate::model::contact::Convention::MidOverlap,
+        convention: match kinematics {
+            Kinematics::Yade { agr: true } => Convention::Yade,
+            _ => Convention::MidOverlap,
+        },
+        spring: kinematics,
         prestressed,
         engine_network,
         k: s.moduli.k,
@@ -620,15 +728,141 @@ fn prestressed_comparison(
     })
 }
 
+/// The spring kinematics of an engine's prestressed probe: YADE's `ScGeom` (with its AGR switch), or
+/// LIGGGHTS's projected spring.
+pub fn engine_spring(result: &ProbeResult) -> crate::estimate::prestress::Kinematics {
+    use crate::estimate::prestress::Kinematics;
+    match result.engine {
+        EngineKind::Yade => Kinematics::Yade {
+            agr: result.request.options.avoid_granular_ratcheting(),
+        },
+        EngineKind::Liggghts => Kinematics::Projected,
+    }
+}
+
+/// The exact solution of the linear problem the engine's probe measures (the "truth table" of the
+/// report): frozen probes, the frozen network under the engine's contact convention; prestressed ones,
+/// the prestressed solution with the engine's spring kinematics and the forces it was given, on the
+/// engine's own relaxed `reference` when it has one (else on the listed state: an old recorded probe,
+/// whose relaxation the model then misses).
+pub fn engine_model(
+    assembly: &Assembly,
+    reference: Option<&Assembly>,
+    result: &ProbeResult,
+    convention: crate::model::contact::Convention,
+) -> Result<ExactComparison, DemError> {
+    let kt_kn = result.request.kt_kn;
+    if !result.prestress {
+        return frozen_comparison(&Network::from_assembly(assembly), kt_kn, convention);
+    }
+    let spring = engine_spring(result);
+    match reference {
+        Some(r) => prestressed_comparison(r, kt_kn, true, true, spring),
+        None => {
+            let (kn, _) = result.request.contact_kn(assembly);
+            let (with_forces, _) = forces::with_reference_forces(assembly, kn)?;
+            prestressed_comparison(&with_forces, kt_kn, true, false, spring)
+        }
+    }
+}
+
+/// Adds the engine's own model to a cached result recorded without one, where it can be solved without
+/// the engine (a frozen probe, or a prestressed one whose reference state is saved), and rewrites its
+/// cache entry (the same key: the request is unchanged). Returns whether it did.
+pub fn record_model(
+    dir: &Path,
+    result: &mut ProbeResult,
+    read: &ReadOptions,
+) -> Result<bool, DemError> {
+    if result.model.is_some() {
+        return Ok(false);
+    }
+    let reference = match reference_dir(dir, result) {
+        Some(d) => Some(read_reference(&d)?),
+        None if result.prestress => return Ok(false),
+        None => None,
+    };
+    let assembly = Assembly::read_with(dir, *read)?;
+    let convention = result.engine.engine().convention(&result.request);
+    result.model = Some(engine_model(
+        &assembly,
+        reference.as_ref(),
+        result,
+        convention,
+    )?);
+    let sha = assembly_hash(dir)?;
+    let path = cache_path(dir, result.engine.name(), &sha, &result.request);
+    let _lock = crate::io::lock::EntryLock::acquire(&path, |_| {}).map_err(io_error(&path))?;
+    write_cache(&path, &sha, result)?;
+    Ok(true)
+}
+
+/// The frozen exact solution (stress-based) of a network under a convention.
+fn frozen_comparison(
+    net: &Network,
+    kt_kn: f64,
+    convention: crate::model::contact::Convention,
+) -> Result<ExactComparison, DemError> {
+    use crate::estimate::method::{Basis, Method};
+    let mut options = crate::estimate::predict::PredictOptions::new(kt_kn, Vec::new());
+    options.convention = convention;
+    let p = crate::estimate::predict::predict(net, &options)?;
+    let e = p
+        .get(Method::Exact, None, Basis::Stress)
+        .expect("exact ran");
+    Ok(ExactComparison {
+        convention,
+        spring: crate::estimate::prestress::Kinematics::Projected,
+        prestressed: false,
+        engine_network: false,
+        k: e.k,
+        g: e.g,
+        k_iso: e.k_iso,
+        g_iso: e.g_iso,
+        residual: p.exact.as_ref().map_or(f64::NAN, |x| x.residual),
+    })
+}
+
+/// The directory of a result's saved reference state, when it is there (recorded results are committed
+/// without it).
+pub fn reference_dir(dir: &Path, result: &ProbeResult) -> Option<PathBuf> {
+    result
+        .reference
+        .as_ref()
+        .map(|name| dir.join("probes").join(name))
+        .filter(|d| d.is_dir())
+}
+
+/// Reads a saved reference state. A relaxed YADE reference may hold contacts pulled slightly open (its
+/// springs carry tension): 1e-2 of R_p + R_q is accepted.
+pub fn read_reference(dir: &Path) -> Result<Assembly, DemError> {
+    Ok(Assembly::read_with(
+        dir,
+        ReadOptions {
+            touch_tolerance: 1e-2,
+            ..Default::default()
+        },
+    )?)
+}
+
 /// Exact stress-based moduli of the assembly's network under the paper's and the engine's conventions.
 pub fn compare_with_exact(
     dir: &Path,
     result: &ProbeResult,
     engine_convention: crate::model::contact::Convention,
 ) -> Result<Vec<ExactComparison>, DemError> {
-    use crate::estimate::predict::{PredictOptions, predict};
+    compare_with_exact_with(dir, result, engine_convention, &ReadOptions::default())
+}
+
+/// `compare_with_exact`, reading the assembly with `read`.
+pub fn compare_with_exact_with(
+    dir: &Path,
+    result: &ProbeResult,
+    engine_convention: crate::model::contact::Convention,
+    read: &ReadOptions,
+) -> Result<Vec<ExactComparison>, DemError> {
     use crate::model::contact::Convention;
-    let assembly = Assembly::read(dir)?;
+    let assembly = Assembly::read_with(dir, *read)?;
     let net = Network::from_assembly(&assembly);
     let mut out = Vec::new();
     let mut conventions = vec![Convention::Paper];
@@ -636,52 +870,47 @@ pub fn compare_with_exact(
         conventions.push(engine_convention);
     }
     for convention in conventions {
-        let mut options = PredictOptions::new(result.request.kt_kn, Vec::new());
-        options.convention = convention;
-        let p = predict(&net, &options)?;
-        let e = p
-            .get(
-                crate::estimate::method::Method::Exact,
-                None,
-                crate::estimate::method::Basis::Stress,
-            )
-            .expect("exact ran");
-        out.push(ExactComparison {
-            convention,
-            prestressed: false,
-            engine_network: false,
-            k: e.k,
-            g: e.g,
-            k_iso: e.k_iso,
-            g_iso: e.g_iso,
-            residual: p.exact.as_ref().map_or(f64::NAN, |x| x.residual),
-        });
+        out.push(frozen_comparison(&net, result.request.kt_kn, convention)?);
     }
-    if result.prestress && result.reference.is_none() {
+    use crate::estimate::prestress::Kinematics;
+    let yade_spring =
+        (result.engine == EngineKind::Yade && result.prestress).then(|| engine_spring(result));
+    if result.prestress && (result.reference.is_none() || result.engine == EngineKind::Yade) {
         // The engine probed the assembly's own compressed state: the prestressed solution with the
-        // force columns (mid-overlap arms, projected tangential springs: LIGGGHTS's linearisation, which
-        // YADE's differs from by its AGR kinematics and its rotation of the shear force).
-        out.push(prestressed_comparison(
-            &assembly,
-            result.request.kt_kn,
-            true,
-            false,
-        )?);
+        // forces the engine was given (the recorded ones, or kn δ where none are recorded), with
+        // LIGGGHTS's projected spring and, for YADE, with its own kinematics (CONVENTION.md).
+        let (kn, _) = result.request.contact_kn(&assembly);
+        let (with_forces, _) = forces::with_reference_forces(&assembly, kn)?;
+        for spring in std::iter::once(Kinematics::Projected).chain(yade_spring) {
+            out.push(prestressed_comparison(
+                &with_forces,
+                result.request.kt_kn,
+                true,
+                false,
+                spring,
+            )?);
+        }
     }
-    let reference_dir = result
-        .reference
-        .as_ref()
-        .map(|name| dir.join("probes").join(name));
     // Recorded results are committed without their (large) reference states: compare what is there.
-    if let Some(reference_dir) = reference_dir.filter(|d| d.is_dir()) {
+    if let Some(reference_dir) = reference_dir(dir, result) {
         // The engine probed its own reference state: the solution on it, with and without its forces.
-        let reference = Assembly::read(&reference_dir)?;
+        let reference = read_reference(&reference_dir)?;
         for prestressed in [true, false] {
             out.push(prestressed_comparison(
                 &reference,
                 result.request.kt_kn,
                 prestressed,
                 true,
+                Kinematics::Projected,
+            )?);
+        }
+        if let Some(yade) = yade_spring {
+            out.push(prestressed_comparison(
+                &reference,
+                result.request.kt_kn,
+                true,
+                true,
+                yade,
             )?);
         }
     }

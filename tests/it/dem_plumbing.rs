@@ -19,6 +19,7 @@ fn request() -> ProbeRequest {
         max_steps: 1000,
         central: true,
         options: Default::default(),
+        auto_strain: None,
     }
 }
 
@@ -95,6 +96,9 @@ fn a_corrupt_cache_entry_is_ignored_not_trusted() {
         request: request(),
         paths: Vec::new(),
         reference: None,
+        strain_choice: None,
+        notes: Vec::new(),
+        model: None,
     };
     dem::write_cache(&path, &sha, &result).unwrap();
     assert_eq!(dem::read_cache(&path, &sha).unwrap().k, 0.25);

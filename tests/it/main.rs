@@ -26,10 +26,15 @@ mod liggghts;
 mod limited_precision;
 mod paper_claims;
 mod partition;
+mod probe_keys;
 mod reader_fuzz;
 mod report;
 mod snapshots;
 mod stability;
+#[cfg(feature = "external-dem")]
+mod strain_auto;
 mod vtk;
 #[cfg(feature = "external-dem")]
 mod yade;
+#[cfg(feature = "external-dem")]
+mod yade_prestress;
