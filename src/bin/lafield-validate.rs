@@ -463,6 +463,7 @@ fn run(cli: Cli) -> Result<()> {
             let (estimates, shells) = lafield::estimate::partition::merge(&net, &sha, &slices)?;
             let kt_kn = slices[0].kt_kn;
             let p = lafield::estimate::predict::Prediction {
+                dimension: net.dimension,
                 kt_kn,
                 estimates,
                 shells,

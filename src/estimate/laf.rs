@@ -109,7 +109,7 @@ fn solve_shell<E: Element>(
     work.builder
         .build_into(work.graph, centre, m, &mut work.shell);
     let shell = &work.shell;
-    let nd = system.nd;
+    let (nd, dofs) = (system.nd, system.dofs);
     let elements = &system.elements;
     let (centre_field, zero_modes, condition) =
         match work.factor.solve_centre(shell, system, kernels) {
@@ -117,19 +117,19 @@ fn solve_shell<E: Element>(
             None => {
                 // The factorisation met a pivot too small to trust (see `BlockFactor::solve_centre`): the
                 // eigen-decomposition path drops the zero modes explicitly.
-                let (a, rhs) = assemble_dense(shell, elements, nd);
+                let (a, rhs) = assemble_dense(shell, elements, dofs);
                 let (x, zeros) = pseudo_inverse_solve(&a, &rhs);
                 let mut c = Matrix6::zeros();
-                for r in 0..nd {
+                for (r, &dof) in dofs.iter().enumerate() {
                     for col in 0..6 {
-                        c[(r, col)] = x[(r, col)];
+                        c[(dof, col)] = x[(r, col)];
                     }
                 }
                 (c, Some(zeros), f64::NAN)
             }
         };
     let check = (sampled && shell.inner * nd <= CONDITION_CHECK_LIMIT).then(|| {
-        let (a, _) = assemble_dense(shell, elements, nd);
+        let (a, _) = assemble_dense(shell, elements, dofs);
         ConditionCheck {
             centre,
             unknowns: a.nrows(),
@@ -204,8 +204,13 @@ fn for_each_block<E: Element>(
     }
 }
 
-/// The shell's system as a dense matrix and its six right-hand sides (first `nd` dofs of each node).
-fn assemble_dense<E: Element>(shell: &Shell, elements: &[E], nd: usize) -> (Mat<f64>, Mat<f64>) {
+/// The shell's system as a dense matrix and its six right-hand sides (the dofs `dofs` of each node).
+fn assemble_dense<E: Element>(
+    shell: &Shell,
+    elements: &[E],
+    dofs: &[usize],
+) -> (Mat<f64>, Mat<f64>) {
+    let nd = dofs.len();
     let n = shell.inner * nd;
     let mut a = Mat::<f64>::zeros(n, n);
     let mut b = Mat::<f64>::zeros(n, 6);
@@ -213,16 +218,16 @@ fn assemble_dense<E: Element>(shell: &Shell, elements: &[E], nd: usize) -> (Mat<
         shell,
         elements,
         |i, j, k| {
-            for r in 0..nd {
-                for c in 0..nd {
-                    a[(i * nd + r, j * nd + c)] += k[(r, c)];
+            for (r, &dr) in dofs.iter().enumerate() {
+                for (c, &dc) in dofs.iter().enumerate() {
+                    a[(i * nd + r, j * nd + c)] += k[(dr, dc)];
                 }
             }
         },
         |i, f| {
-            for r in 0..nd {
+            for (r, &dr) in dofs.iter().enumerate() {
                 for c in 0..6 {
-                    b[(i * nd + r, c)] += f[(r, c)];
+                    b[(i * nd + r, c)] += f[(dr, c)];
                 }
             }
         },
@@ -317,7 +322,7 @@ pub fn solve_centres(
         elements.par_iter().map(CompactElement::new).collect(),
         elements.iter().map(|e| (e.p, e.q)),
         network.len(),
-        law.dofs(),
+        law.active_dofs(network.dimension),
     );
     let graph = ShellGraph::new(network);
     // Neighbouring centres share most of their shells' contacts: visiting centres in space-filling-curve
@@ -412,14 +417,14 @@ mod tests {
             blocks: [p, p * c, p],
             load: (load, -load * 0.5),
         };
-        (shell, ShellSystem::new(vec![element], [(0, 1)], 2, 6))
+        (shell, ShellSystem::new(vec![element], [(0, 1)], 2, &[0, 1, 2, 3, 4, 5]))
     }
 
     #[test]
     fn condition_of_a_matrix_with_known_spectrum() {
         let c = 0.8;
         let (shell, system) = two_node_shell(c);
-        let (a, b) = assemble_dense(&shell, &system.elements, 6);
+        let (a, b) = assemble_dense(&shell, &system.elements, &[0, 1, 2, 3, 4, 5]);
         let exact = scaled_condition(&a, 6).unwrap();
         assert!(
             (exact / ((1.0 + c) / (1.0 - c)) - 1.0).abs() < 1e-10,
@@ -451,13 +456,14 @@ mod tests {
             let network =
                 Network::from_assembly(&crate::io::assembly::Assembly::read(&dir).unwrap());
             let law = ContactLaw::with_ratio(kt_kn);
-            let nd = law.dofs();
+            let dofs = law.active_dofs(network.dimension);
+            let nd = dofs.len();
             let contacts = crate::model::contact::elements(&network, &law);
             let system = ShellSystem::new(
                 contacts.iter().map(CompactElement::new).collect(),
                 contacts.iter().map(|e| (e.p, e.q)),
                 network.len(),
-                nd,
+                dofs,
             );
             let elements = &system.elements;
             let graph = ShellGraph::new(&network);
@@ -467,7 +473,7 @@ mod tests {
             for centre in (0..network.len()).step_by(53) {
                 for m in [1, 2, 3, 4] {
                     builder.build_into(&graph, centre, m, &mut shell);
-                    let (a, b) = assemble_dense(&shell, elements, nd);
+                    let (a, b) = assemble_dense(&shell, elements, dofs);
                     let dense = a.llt(Side::Lower).unwrap().solve(&b);
                     let scale = (0..nd)
                         .flat_map(|r| (0..6).map(move |c| (r, c)))
@@ -505,7 +511,7 @@ mod tests {
                 .solve_centre(&shell, &system, Kernels::detect())
                 .is_none()
         );
-        let (a, _) = assemble_dense(&shell, &system.elements, 6);
+        let (a, _) = assemble_dense(&shell, &system.elements, &[0, 1, 2, 3, 4, 5]);
         assert!(scaled_condition(&a, 6).is_none_or(|k| k > 1e12));
     }
 }

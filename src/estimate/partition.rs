@@ -198,7 +198,7 @@ pub fn merge(
     }
     let law = ContactLaw::with_ratio(first.kt_kn);
     let elements = contact::elements(network, &law);
-    let factor = network.mean_radius() / law.kn;
+    let factor = (network.dimensionless(law.kn), network.dimension);
     let mut estimates = Vec::new();
     let mut stats = Vec::new();
     for (k, &m) in orders.iter().enumerate() {

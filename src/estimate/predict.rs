@@ -11,6 +11,7 @@ use crate::estimate::exact::{self, ExactOptions};
 use crate::estimate::laf::{self, ShellStats};
 use crate::estimate::method::{Basis, Method};
 use crate::estimate::uniform;
+use crate::io::assembly::Dimension;
 use crate::model::contact::{self, ContactLaw, Convention};
 use crate::model::field::{self, StiffnessPair};
 use crate::model::mandel::Moduli;
@@ -88,9 +89,15 @@ pub struct Estimate {
 
 /// Coordination below which a frozen network of a law is generically floppy (Maxwell count, periodic):
 /// frictionless (kt = 0) spheres have 3 free dofs each and 1 constraint per contact, so `Z_iso = 6`;
-/// with tangential stiffness, 6 dofs and 3 constraints, so `Z_iso = 4`.
-pub fn isostatic_coordination(kt_kn: f64) -> f64 {
-    if kt_kn == 0.0 { 6.0 } else { 4.0 }
+/// with tangential stiffness, 6 dofs and 3 constraints, so `Z_iso = 4`. Disks: 2 dofs and 1 constraint
+/// (`Z_iso = 4`) at kt = 0, else 3 dofs and 2 constraints (`Z_iso = 3`).
+pub fn isostatic_coordination(dimension: Dimension, kt_kn: f64) -> f64 {
+    match (dimension, kt_kn == 0.0) {
+        (Dimension::Three, true) => 6.0,
+        (Dimension::Three, false) => 4.0,
+        (Dimension::Two, true) => 4.0,
+        (Dimension::Two, false) => 3.0,
+    }
 }
 
 /// A warning for the LAF rows of a floppy network (Z below `isostatic_coordination`): the exact moduli
@@ -98,7 +105,7 @@ pub fn isostatic_coordination(kt_kn: f64) -> f64 {
 /// and their moduli are meaningless (measured: thousands of times the uniform ones at kt = 0, Z = 4.5).
 pub fn laf_warning(network: &Network, kt_kn: f64) -> Option<String> {
     let z = network.coordination();
-    let z_iso = isostatic_coordination(kt_kn);
+    let z_iso = isostatic_coordination(network.dimension, kt_kn);
     (z < z_iso).then(|| {
         format!(
             "meaningless: Z = {z:.3} < {z_iso} (isostatic at kt/kn = {kt_kn}): the network is floppy, its exact moduli vanish, and its LAF shells are nearly singular"
@@ -120,6 +127,9 @@ pub struct ExactReport {
 /// All estimates at one stiffness ratio.
 #[derive(Clone, Debug, Serialize)]
 pub struct Prediction {
+    /// Given only for 2D (3D outputs predate it); 2D moduli are `· 1/kn`, not `· R̄/kn`.
+    #[serde(skip_serializing_if = "Dimension::is_three")]
+    pub dimension: Dimension,
     pub kt_kn: f64,
     pub estimates: Vec<Estimate>,
     pub shells: Vec<ShellStats>,
@@ -136,17 +146,19 @@ impl Prediction {
     }
 }
 
-/// The stress- and energy-based rows of one estimator's stiffness pair (dimensionless by `factor`).
+/// The stress- and energy-based rows of one estimator's stiffness pair (dimensionless by `factor`), with
+/// the moduli of `dimension` (`Moduli::from_stiffness_in`).
 pub fn rows(
     method: Method,
     m: Option<usize>,
     pair: &StiffnessPair,
-    factor: f64,
+    (factor, dimension): (f64, Dimension),
     seconds: f64,
 ) -> [Estimate; 2] {
+    let scale = (factor, dimension);
     [
-        row(method, m, Basis::Stress, &pair.stress, factor, seconds),
-        row(method, m, Basis::Energy, &pair.energy, factor, seconds),
+        row(method, m, Basis::Stress, &pair.stress, scale, seconds),
+        row(method, m, Basis::Energy, &pair.energy, scale, seconds),
     ]
 }
 
@@ -156,11 +168,11 @@ fn row(
     m: Option<usize>,
     basis: Basis,
     stiffness: &Matrix6<f64>,
-    factor: f64,
+    (factor, dimension): (f64, Dimension),
     seconds: f64,
 ) -> Estimate {
     let scaled = stiffness * factor;
-    let moduli = Moduli::from_stiffness(&scaled);
+    let moduli = Moduli::from_stiffness_in(&scaled, dimension);
     Estimate {
         method,
         m,
@@ -209,7 +221,7 @@ pub fn predict_with_progress(
         kn: options.kn,
         kt: options.kt_kn * options.kn,
     };
-    let factor = network.mean_radius() / options.kn;
+    let factor = (network.dimensionless(options.kn), network.dimension);
     let elements = contact::elements_with(network, &law, options.convention);
     let mut estimates = Vec::new();
 
@@ -337,6 +349,7 @@ pub fn predict_with_progress(
         }
     }
     Ok(Prediction {
+        dimension: network.dimension,
         kt_kn: options.kt_kn,
         estimates,
         shells,
@@ -374,10 +387,15 @@ pub fn deviation_percent(d: Option<f64>) -> String {
 pub fn table(prediction: &Prediction, with_time: bool) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "kt/kn = {}", prediction.kt_kn);
+    // 2D moduli are forces per length like kn: dimensionless without R̄.
+    let (k, g) = match prediction.dimension {
+        Dimension::Two => ("K/kn", "G/kn"),
+        Dimension::Three => ("K R/kn", "G R/kn"),
+    };
     let _ = write!(
         out,
         "{:<20} {:>2} {:<6} {:>10} {:>10} {:>10} {:>10} {:>9} {:>9}",
-        "estimator", "m", "basis", "K R/kn", "G R/kn", "K_iso", "G_iso", "dK %", "dG %"
+        "estimator", "m", "basis", k, g, "K_iso", "G_iso", "dK %", "dG %"
     );
     if with_time {
         let _ = write!(out, " {:>9}", "seconds");

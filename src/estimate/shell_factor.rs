@@ -180,8 +180,12 @@ fn add_halves(f: &mut Matrix6<f64>, top: Matrix3x6<f64>, bottom: Matrix3x6<f64>)
 /// the couplings of its inner–inner contacts.
 pub(crate) struct ShellSystem<E> {
     pub(crate) elements: Vec<E>,
-    /// Free unknowns per node: 6, or 3 at kt = 0 (see `new`).
+    /// Free unknowns per node: 6, or 3 at kt = 0, 3 or 2 in 2D (see `new`).
     pub(crate) nd: usize,
+    /// Which of the six generalised dofs they are (`ContactLaw::active_dofs`).
+    pub(crate) dofs: &'static [usize],
+    /// The other dofs: they carry no stiffness and are decoupled.
+    inactive: [bool; 6],
     diag: Vec<Matrix6<f64>>,
     load: Vec<Matrix6<f64>>,
     /// The diagonal of the Cholesky factor of each particle's diagonal block, the block-Jacobi scaling of
@@ -191,28 +195,34 @@ pub(crate) struct ShellSystem<E> {
 
 impl<E: Element> ShellSystem<E> {
     /// The system of `elements`, contact k joining particles `ends[k] = (p, q)` of `particles`, with
-    /// `nd` free unknowns per node.
+    /// the free unknowns `dofs` per node.
     pub(crate) fn new(
         elements: Vec<E>,
         ends: impl IntoIterator<Item = (usize, usize)>,
         particles: usize,
-        nd: usize,
+        dofs: &'static [usize],
     ) -> Self {
+        let inactive: [bool; 6] = std::array::from_fn(|k| !dofs.contains(&k));
         let mut diag = vec![Matrix6::zeros(); particles];
         let mut load = vec![Matrix6::zeros(); particles];
         for (e, (p, q)) in elements.iter().zip(ends) {
             e.add_end(false, &mut diag[p], &mut load[p]);
             e.add_end(true, &mut diag[q], &mut load[q]);
         }
-        if nd == 3 {
-            // kt = 0: the rotations carry no stiffness and no load (nᵀN = 0). An identity on their
-            // diagonal decouples them with zero solution, exactly as dropping them would.
+        if inactive.contains(&true) {
+            // kt = 0: the rotations carry no stiffness and no load (nᵀN = 0); in 2D neither do the
+            // out-of-plane dofs (`ContactElement::planar`). An identity on their diagonal decouples them
+            // with zero solution, exactly as dropping them would.
             for d in diag.iter_mut() {
-                decouple_rotations(d);
-                d.fixed_view_mut::<3, 3>(3, 3).fill_with_identity();
+                decouple(d, &inactive);
+                for k in (0..6).filter(|&k| inactive[k]) {
+                    d[(k, k)] = 1.0;
+                }
             }
             for f in load.iter_mut() {
-                f.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
+                for k in (0..6).filter(|&k| inactive[k]) {
+                    f.row_mut(k).fill(0.0);
+                }
             }
         }
         let scale = diag
@@ -221,7 +231,9 @@ impl<E: Element> ShellSystem<E> {
             .collect();
         Self {
             elements,
-            nd,
+            nd: dofs.len(),
+            dofs,
+            inactive,
             diag,
             load,
             scale,
@@ -229,10 +241,12 @@ impl<E: Element> ShellSystem<E> {
     }
 }
 
-/// Zeroes the translation–rotation coupling of a block (kt = 0).
-fn decouple_rotations(m: &mut Matrix6<f64>) {
-    m.fixed_view_mut::<3, 6>(3, 0).fill(0.0);
-    m.fixed_view_mut::<3, 3>(0, 3).fill(0.0);
+/// Zeroes the rows and columns of a block's inactive dofs (their coupling to the others).
+fn decouple(m: &mut Matrix6<f64>, inactive: &[bool; 6]) {
+    for k in (0..6).filter(|&k| inactive[k]) {
+        m.row_mut(k).fill(0.0);
+        m.column_mut(k).fill(0.0);
+    }
 }
 
 /// A block (6 × 6 per node) sparse Cholesky factorisation `A = L Lᵀ` of a shell's system, in a
@@ -614,8 +628,10 @@ impl BlockFactor {
                 }
             }
         }
-        if system.nd == 3 {
-            self.lower.iter_mut().for_each(decouple_rotations);
+        if system.inactive.contains(&true) {
+            self.lower
+                .iter_mut()
+                .for_each(|b| decouple(b, &system.inactive));
         }
         Some(())
     }

@@ -2,6 +2,11 @@
 //!
 //! Reading validates everything a solver would otherwise trip over, and names file, line and particle id in
 //! each rejection. Writing uses shortest round-trip float formatting, so read ∘ write is the identity.
+//!
+//! A 2D assembly (disks, `"dimension": 2` in `meta.json`) has a 2×2 cell, particles `id,x,y,radius` and
+//! contacts `p,q,sx,sy`. In memory it is the planar case of a 3D one: positions `(x, y, 0)`, shifts
+//! `(sx, sy, 0)` and the cell `[[H₂, 0], [0, 1]]`, so that `|det H|` is the cell's area and every 3D
+//! operation (branch vectors, images, shells) applies unchanged.
 
 use std::collections::HashMap;
 use std::fs;
@@ -93,6 +98,63 @@ pub struct GapReport {
 
 const PARTICLE_COLUMNS: [&str; 5] = ["id", "x", "y", "z", "radius"];
 const CONTACT_COLUMNS: [&str; 5] = ["p", "q", "sx", "sy", "sz"];
+const PARTICLE_COLUMNS_2D: [&str; 4] = ["id", "x", "y", "radius"];
+const CONTACT_COLUMNS_2D: [&str; 4] = ["p", "q", "sx", "sy"];
+
+/// The space an assembly lives in: spheres in a 3D cell, or disks in a 2D cell (`"dimension": 2`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(into = "u8", try_from = "u8")]
+pub enum Dimension {
+    Two,
+    #[default]
+    Three,
+}
+
+impl Dimension {
+    /// 2 or 3.
+    pub fn count(self) -> usize {
+        match self {
+            Dimension::Two => 2,
+            Dimension::Three => 3,
+        }
+    }
+
+    /// True for 3D (serde uses it to leave the key out of 3D outputs, which predate dimensions).
+    pub fn is_three(&self) -> bool {
+        *self == Dimension::Three
+    }
+
+    fn particle_columns(self) -> &'static [&'static str] {
+        match self {
+            Dimension::Two => &PARTICLE_COLUMNS_2D,
+            Dimension::Three => &PARTICLE_COLUMNS,
+        }
+    }
+
+    fn contact_columns(self) -> &'static [&'static str] {
+        match self {
+            Dimension::Two => &CONTACT_COLUMNS_2D,
+            Dimension::Three => &CONTACT_COLUMNS,
+        }
+    }
+}
+
+impl From<Dimension> for u8 {
+    fn from(d: Dimension) -> u8 {
+        d.count() as u8
+    }
+}
+
+impl TryFrom<u8> for Dimension {
+    type Error = String;
+    fn try_from(n: u8) -> Result<Self, String> {
+        match n {
+            2 => Ok(Dimension::Two),
+            3 => Ok(Dimension::Three),
+            _ => Err(format!("dimension {n}: only 2 and 3 exist")),
+        }
+    }
+}
 
 impl Assembly {
     /// Reads and validates an assembly directory with default options.
@@ -111,13 +173,19 @@ impl Assembly {
         options: ReadOptions,
     ) -> Result<(Self, GapReport), AssemblyError> {
         let meta_path = dir.join("meta.json");
-        let (cell, meta) = read_meta(&meta_path)?;
+        let (cell, meta, dimension) = read_meta(&meta_path)?;
         let particles_path = dir.join("particles.csv");
-        let (particles, particle_extra, written) = read_particles(&particles_path)?;
+        let (particles, particle_extra, written) = read_particles(&particles_path, dimension)?;
         let allowance = Allowance::decide(options.max_gap, &meta, &written, &meta_path)?;
         let contacts_path = dir.join("contacts.csv");
-        let (contacts, contact_extra, report) =
-            read_contacts(&contacts_path, &particles, &cell, options, &allowance)?;
+        let (contacts, contact_extra, report) = read_contacts(
+            &contacts_path,
+            &particles,
+            &cell,
+            options,
+            &allowance,
+            dimension,
+        )?;
         Ok((
             Self {
                 particles,
@@ -137,47 +205,56 @@ impl Assembly {
             path: dir.to_path_buf(),
             source,
         })?;
+        let dimension = self.dimension();
+        let planar = dimension == Dimension::Two;
         let mut out = String::new();
-        out.push_str(&PARTICLE_COLUMNS.join(","));
+        out.push_str(&dimension.particle_columns().join(","));
         for name in &self.particle_extra.names {
             out.push(',');
             out.push_str(name);
         }
         out.push('\n');
         for (i, p) in self.particles.iter().enumerate() {
-            out.push_str(&format!(
-                "{},{:?},{:?},{:?},{:?}",
-                p.id, p.position.x, p.position.y, p.position.z, p.radius
-            ));
+            if planar {
+                out.push_str(&format!(
+                    "{},{:?},{:?},{:?}",
+                    p.id, p.position.x, p.position.y, p.radius
+                ));
+            } else {
+                out.push_str(&format!(
+                    "{},{:?},{:?},{:?},{:?}",
+                    p.id, p.position.x, p.position.y, p.position.z, p.radius
+                ));
+            }
             push_extra(&mut out, &self.particle_extra, i);
         }
         write_file(&dir.join("particles.csv"), &out)?;
 
         let mut out = String::new();
-        out.push_str(&CONTACT_COLUMNS.join(","));
+        out.push_str(&dimension.contact_columns().join(","));
         for name in &self.contact_extra.names {
             out.push(',');
             out.push_str(name);
         }
         out.push('\n');
         for (i, c) in self.contacts.iter().enumerate() {
-            out.push_str(&format!(
-                "{},{},{},{},{}",
-                self.particles[c.p].id, self.particles[c.q].id, c.shift[0], c.shift[1], c.shift[2]
-            ));
+            let (p, q) = (self.particles[c.p].id, self.particles[c.q].id);
+            if planar {
+                out.push_str(&format!("{p},{q},{},{}", c.shift[0], c.shift[1]));
+            } else {
+                out.push_str(&format!(
+                    "{p},{q},{},{},{}",
+                    c.shift[0], c.shift[1], c.shift[2]
+                ));
+            }
             push_extra(&mut out, &self.contact_extra, i);
         }
         write_file(&dir.join("contacts.csv"), &out)?;
 
         let mut meta = Map::new();
-        let rows: Vec<Value> = (0..3)
-            .map(|i| {
-                Value::from(vec![
-                    self.cell[(i, 0)],
-                    self.cell[(i, 1)],
-                    self.cell[(i, 2)],
-                ])
-            })
+        let d = dimension.count();
+        let rows: Vec<Value> = (0..d)
+            .map(|i| Value::from((0..d).map(|j| self.cell[(i, j)]).collect::<Vec<_>>()))
             .collect();
         meta.insert("cell".into(), Value::from(rows));
         for (k, v) in &self.meta {
@@ -188,10 +265,51 @@ impl Assembly {
         write_file(&dir.join("meta.json"), &(text + "\n"))
     }
 
-    /// Cell volume `V = |det H|` (voids included).
+    /// Cell volume `V = |det H|` (voids included); a 2D cell's area `|det H₂|`.
     pub fn volume(&self) -> f64 {
-        self.cell.determinant().abs()
+        cell_measure(&self.cell, self.dimension())
     }
+
+    /// 2D when `meta.json` says `"dimension": 2` (the reader has checked every row against it), else 3D.
+    pub fn dimension(&self) -> Dimension {
+        match self.meta.get("dimension").and_then(Value::as_u64) {
+            Some(2) => Dimension::Two,
+            _ => Dimension::Three,
+        }
+    }
+
+    /// Marks an in-memory assembly as 2D (`"dimension": 2`); its particles, shifts and cell must already
+    /// be planar (z = 0, sz = 0, cell `[[H₂, 0], [0, 1]]`), as `planar_cell` and the 2D reader make them.
+    pub fn set_planar(&mut self) {
+        self.meta.insert("dimension".into(), Value::from(2));
+    }
+}
+
+/// `|det H|`, or in 2D the area `|det H₂|` of the in-plane block (whatever a transformation did to the
+/// embedding's third column).
+pub fn cell_measure(cell: &Matrix3<f64>, dimension: Dimension) -> f64 {
+    match dimension {
+        Dimension::Two => (cell[(0, 0)] * cell[(1, 1)] - cell[(0, 1)] * cell[(1, 0)]).abs(),
+        Dimension::Three => cell.determinant().abs(),
+    }
+}
+
+/// The 3D embedding `[[H₂, 0], [0, 1]]` of a 2D cell (columns are cell vectors).
+pub fn planar_cell(h: &nalgebra::Matrix2<f64>) -> Matrix3<f64> {
+    Matrix3::new(
+        h[(0, 0)],
+        h[(0, 1)],
+        0.0,
+        h[(1, 0)],
+        h[(1, 1)],
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    )
+}
+
+impl Assembly {
 
     /// Branch vector `l = X_q + H·s − X_p` of a contact (Eq. 2).
     pub fn branch(&self, c: &Contact) -> Vector3<f64> {
@@ -234,7 +352,7 @@ fn write_file(path: &Path, text: &str) -> Result<(), AssemblyError> {
     })
 }
 
-fn read_meta(path: &Path) -> Result<(Matrix3<f64>, Map<String, Value>), AssemblyError> {
+fn read_meta(path: &Path) -> Result<(Matrix3<f64>, Map<String, Value>, Dimension), AssemblyError> {
     let text = fs::read_to_string(path).map_err(|source| AssemblyError::Read {
         path: path.to_path_buf(),
         source,
@@ -253,20 +371,43 @@ fn read_meta(path: &Path) -> Result<(Matrix3<f64>, Map<String, Value>), Assembly
         path: path.to_path_buf(),
         message: message.to_string(),
     };
+    // The key stays in `meta` (so that a write keeps it); only 2 and 3 are dimensions.
+    let dimension = match meta.get("dimension") {
+        None => Dimension::Three,
+        Some(v) => match v.as_u64() {
+            Some(2) => Dimension::Two,
+            Some(3) => Dimension::Three,
+            _ => {
+                return Err(AssemblyError::BadDimension {
+                    path: path.to_path_buf(),
+                    value: v.to_string(),
+                });
+            }
+        },
+    };
+    let d = dimension.count();
+    let shape = match dimension {
+        Dimension::Two => "2×2 (the assembly is 2D: `\"dimension\": 2`)",
+        Dimension::Three => "3×3 (or set `\"dimension\": 2` for a 2D assembly with a 2×2 cell)",
+    };
     // shift_remove keeps the order of the other keys (remove would swap the last one into its place).
     let cell_value = meta.shift_remove("cell").ok_or_else(|| {
-        bad("is missing: give the 3×3 cell matrix H, row-major, columns = cell vectors")
+        bad(&format!(
+            "is missing: give the {d}×{d} cell matrix H, row-major, columns = cell vectors"
+        ))
     })?;
     let rows = cell_value
         .as_array()
-        .filter(|r| r.len() == 3)
-        .ok_or_else(|| bad("must be an array of 3 rows"))?;
-    let mut cell = Matrix3::zeros();
+        .filter(|r| r.len() == d)
+        .ok_or_else(|| bad(&format!("must be an array of {d} rows: the cell is {shape}")))?;
+    // Entries outside the plane stay those of the embedding [[H₂, 0], [0, 1]].
+    let mut cell = Matrix3::identity();
     for (i, row) in rows.iter().enumerate() {
-        let row = row
-            .as_array()
-            .filter(|r| r.len() == 3)
-            .ok_or_else(|| bad(&format!("row {i} must be an array of 3 numbers")))?;
+        let row = row.as_array().filter(|r| r.len() == d).ok_or_else(|| {
+            bad(&format!(
+                "row {i} must be an array of {d} numbers: the cell is {shape}"
+            ))
+        })?;
         for (j, v) in row.iter().enumerate() {
             let x = v
                 .as_f64()
@@ -276,7 +417,7 @@ fn read_meta(path: &Path) -> Result<(Matrix3<f64>, Map<String, Value>), Assembly
         }
     }
     check_cell(path, &cell)?;
-    Ok((cell, meta))
+    Ok((cell, meta, dimension))
 }
 
 /// Refuses a singular cell.
@@ -302,7 +443,13 @@ struct Table {
     reader: csv::Reader<fs::File>,
 }
 
-fn open_table(path: &Path, columns: &'static [&'static str]) -> Result<Table, AssemblyError> {
+/// Opens a CSV file and finds its required `columns`; a column named in `forbidden` is refused (a 3D
+/// coordinate in a 2D file: reading past it would silently flatten the assembly).
+fn open_table(
+    path: &Path,
+    columns: &'static [&'static str],
+    forbidden: Option<&'static str>,
+) -> Result<Table, AssemblyError> {
     let file = fs::File::open(path).map_err(|source| AssemblyError::Read {
         path: path.to_path_buf(),
         source,
@@ -313,6 +460,13 @@ fn open_table(path: &Path, columns: &'static [&'static str]) -> Result<Table, As
         .from_reader(file);
     let header = reader.headers().map_err(|e| csv_error(path, &e))?.clone();
     let names: Vec<&str> = header.iter().collect();
+    if let Some(column) = forbidden.filter(|f| names.contains(f)) {
+        return Err(AssemblyError::PlanarColumn {
+            path: path.to_path_buf(),
+            column,
+            header: names.join(","),
+        });
+    }
     let mut required = Vec::with_capacity(columns.len());
     for column in columns {
         let pos =
@@ -462,8 +616,12 @@ type ParticleRows = (
     Vec<[Option<precision::Written>; 4]>,
 );
 
-fn read_particles(path: &Path) -> Result<ParticleRows, AssemblyError> {
-    let mut table = open_table(path, &PARTICLE_COLUMNS)?;
+fn read_particles(path: &Path, dimension: Dimension) -> Result<ParticleRows, AssemblyError> {
+    let planar = dimension == Dimension::Two;
+    let columns = dimension.particle_columns();
+    let mut table = open_table(path, columns, planar.then_some("z"))?;
+    // Where each required value column goes in (x, y, z, radius): a 2D file has no z, which stays 0.
+    let slots: &[usize] = if planar { &[0, 1, 3] } else { &[0, 1, 2, 3] };
     let mut particles = Vec::new();
     let mut extra = ExtraColumns {
         names: table.extra_names.clone(),
@@ -477,10 +635,12 @@ fn read_particles(path: &Path) -> Result<ParticleRows, AssemblyError> {
         let field = |k: usize| &record[table.required[k]];
         let id: i64 = parse_int(&table.path, line, "id", field(0))?;
         let mut v = [0.0; 4];
-        for (k, slot) in v.iter_mut().enumerate() {
-            *slot = parse_f64(&table.path, line, PARTICLE_COLUMNS[k + 1], field(k + 1))?;
+        let mut w = [None; 4];
+        for (k, &slot) in slots.iter().enumerate() {
+            v[slot] = parse_f64(&table.path, line, columns[k + 1], field(k + 1))?;
+            w[slot] = precision::written(field(k + 1));
         }
-        written.push([1, 2, 3, 4].map(|k| precision::written(field(k))));
+        written.push(w);
         particles.push(check_particle(&table.path, line, id, v, &mut first_line)?);
         extra
             .rows
@@ -532,9 +692,12 @@ fn read_contacts(
     cell: &Matrix3<f64>,
     options: ReadOptions,
     allowance: &Allowance,
+    dimension: Dimension,
 ) -> Result<(Vec<Contact>, ExtraColumns, GapReport), AssemblyError> {
     let mut report = allowance.report();
-    let mut table = open_table(path, &CONTACT_COLUMNS)?;
+    let columns = dimension.contact_columns();
+    let planar = dimension == Dimension::Two;
+    let mut table = open_table(path, columns, planar.then_some("sz"))?;
     let index: HashMap<i64, usize> = particles
         .iter()
         .enumerate()
@@ -552,9 +715,10 @@ fn read_contacts(
         let field = |k: usize| &record[table.required[k]];
         let pid: i64 = parse_int(&table.path, line, "p", field(0))?;
         let qid: i64 = parse_int(&table.path, line, "q", field(1))?;
+        // A 2D file has no sz: its images lie in the plane.
         let mut shift = [0i32; 3];
-        for (k, s) in shift.iter_mut().enumerate() {
-            *s = parse_int(&table.path, line, CONTACT_COLUMNS[k + 2], field(k + 2))?;
+        for (k, s) in shift.iter_mut().enumerate().take(columns.len() - 2) {
+            *s = parse_int(&table.path, line, columns[k + 2], field(k + 2))?;
         }
         let contact = check_contact(
             &table.path,
@@ -882,6 +1046,16 @@ pub enum AssemblyError {
         tolerance: f64,
         allowed: f64,
     },
+    #[error(
+        "{path}:1: column `{column}` in a 2D assembly (meta.json `\"dimension\": 2`; header is `{header}`): a 2D file has no out-of-plane coordinate or shift; drop the column, or remove `dimension` for a 3D assembly"
+    )]
+    PlanarColumn {
+        path: PathBuf,
+        column: &'static str,
+        header: String,
+    },
+    #[error("{path}: `dimension` is {value}: it must be 2 (disks, 2×2 cell) or 3 (the default)")]
+    BadDimension { path: PathBuf, value: String },
     #[error("max_gap = {0} is not allowed: it must be a finite number ≥ 0")]
     BadMaxGap(f64),
     #[error("{path}: invalid JSON: {message}")]

@@ -2,6 +2,7 @@
 
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3};
 
+use crate::io::assembly::Dimension;
 use crate::model::mandel;
 use crate::model::network::Network;
 
@@ -22,6 +23,18 @@ impl ContactLaw {
     /// since `nᵀ N = 0`), else 6.
     pub fn dofs(&self) -> usize {
         if self.kt == 0.0 { 3 } else { 6 }
+    }
+
+    /// The generalised dofs (indices into `[u; R ω]`) that carry stiffness: all six, or the translations
+    /// at `kt = 0`; in 2D `u_x, u_y, R ω_z`, or `u_x, u_y` at `kt = 0`. The others have exactly zero
+    /// stiffness and load (`ContactElement::planar` for 2D), and solvers decouple them.
+    pub fn active_dofs(&self, dimension: Dimension) -> &'static [usize] {
+        match (dimension, self.kt == 0.0) {
+            (Dimension::Three, false) => &[0, 1, 2, 3, 4, 5],
+            (Dimension::Three, true) => &[0, 1, 2],
+            (Dimension::Two, false) => &[0, 1, 5],
+            (Dimension::Two, true) => &[0, 1],
+        }
     }
 }
 
@@ -188,6 +201,18 @@ impl ContactElement {
         ]
     }
 
+    /// The element of a 2D (planar) network: `S` projected onto the plane, `P S P` with `P = diag(1, 1, 0)`.
+    ///
+    /// With `n_z = 0` exactly the operators already decouple, entry by entry, into in-plane dofs
+    /// `(u_x, u_y, R ω_z)` and out-of-plane ones `(u_z, R ω_x, R ω_y)`; disks transmit no out-of-plane
+    /// force, so the out-of-plane block is removed (zero stiffness, zero load), not regularised: the
+    /// in-plane problem is the 2D one of docs/METHOD.md, *Two dimensions*.
+    pub fn planar(mut self) -> Self {
+        self.s.row_mut(2).fill(0.0);
+        self.s.column_mut(2).fill(0.0);
+        self
+    }
+
     /// Right-hand sides `(−W_pᵀ S Δ̄, −W_qᵀ S Δ̄)` of Eq. 22 for the six probes (columns).
     pub fn mean_forces(&self) -> (Matrix6<f64>, Matrix6<f64>) {
         let sm = self.s * self.mean;
@@ -205,18 +230,20 @@ pub fn elements(network: &Network, law: &ContactLaw) -> Vec<ContactElement> {
     elements_with(network, law, Convention::Paper)
 }
 
-/// The elements of every network contact under a convention.
+/// The elements of every network contact under a convention (planar ones for a 2D network).
 pub fn elements_with(
     network: &Network,
     law: &ContactLaw,
     convention: Convention,
 ) -> Vec<ContactElement> {
+    let planar = network.dimension == Dimension::Two;
     network
         .contacts
         .iter()
         .map(|c| {
             let radii = (network.radius[c.p], network.radius[c.q]);
-            ContactElement::with_convention(c.p, c.q, c.branch, radii, law, convention)
+            let e = ContactElement::with_convention(c.p, c.q, c.branch, radii, law, convention);
+            if planar { e.planar() } else { e }
         })
         .collect()
 }

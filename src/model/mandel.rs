@@ -7,6 +7,8 @@
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3, Vector6};
 use serde::Serialize;
 
+use crate::io::assembly::Dimension;
+
 const R2: f64 = std::f64::consts::SQRT_2;
 
 /// The a-th Mandel basis tensor (a = 0..6).
@@ -71,6 +73,14 @@ pub fn isotropic_probe() -> Vector6<f64> {
     Vector6::new(1.0, 1.0, 1.0, 0.0, 0.0, 0.0)
 }
 
+/// Mandel form of the 2D isotropic strain `e1e1 + e2e2` (the 2D bulk probe; unit amplitude).
+pub fn planar_isotropic_probe() -> Vector6<f64> {
+    Vector6::new(1.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+}
+
+/// Mandel indices of the in-plane components `E1, E2, E6` (`e1e1`, `e2e2`, `(e1e2 + e2e1)/√2`).
+pub const IN_PLANE: [usize; 3] = [0, 1, 5];
+
 /// Mandel form of the pure shear `e1e1 − e2e2` (the shear probe of docs/METHOD.md, Stress, energy and moduli; unit amplitude).
 pub fn shear_probe() -> Vector6<f64> {
     Vector6::new(1.0, -1.0, 0.0, 0.0, 0.0, 0.0)
@@ -104,6 +114,33 @@ impl Moduli {
             g: (s.transpose() * m * s)[0] / 4.0,
             k_iso: iii / 9.0,
             g_iso: (m.trace() - iii / 3.0) / 10.0,
+        }
+    }
+
+    /// The moduli of a Mandel stiffness in a dimension: `from_stiffness` in 3D, `from_planar_stiffness`
+    /// in 2D.
+    pub fn from_stiffness_in(m: &Matrix6<f64>, dimension: Dimension) -> Self {
+        match dimension {
+            Dimension::Two => Self::from_planar_stiffness(m),
+            Dimension::Three => Self::from_stiffness(m),
+        }
+    }
+
+    /// 2D moduli from the in-plane 3×3 part (`IN_PLANE`) of a Mandel stiffness (docs/METHOD.md, *Two
+    /// dimensions*): with `σ = K tr(ε) I₂ + 2G dev(ε)`, the probe `ı̂₂ = e1e1 + e2e2` gives
+    /// `ı̂₂ᵀ M ı̂₂ = 4K` and `ŝ = e1e1 − e2e2` gives `ŝᵀ M ŝ = 4G`; the isotropic projection, in the
+    /// 3-dimensional space of 2D symmetric tensors, is `K_iso = ı̂₂ᵀ M ı̂₂ / 4`,
+    /// `G_iso = (tr M₂ − ı̂₂ᵀ M ı̂₂ / 2) / 4`.
+    pub fn from_planar_stiffness(m: &Matrix6<f64>) -> Self {
+        let i = planar_isotropic_probe();
+        let s = shear_probe();
+        let iii = (i.transpose() * m * i)[0];
+        let trace: f64 = IN_PLANE.iter().map(|&a| m[(a, a)]).sum();
+        Self {
+            k: iii / 4.0,
+            g: (s.transpose() * m * s)[0] / 4.0,
+            k_iso: iii / 4.0,
+            g_iso: (trace - iii / 2.0) / 4.0,
         }
     }
 
@@ -161,6 +198,33 @@ mod tests {
         let pvol = i * i.transpose() / 3.0;
         let m = pvol * (3.0 * k) + (Matrix6::identity() - pvol) * (2.0 * g);
         let moduli = Moduli::from_stiffness(&m);
+        for (got, want) in [
+            (moduli.k, k),
+            (moduli.g, g),
+            (moduli.k_iso, k),
+            (moduli.g_iso, g),
+        ] {
+            assert!((got - want).abs() < 1e-14, "{got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn planar_isotropic_tensor_gives_back_its_moduli() {
+        // 2D: L = 2K P_vol + 2G P_dev on the in-plane Mandel space, P_vol = ı̂₂ı̂₂ᵀ/2; the out-of-plane
+        // entries are arbitrary and must not matter.
+        let (k, g) = (1.5, 0.4);
+        let i = planar_isotropic_probe();
+        let pvol = i * i.transpose() / 2.0;
+        let mut plane = Matrix6::zeros();
+        for a in IN_PLANE {
+            plane[(a, a)] = 1.0;
+        }
+        let mut m = pvol * (2.0 * k) + (plane - pvol) * (2.0 * g);
+        for a in [2, 3, 4] {
+            m[(a, a)] = 7.0;
+            m[(a, 0)] = 3.0;
+        }
+        let moduli = Moduli::from_planar_stiffness(&m);
         for (got, want) in [
             (moduli.k, k),
             (moduli.g, g),

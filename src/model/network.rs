@@ -3,10 +3,28 @@
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use serde::Serialize;
 
-use crate::io::assembly::Assembly;
+use crate::io::assembly::{Assembly, Dimension};
 
 /// Fewest contacts a particle needs to bear load in 3D; particles with fewer are rattlers.
 pub const MIN_CONTACTS: usize = 3;
+
+/// Fewest contacts a particle keeps in the network: 3 for spheres, 2 for disks (Kruyt et al. 2010; a
+/// frictional disk with two contacts has 4 constraints on its 3 dofs).
+pub fn min_contacts(dimension: Dimension) -> usize {
+    match dimension {
+        Dimension::Two => 2,
+        Dimension::Three => MIN_CONTACTS,
+    }
+}
+
+/// Coordination of a frictional isostatic network, the divisor of the redundancy index: 4 in 3D (6 dofs,
+/// 3 force components per contact), 3 in 2D (3 dofs, 2 components).
+pub fn isostatic_frictional(dimension: Dimension) -> f64 {
+    match dimension {
+        Dimension::Two => 3.0,
+        Dimension::Three => 4.0,
+    }
+}
 
 /// A contact of the network, between network particles `p` and `q` (indices into `Network`).
 #[derive(Clone, Debug)]
@@ -28,14 +46,18 @@ pub struct Network {
     pub radius: Vec<f64>,
     pub contacts: Vec<NetContact>,
     pub cell: Matrix3<f64>,
-    /// Cell volume, voids and rattlers included: the V of Eqs. 4 and 15.
+    /// Cell volume, voids and rattlers included: the V of Eqs. 4 and 15 (in 2D the cell's area A).
     pub volume: f64,
+    /// 2D networks are planar (z = 0, sz = 0) and their contacts carry in-plane forces only.
+    pub dimension: Dimension,
     incidence_start: Vec<usize>,
     incidence: Vec<usize>,
 }
 
-/// Marks the rattlers: particles left with fewer than 3 contacts after iterative removal.
+/// Marks the rattlers: particles left with fewer than `min_contacts` (3, or 2 in 2D) after iterative
+/// removal.
 pub fn rattlers(assembly: &Assembly) -> Vec<bool> {
+    let min = min_contacts(assembly.dimension());
     let n = assembly.particles.len();
     let mut degree = vec![0usize; n];
     let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); n];
@@ -46,7 +68,7 @@ pub fn rattlers(assembly: &Assembly) -> Vec<bool> {
         neighbours[c.q].push(c.p);
     }
     let mut removed = vec![false; n];
-    let mut stack: Vec<usize> = (0..n).filter(|&i| degree[i] < MIN_CONTACTS).collect();
+    let mut stack: Vec<usize> = (0..n).filter(|&i| degree[i] < min).collect();
     while let Some(i) = stack.pop() {
         if removed[i] {
             continue;
@@ -56,7 +78,7 @@ pub fn rattlers(assembly: &Assembly) -> Vec<bool> {
         for &j in &neighbours[i] {
             if !removed[j] {
                 degree[j] -= 1;
-                if degree[j] < MIN_CONTACTS {
+                if degree[j] < min {
                     stack.push(j);
                 }
             }
@@ -95,6 +117,7 @@ impl Network {
             members.iter().map(|&i| ps[i].radius).collect(),
             contacts,
             assembly.cell,
+            assembly.dimension(),
         )
     }
 
@@ -105,6 +128,7 @@ impl Network {
         radius: Vec<f64>,
         contacts: Vec<NetContact>,
         cell: Matrix3<f64>,
+        dimension: Dimension,
     ) -> Self {
         let n = members.len();
         let (count, incidence) = incidence_lists(n, contacts.iter().map(|c| (c.p, c.q)));
@@ -114,8 +138,9 @@ impl Network {
             position,
             radius,
             contacts,
-            volume: cell.determinant().abs(),
+            volume: crate::io::assembly::cell_measure(&cell, dimension),
             cell,
+            dimension,
             incidence_start: count,
             incidence,
         }
@@ -146,9 +171,27 @@ impl Network {
         2.0 * self.contacts.len() as f64 / self.len() as f64
     }
 
-    /// Solid fraction of the network particles (overlaps not subtracted).
+    /// Solid fraction of the network particles (overlaps not subtracted); area fraction in 2D.
     pub fn solid_fraction(&self) -> f64 {
-        self.radius.iter().map(|r| sphere_volume(*r)).sum::<f64>() / self.volume
+        let size = |r: f64| particle_size(self.dimension, r);
+        self.radius.iter().map(|r| size(*r)).sum::<f64>() / self.volume
+    }
+
+    /// The factor that makes a modulus dimensionless: `R̄/kn` in 3D; `1/kn` in 2D, where moduli and kn
+    /// are both forces per length.
+    pub fn dimensionless(&self, kn: f64) -> f64 {
+        match self.dimension {
+            Dimension::Two => 1.0 / kn,
+            Dimension::Three => self.mean_radius() / kn,
+        }
+    }
+}
+
+/// A sphere's volume, or a disk's area.
+fn particle_size(dimension: Dimension, r: f64) -> f64 {
+    match dimension {
+        Dimension::Two => std::f64::consts::PI * r * r,
+        Dimension::Three => sphere_volume(r),
     }
 }
 
@@ -184,6 +227,9 @@ fn sphere_volume(r: f64) -> f64 {
 /// What `lafield-validate stats` reports of an assembly.
 #[derive(Clone, Debug, Serialize)]
 pub struct Statistics {
+    /// Given only for 2D (3D outputs predate it).
+    #[serde(skip_serializing_if = "Dimension::is_three")]
+    pub dimension: Dimension,
     pub particles: usize,
     pub contacts: usize,
     pub rattlers: usize,
@@ -193,7 +239,7 @@ pub struct Statistics {
     pub z: f64,
     /// `2 Nc / N` over all particles and contacts, rattlers included.
     pub z_all: f64,
-    /// Redundancy index `RI = Z / 4` (3D, frictional isostatic Z = 4).
+    /// Redundancy index `RI = Z / 4` (3D, frictional isostatic Z = 4), `Z / 3` in 2D.
     pub redundancy_index: f64,
     /// Solid fraction with every particle's volume.
     pub solid_fraction_all: f64,
@@ -207,22 +253,25 @@ pub struct Statistics {
     pub radius_ratio: f64,
     /// Mean overlap `(R_p + R_q − |l|) / R̄` over the network contacts.
     pub mean_overlap: f64,
-    /// Fabric tensor `Φ = ⟨n ⊗ n⟩` over the network contacts (row-major).
+    /// Fabric tensor `Φ = ⟨n ⊗ n⟩` over the network contacts (row-major; in 2D its third row and column
+    /// are zero).
     pub fabric: [[f64; 3]; 3],
-    /// Eigenvalues of Φ, ascending (1/3 each for an isotropic network).
+    /// Eigenvalues of Φ, ascending (1/3 each for an isotropic network; 0, 1/2, 1/2 in 2D).
     pub fabric_eigenvalues: [f64; 3],
-    /// Second-order anisotropy `a = √(3/2 a:a)` with `a = (15/2) dev Φ` (0 when isotropic).
+    /// Second-order anisotropy `a = √(3/2 a:a)` with `a = (15/2) dev Φ` (0 when isotropic); in 2D the
+    /// amplitude of `E(θ) = (1 + a cos 2(θ − θ₀))/2π`, `a = √(8 d:d)`, `d = Φ − ½ tr Φ I₂`.
     pub fabric_anisotropy: f64,
 }
 
 /// The statistics of an assembly (Section 5): counts, Z, solid fractions, radius moments and fabric.
 pub fn statistics(assembly: &Assembly) -> Statistics {
     let network = Network::from_assembly(assembly);
+    let dimension = network.dimension;
     let volume = assembly.volume();
     let all_solid: f64 = assembly
         .particles
         .iter()
-        .map(|p| sphere_volume(p.radius))
+        .map(|p| particle_size(dimension, p.radius))
         .sum();
     let np = network.len().max(1) as f64;
     let moment = |k: i32| network.radius.iter().map(|r| r.powi(k)).sum::<f64>() / np;
@@ -238,8 +287,17 @@ pub fn statistics(assembly: &Assembly) -> Statistics {
     let nc = network.contacts.len().max(1) as f64;
     fabric /= nc;
     overlap /= nc * moment(1).max(f64::MIN_POSITIVE);
-    let dev = fabric - Matrix3::identity() * (fabric.trace() / 3.0);
-    let a = dev * 7.5;
+    let anisotropy = match dimension {
+        Dimension::Three => {
+            let a = (fabric - Matrix3::identity() * (fabric.trace() / 3.0)) * 7.5;
+            (1.5 * a.dot(&a)).sqrt()
+        }
+        Dimension::Two => {
+            let plane = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0));
+            let d = fabric - plane * (fabric.trace() / 2.0);
+            (8.0 * d.dot(&d)).sqrt()
+        }
+    };
     let mut eig: Vec<f64> = SymmetricEigen::new(fabric)
         .eigenvalues
         .iter()
@@ -252,13 +310,14 @@ pub fn statistics(assembly: &Assembly) -> Statistics {
         network.coordination()
     };
     Statistics {
+        dimension,
         particles: assembly.particles.len(),
         contacts: assembly.contacts.len(),
         rattlers: assembly.particles.len() - network.len(),
         network_contacts: network.contacts.len(),
         z,
         z_all: 2.0 * assembly.contacts.len() as f64 / assembly.particles.len() as f64,
-        redundancy_index: z / 4.0,
+        redundancy_index: z / isostatic_frictional(dimension),
         solid_fraction_all: all_solid / volume,
         solid_fraction_network: if network.is_empty() {
             0.0
@@ -272,7 +331,7 @@ pub fn statistics(assembly: &Assembly) -> Statistics {
         mean_overlap: overlap,
         fabric: [0, 1, 2].map(|i| [0, 1, 2].map(|j| fabric[(i, j)])),
         fabric_eigenvalues: [eig[0], eig[1], eig[2]],
-        fabric_anisotropy: (1.5 * a.dot(&a)).sqrt(),
+        fabric_anisotropy: anisotropy,
     }
 }
 

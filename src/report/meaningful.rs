@@ -252,6 +252,7 @@ mod tests {
 
     fn prediction_with(k: f64, residual: f64) -> Prediction {
         Prediction {
+            dimension: Default::default(),
             kt_kn: 0.8,
             estimates: vec![estimate(Method::Uniform, 0.5), estimate(Method::Exact, k)],
             shells: Vec::new(),
