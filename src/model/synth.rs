@@ -53,6 +53,81 @@ pub fn lattice(kind: Lattice, cells: usize, radius: f64) -> Result<Assembly, Syn
     assembly_from_positions(positions, radii, length, 1e-10)
 }
 
+/// Which 2D lattice of equal disks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlanarLattice {
+    /// Square: spacing 2R, 4 contacts per disk.
+    Square,
+    /// Hexagonal (triangular): 6 contacts per disk.
+    Hexagonal,
+}
+
+/// A 2D lattice of `cells × cells` unit cells of touching disks of radius `radius` (one disk per unit
+/// cell; square `a₁ = 2R e₁, a₂ = 2R e₂`, hexagonal `a₂ = 2R (e₁/2 + √3/2 e₂)`), periodic cell
+/// `[cells a₁, cells a₂]`, contacts to the lattice neighbours. At least 2 cells a side, so that no
+/// disk touches its own image.
+pub fn planar_lattice(
+    kind: PlanarLattice,
+    cells: usize,
+    radius: f64,
+) -> Result<Assembly, SynthError> {
+    if cells < 2 {
+        return Err(SynthError::BadParameter(format!(
+            "a planar lattice needs at least 2 cells a side (got {cells}): with one, a disk would touch its own image"
+        )));
+    }
+    let d = 2.0 * radius;
+    let (a1, a2, steps): (Vector3<f64>, Vector3<f64>, &[(i32, i32)]) = match kind {
+        PlanarLattice::Square => (
+            Vector3::new(d, 0.0, 0.0),
+            Vector3::new(0.0, d, 0.0),
+            &[(1, 0), (0, 1)],
+        ),
+        PlanarLattice::Hexagonal => (
+            Vector3::new(d, 0.0, 0.0),
+            Vector3::new(0.5 * d, 0.5 * 3f64.sqrt() * d, 0.0),
+            &[(1, 0), (0, 1), (-1, 1)],
+        ),
+    };
+    let n = cells as i32;
+    let index = |i: i32, j: i32| (i.rem_euclid(n) * n + j.rem_euclid(n)) as usize;
+    let mut particles = Vec::new();
+    let mut contacts = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            particles.push(Particle {
+                id: index(i, j) as i64,
+                position: a1 * f64::from(i) + a2 * f64::from(j),
+                radius,
+            });
+            for &(di, dj) in steps {
+                let (ti, tj) = (i + di, j + dj);
+                contacts.push(Contact {
+                    p: index(i, j),
+                    q: index(ti, tj),
+                    shift: [ti.div_euclid(n), tj.div_euclid(n), 0],
+                });
+            }
+        }
+    }
+    let h = nalgebra::Matrix2::new(
+        a1.x * cells as f64,
+        a2.x * cells as f64,
+        a1.y * cells as f64,
+        a2.y * cells as f64,
+    );
+    let mut assembly = Assembly {
+        particles,
+        contacts,
+        cell: crate::io::assembly::planar_cell(&h),
+        meta: Map::new(),
+        particle_extra: ExtraColumns::default(),
+        contact_extra: ExtraColumns::default(),
+    };
+    assembly.set_planar();
+    Ok(assembly)
+}
+
 /// Perturbs every position by a uniform offset in `[−amplitude, amplitude]³` and scales every radius by
 /// `inflate`; the contact list is kept (the caller checks that it still touches).
 pub fn perturb(assembly: &Assembly, amplitude: f64, inflate: f64, seed: u64) -> Assembly {
@@ -480,6 +555,22 @@ mod tests {
         for c in &fcc.contacts {
             assert!((fcc.branch(c).norm() - 2.0).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn planar_lattices_touch_with_their_coordination() {
+        for (kind, z) in [(PlanarLattice::Square, 4.0), (PlanarLattice::Hexagonal, 6.0)] {
+            let a = planar_lattice(kind, 3, 0.5).unwrap();
+            assert_eq!(a.dimension(), crate::io::assembly::Dimension::Two);
+            let net = Network::from_assembly(&a);
+            assert_eq!(net.len(), 9);
+            assert!((net.coordination() - z).abs() < 1e-15);
+            for c in &a.contacts {
+                let l = a.branch(c);
+                assert!((l.norm() - 1.0).abs() < 1e-14 && l.z == 0.0, "{kind:?}: {l:?}");
+            }
+        }
+        assert!(planar_lattice(PlanarLattice::Square, 1, 1.0).is_err());
     }
 
     #[test]
