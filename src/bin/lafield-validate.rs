@@ -298,6 +298,12 @@ enum Kind {
     Fcc,
     /// FIRE-relaxed soft-sphere packing.
     Jammed,
+    /// 2D: square lattice of disks (`--cells` a side).
+    Square,
+    /// 2D: hexagonal lattice of disks (`--cells` a side).
+    Hexagonal,
+    /// 2D: FIRE-relaxed soft-disk packing (`--phi` is the area fraction).
+    JammedDisks,
 }
 
 #[derive(Args)]
@@ -845,7 +851,23 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
                 synth::lattice_details(kind, args.cells, args.perturb, args.inflate, args.seed);
             (a, details)
         }
-        Kind::Jammed => {
+        Kind::Square | Kind::Hexagonal => {
+            let kind = if matches!(args.kind, Kind::Square) {
+                synth::PlanarLattice::Square
+            } else {
+                synth::PlanarLattice::Hexagonal
+            };
+            if args.perturb > 0.0 || args.inflate != 1.0 {
+                return Err(
+                    Usage("--perturb and --inflate are for the 3D lattices only".into()).into(),
+                );
+            }
+            let a = synth::planar_lattice(kind, args.cells, 1.0)?;
+            let details = serde_json::json!({"lattice": format!("{kind:?}"), "cells": args.cells,
+                                             "radius": 1.0, "dimension": 2});
+            (a, details)
+        }
+        Kind::Jammed | Kind::JammedDisks => {
             let sizes = match args.radius_ratio {
                 Some(ratio) => synth::Sizes::PowerLaw {
                     ratio,
@@ -861,7 +883,11 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
                 force_tolerance: args.force_tolerance,
                 max_steps: args.max_steps,
             };
-            let (mut a, r) = synth::jammed(&params)?;
+            let (mut a, r) = if matches!(args.kind, Kind::JammedDisks) {
+                synth::jammed_planar(&params)?
+            } else {
+                synth::jammed(&params)?
+            };
             let z_full = Network::from_assembly(&a).coordination();
             if let Some(z) = args.thin_z {
                 a = synth::thin(&a, z, args.seed);

@@ -10,7 +10,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use serde_json::{Map, Value, json};
 
-use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle};
+use crate::io::assembly::{Assembly, Contact, Dimension, ExtraColumns, Particle};
 use crate::model::network::Network;
 
 /// Which lattice.
@@ -331,6 +331,21 @@ pub struct JammedReport {
 /// polydisperse ones) in a periodic cube, relaxed to a minimum of the harmonic overlap energy by FIRE
 /// (Bitzek et al. 2006). Every sphere has unit mass and unit contact stiffness: only the minimum matters.
 pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthError> {
+    jammed_in(params, Dimension::Three)
+}
+
+/// `jammed` for disks in a periodic square (`params.solid_fraction` is then the area fraction; jamming
+/// of frictionless disks is near 0.84): the same minimisation with every position at z = 0, where the
+/// forces stay in the plane. A 2D assembly (`"dimension": 2`).
+pub fn jammed_planar(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthError> {
+    jammed_in(params, Dimension::Two)
+}
+
+fn jammed_in(
+    params: &JammedParams,
+    dimension: Dimension,
+) -> Result<(Assembly, JammedReport), SynthError> {
+    let planar = dimension == Dimension::Two;
     let n = params.particles;
     if n < 2 || !(params.solid_fraction > 0.0 && params.solid_fraction < 1.0) {
         return Err(SynthError::BadParameter(format!(
@@ -347,11 +362,14 @@ pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthEr
     }
     let radii = params.sizes.radii(n, params.seed);
     let rmax = radii.iter().copied().fold(0.0, f64::max);
-    let solid: f64 = radii
-        .iter()
-        .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
-        .sum();
-    let length = (solid / params.solid_fraction).cbrt();
+    let pi = std::f64::consts::PI;
+    let length = if planar {
+        let solid: f64 = radii.iter().map(|r| pi * r * r).sum();
+        (solid / params.solid_fraction).sqrt()
+    } else {
+        let solid: f64 = radii.iter().map(|r| 4.0 / 3.0 * pi * r * r * r).sum();
+        (solid / params.solid_fraction).cbrt()
+    };
     // The minimum-image contact search needs a cell wider than twice the widest contact: refuse before
     // the minimisation rather than after it.
     if length <= 4.0 * rmax {
@@ -362,7 +380,12 @@ pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthEr
     }
     let mut rng = StdRng::seed_from_u64(params.seed);
     let mut x: Vec<Vector3<f64>> = (0..n)
-        .map(|_| Vector3::new(rng.random(), rng.random(), rng.random()) * length)
+        .map(|_| {
+            let (a, b) = (rng.random(), rng.random());
+            // The 3D stream draws z third: 3D packings stay those of the same seed as before.
+            let c = if planar { 0.0 } else { rng.random() };
+            Vector3::new(a, b, c) * length
+        })
         .collect();
     let mut v = vec![Vector3::zeros(); n];
     let forces = |x: &[Vector3<f64>]| -> (Vec<Vector3<f64>>, f64, usize) {
@@ -431,7 +454,13 @@ pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthEr
     for xi in &mut x {
         *xi = xi.map(|c| c.rem_euclid(length));
     }
-    let assembly = assembly_from_positions(x, radii, length, 0.0)?;
+    let mut assembly = assembly_from_positions(x, radii, length, 0.0)?;
+    if planar {
+        // z = 0 and every shift's z is 0 (the minimum image of 0 is 0): only the cell needs embedding.
+        let side = nalgebra::Matrix2::identity() * length;
+        assembly.cell = crate::io::assembly::planar_cell(&side);
+        assembly.set_planar();
+    }
     Ok((
         assembly,
         JammedReport {
@@ -589,6 +618,36 @@ mod tests {
         assert!(net.len() > 100);
         // Frictionless jammed spheres are at least isostatic (Z ≥ 6) once rattlers are out.
         assert!(net.coordination() >= 6.0, "Z = {}", net.coordination());
+    }
+
+    #[test]
+    fn jammed_disks_are_planar_and_load_bearing() {
+        let (a, report) = jammed_planar(&JammedParams {
+            particles: 200,
+            sizes: Sizes::PowerLaw {
+                ratio: 1.4,
+                exponent: 0.0,
+            },
+            solid_fraction: 0.87,
+            seed: 5,
+            force_tolerance: 1e-6,
+            max_steps: 200_000,
+        })
+        .unwrap();
+        assert!(report.max_force_ratio < 1e-6, "{report:?}");
+        assert_eq!(a.dimension(), Dimension::Two);
+        assert!(a.particles.iter().all(|p| p.position.z == 0.0));
+        assert!(a.contacts.iter().all(|c| c.shift[2] == 0));
+        let net = Network::from_assembly(&a);
+        assert!(net.len() > 150);
+        // Frictionless jammed disks are at least isostatic (Z ≥ 4 in 2D) once rattlers are out.
+        assert!(net.coordination() >= 4.0, "Z = {}", net.coordination());
+        let phi = net.solid_fraction() * net.volume
+            + (0..a.particles.len())
+                .filter(|i| !net.members.contains(i))
+                .map(|i| std::f64::consts::PI * a.particles[i].radius.powi(2))
+                .sum::<f64>();
+        assert!((phi / a.volume() - 0.87).abs() < 1e-12);
     }
 
     #[test]
