@@ -97,7 +97,9 @@ fn lattices_have_their_closed_form_moduli() {
 /// radii 1.05 ± 0.02 (so every lattice bond overlaps: |l| ≤ 2.057 < R_p + R_q), and each bond kept with
 /// probability `keep`; rattlers are left to the network.
 fn disordered(cells: usize, keep: f64, seed: u64) -> Assembly {
-    let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut state = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     let mut uniform = move || {
         state = state
             .wrapping_mul(6364136223846793005)
@@ -132,10 +134,18 @@ fn energy_bounds_hold_for_every_shell_order() {
         // A genuine fluctuation: the exact moduli are well below Voigt on a disordered network.
         let e = p.get(Method::Exact, None, Basis::Stress).unwrap();
         let u = p.get(Method::Uniform, None, Basis::Stress).unwrap();
-        assert!(e.g < 0.95 * u.g, "Z={z}: G exact {} vs uniform {}", e.g, u.g);
+        assert!(
+            e.g < 0.95 * u.g,
+            "Z={z}: G exact {} vs uniform {}",
+            e.g,
+            u.g
+        );
         let min_eig = |d: Matrix3<f64>| SymmetricEigen::new(d).eigenvalues.min() / scale;
         // −1e-10: rounding of matrices of norm ~1 is ~1e-15; the exact one carries the solve's 1e-12.
-        assert!(min_eig(uniform - exact) >= -1e-10, "Z={z}: uniform below exact");
+        assert!(
+            min_eig(uniform - exact) >= -1e-10,
+            "Z={z}: uniform below exact"
+        );
         for m in 1..=6 {
             let laf = in_plane(&stiffness(&p, Method::Laf, Some(m), Basis::Energy));
             assert!(
@@ -164,7 +174,12 @@ fn moduli_are_invariant_under_replication_translation_rotation_and_units() {
     for n in [[2, 1, 1], [2, 2, 1]] {
         let r = transform::replicate(&a, n);
         assert_eq!(r.dimension(), Dimension::Two);
-        assert_same_moduli(&base, &run(&r, kt, &shells), tol, &format!("replicate {n:?}"));
+        assert_same_moduli(
+            &base,
+            &run(&r, kt, &shells),
+            tol,
+            &format!("replicate {n:?}"),
+        );
     }
     let t = transform::translate(&a, Vector3::new(0.37, -1.3, 0.0));
     assert_same_moduli(&base, &run(&t, kt, &shells), tol, "translation");
@@ -210,7 +225,13 @@ fn moduli_are_invariant_under_replication_translation_rotation_and_units() {
 fn two_contact_disks_stay_and_rattlers_go_iteratively() {
     // A triangle of disks (2 contacts each) stays in 2D (it would go in 3D: < 3 contacts); a tail
     // 0–3–4 goes: 4 has one contact, then 3 is left with one.
-    let positions = [(0.0, 0.0), (2.0, 0.0), (1.0, 3f64.sqrt()), (-2.0, 0.0), (-4.0, 0.0)];
+    let positions = [
+        (0.0, 0.0),
+        (2.0, 0.0),
+        (1.0, 3f64.sqrt()),
+        (-2.0, 0.0),
+        (-4.0, 0.0),
+    ];
     let particles = positions
         .iter()
         .enumerate()
@@ -237,10 +258,7 @@ fn two_contact_disks_stay_and_rattlers_go_iteratively() {
     };
     assert!(network::rattlers(&a).iter().all(|&r| r), "3D: all rattlers");
     a.set_planar();
-    assert_eq!(
-        network::rattlers(&a),
-        vec![false, false, false, true, true]
-    );
+    assert_eq!(network::rattlers(&a), vec![false, false, false, true, true]);
 }
 
 #[test]
@@ -272,7 +290,11 @@ fn write(dir: &Path, name: &str, text: &str) {
 
 /// A minimal valid 2D assembly: the square lattice of 2 × 2 disks of radius 0.5.
 fn square_files(dir: &Path) {
-    write(dir, "meta.json", "{\"dimension\": 2, \"cell\": [[2.0, 0.0], [0.0, 2.0]]}\n");
+    write(
+        dir,
+        "meta.json",
+        "{\"dimension\": 2, \"cell\": [[2.0, 0.0], [0.0, 2.0]]}\n",
+    );
     write(
         dir,
         "particles.csv",
@@ -313,7 +335,12 @@ fn a_2d_assembly_reads_and_writes_back_exactly() {
     let back = Assembly::read(out.path()).unwrap();
     assert_eq!(
         (&back.particles, &back.contacts, back.cell, &back.meta),
-        (&lattice.particles, &lattice.contacts, lattice.cell, &lattice.meta)
+        (
+            &lattice.particles,
+            &lattice.contacts,
+            lattice.cell,
+            &lattice.meta
+        )
     );
 }
 
@@ -364,14 +391,23 @@ fn bad_2d_input_is_refused_clearly() {
         cell.contains("meta.json") && cell.contains("2 rows") && cell.contains("2×2"),
         "{cell}"
     );
-    let dim = refusal(|d| write(d, "meta.json", "{\"dimension\": 4, \"cell\": [[2, 0], [0, 2]]}"));
+    let dim = refusal(|d| {
+        write(
+            d,
+            "meta.json",
+            "{\"dimension\": 4, \"cell\": [[2, 0], [0, 2]]}",
+        )
+    });
     assert!(dim.contains("`dimension` is 4"), "{dim}");
     // A 2×2 cell without the dimension: 3D, and the message says how to declare 2D.
     let undeclared = refusal(|d| write(d, "meta.json", "{\"cell\": [[2, 0], [0, 2]]}"));
     assert!(undeclared.contains("\"dimension\": 2"), "{undeclared}");
     // Every 3D check still applies: a gap is refused with its line.
     let gap = refusal(|d| write(d, "contacts.csv", "p,q,sx,sy\n0,1,0,0\n0,3,0,0\n"));
-    assert!(gap.contains("contacts.csv:3") && gap.contains("do not touch"), "{gap}");
+    assert!(
+        gap.contains("contacts.csv:3") && gap.contains("do not touch"),
+        "{gap}"
+    );
     let duplicate = refusal(|d| write(d, "contacts.csv", "p,q,sx,sy\n0,1,0,0\n1,0,0,0\n"));
     assert!(duplicate.contains("duplicate contact"), "{duplicate}");
 }

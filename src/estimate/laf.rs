@@ -417,7 +417,10 @@ mod tests {
             blocks: [p, p * c, p],
             load: (load, -load * 0.5),
         };
-        (shell, ShellSystem::new(vec![element], [(0, 1)], 2, &[0, 1, 2, 3, 4, 5]))
+        (
+            shell,
+            ShellSystem::new(vec![element], [(0, 1)], 2, &[0, 1, 2, 3, 4, 5]),
+        )
     }
 
     #[test]

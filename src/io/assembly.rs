@@ -102,7 +102,9 @@ const PARTICLE_COLUMNS_2D: [&str; 4] = ["id", "x", "y", "radius"];
 const CONTACT_COLUMNS_2D: [&str; 4] = ["p", "q", "sx", "sy"];
 
 /// The space an assembly lives in: spheres in a 3D cell, or disks in a 2D cell (`"dimension": 2`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
 #[serde(into = "u8", try_from = "u8")]
 pub enum Dimension {
     Two,
@@ -310,7 +312,6 @@ pub fn planar_cell(h: &nalgebra::Matrix2<f64>) -> Matrix3<f64> {
 }
 
 impl Assembly {
-
     /// Branch vector `l = X_q + H·s − X_p` of a contact (Eq. 2).
     pub fn branch(&self, c: &Contact) -> Vector3<f64> {
         branch_vector(
@@ -399,7 +400,11 @@ fn read_meta(path: &Path) -> Result<(Matrix3<f64>, Map<String, Value>, Dimension
     let rows = cell_value
         .as_array()
         .filter(|r| r.len() == d)
-        .ok_or_else(|| bad(&format!("must be an array of {d} rows: the cell is {shape}")))?;
+        .ok_or_else(|| {
+            bad(&format!(
+                "must be an array of {d} rows: the cell is {shape}"
+            ))
+        })?;
     // Entries outside the plane stay those of the embedding [[H₂, 0], [0, 1]].
     let mut cell = Matrix3::identity();
     for (i, row) in rows.iter().enumerate() {

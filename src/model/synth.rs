@@ -588,7 +588,10 @@ mod tests {
 
     #[test]
     fn planar_lattices_touch_with_their_coordination() {
-        for (kind, z) in [(PlanarLattice::Square, 4.0), (PlanarLattice::Hexagonal, 6.0)] {
+        for (kind, z) in [
+            (PlanarLattice::Square, 4.0),
+            (PlanarLattice::Hexagonal, 6.0),
+        ] {
             let a = planar_lattice(kind, 3, 0.5).unwrap();
             assert_eq!(a.dimension(), crate::io::assembly::Dimension::Two);
             let net = Network::from_assembly(&a);
@@ -596,7 +599,10 @@ mod tests {
             assert!((net.coordination() - z).abs() < 1e-15);
             for c in &a.contacts {
                 let l = a.branch(c);
-                assert!((l.norm() - 1.0).abs() < 1e-14 && l.z == 0.0, "{kind:?}: {l:?}");
+                assert!(
+                    (l.norm() - 1.0).abs() < 1e-14 && l.z == 0.0,
+                    "{kind:?}: {l:?}"
+                );
             }
         }
         assert!(planar_lattice(PlanarLattice::Square, 1, 1.0).is_err());
