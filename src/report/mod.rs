@@ -147,14 +147,23 @@ pub fn render(
 /// A human table of an assembly's statistics.
 pub fn statistics_table(s: &Statistics) -> String {
     let mut out = String::new();
+    // 2D: disks with fewer than 2 contacts are rattlers and RI = Z/3 (docs/METHOD.md, Two dimensions).
+    let (rattlers, ri) = match s.dimension {
+        crate::io::assembly::Dimension::Two => {
+            ("rattlers (< 2 contacts, iterative)", "redundancy index Z/3")
+        }
+        crate::io::assembly::Dimension::Three => {
+            ("rattlers (< 3 contacts, iterative)", "redundancy index Z/4")
+        }
+    };
     let rows: Vec<(&str, String)> = vec![
         ("particles", s.particles.to_string()),
         ("contacts", s.contacts.to_string()),
-        ("rattlers (< 3 contacts, iterative)", s.rattlers.to_string()),
+        (rattlers, s.rattlers.to_string()),
         ("network contacts", s.network_contacts.to_string()),
         ("Z (network)", format!("{:.4}", s.z)),
         ("Z (all particles)", format!("{:.4}", s.z_all)),
-        ("redundancy index Z/4", format!("{:.4}", s.redundancy_index)),
+        (ri, format!("{:.4}", s.redundancy_index)),
         (
             "solid fraction (all)",
             format!("{:.4}", s.solid_fraction_all),
