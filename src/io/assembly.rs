@@ -353,7 +353,10 @@ fn write_file(path: &Path, text: &str) -> Result<(), AssemblyError> {
     })
 }
 
-fn read_meta(path: &Path) -> Result<(Matrix3<f64>, Map<String, Value>, Dimension), AssemblyError> {
+/// What `meta.json` gives: the (embedded) cell, the other keys, the dimension.
+type Meta = (Matrix3<f64>, Map<String, Value>, Dimension);
+
+fn read_meta(path: &Path) -> Result<Meta, AssemblyError> {
     let text = fs::read_to_string(path).map_err(|source| AssemblyError::Read {
         path: path.to_path_buf(),
         source,
