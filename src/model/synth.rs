@@ -10,7 +10,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use serde_json::{Map, Value, json};
 
-use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle};
+use crate::io::assembly::{Assembly, Contact, Dimension, ExtraColumns, Particle};
 use crate::model::network::Network;
 
 /// Which lattice.
@@ -51,6 +51,81 @@ pub fn lattice(kind: Lattice, cells: usize, radius: f64) -> Result<Assembly, Syn
     let length = side * cells as f64;
     let radii = vec![radius; positions.len()];
     assembly_from_positions(positions, radii, length, 1e-10)
+}
+
+/// Which 2D lattice of equal disks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlanarLattice {
+    /// Square: spacing 2R, 4 contacts per disk.
+    Square,
+    /// Hexagonal (triangular): 6 contacts per disk.
+    Hexagonal,
+}
+
+/// A 2D lattice of `cells × cells` unit cells of touching disks of radius `radius` (one disk per unit
+/// cell; square `a₁ = 2R e₁, a₂ = 2R e₂`, hexagonal `a₂ = 2R (e₁/2 + √3/2 e₂)`), periodic cell
+/// `[cells a₁, cells a₂]`, contacts to the lattice neighbours. At least 2 cells a side, so that no
+/// disk touches its own image.
+pub fn planar_lattice(
+    kind: PlanarLattice,
+    cells: usize,
+    radius: f64,
+) -> Result<Assembly, SynthError> {
+    if cells < 2 {
+        return Err(SynthError::BadParameter(format!(
+            "a planar lattice needs at least 2 cells a side (got {cells}): with one, a disk would touch its own image"
+        )));
+    }
+    let d = 2.0 * radius;
+    let (a1, a2, steps): (Vector3<f64>, Vector3<f64>, &[(i32, i32)]) = match kind {
+        PlanarLattice::Square => (
+            Vector3::new(d, 0.0, 0.0),
+            Vector3::new(0.0, d, 0.0),
+            &[(1, 0), (0, 1)],
+        ),
+        PlanarLattice::Hexagonal => (
+            Vector3::new(d, 0.0, 0.0),
+            Vector3::new(0.5 * d, 0.5 * 3f64.sqrt() * d, 0.0),
+            &[(1, 0), (0, 1), (-1, 1)],
+        ),
+    };
+    let n = cells as i32;
+    let index = |i: i32, j: i32| (i.rem_euclid(n) * n + j.rem_euclid(n)) as usize;
+    let mut particles = Vec::new();
+    let mut contacts = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            particles.push(Particle {
+                id: index(i, j) as i64,
+                position: a1 * f64::from(i) + a2 * f64::from(j),
+                radius,
+            });
+            for &(di, dj) in steps {
+                let (ti, tj) = (i + di, j + dj);
+                contacts.push(Contact {
+                    p: index(i, j),
+                    q: index(ti, tj),
+                    shift: [ti.div_euclid(n), tj.div_euclid(n), 0],
+                });
+            }
+        }
+    }
+    let h = nalgebra::Matrix2::new(
+        a1.x * cells as f64,
+        a2.x * cells as f64,
+        a1.y * cells as f64,
+        a2.y * cells as f64,
+    );
+    let mut assembly = Assembly {
+        particles,
+        contacts,
+        cell: crate::io::assembly::planar_cell(&h),
+        meta: Map::new(),
+        particle_extra: ExtraColumns::default(),
+        contact_extra: ExtraColumns::default(),
+    };
+    assembly.set_planar();
+    Ok(assembly)
 }
 
 /// Perturbs every position by a uniform offset in `[−amplitude, amplitude]³` and scales every radius by
@@ -256,6 +331,21 @@ pub struct JammedReport {
 /// polydisperse ones) in a periodic cube, relaxed to a minimum of the harmonic overlap energy by FIRE
 /// (Bitzek et al. 2006). Every sphere has unit mass and unit contact stiffness: only the minimum matters.
 pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthError> {
+    jammed_in(params, Dimension::Three)
+}
+
+/// `jammed` for disks in a periodic square (`params.solid_fraction` is then the area fraction; jamming
+/// of frictionless disks is near 0.84): the same minimisation with every position at z = 0, where the
+/// forces stay in the plane. A 2D assembly (`"dimension": 2`).
+pub fn jammed_planar(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthError> {
+    jammed_in(params, Dimension::Two)
+}
+
+fn jammed_in(
+    params: &JammedParams,
+    dimension: Dimension,
+) -> Result<(Assembly, JammedReport), SynthError> {
+    let planar = dimension == Dimension::Two;
     let n = params.particles;
     if n < 2 || !(params.solid_fraction > 0.0 && params.solid_fraction < 1.0) {
         return Err(SynthError::BadParameter(format!(
@@ -272,11 +362,14 @@ pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthEr
     }
     let radii = params.sizes.radii(n, params.seed);
     let rmax = radii.iter().copied().fold(0.0, f64::max);
-    let solid: f64 = radii
-        .iter()
-        .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
-        .sum();
-    let length = (solid / params.solid_fraction).cbrt();
+    let pi = std::f64::consts::PI;
+    let length = if planar {
+        let solid: f64 = radii.iter().map(|r| pi * r * r).sum();
+        (solid / params.solid_fraction).sqrt()
+    } else {
+        let solid: f64 = radii.iter().map(|r| 4.0 / 3.0 * pi * r * r * r).sum();
+        (solid / params.solid_fraction).cbrt()
+    };
     // The minimum-image contact search needs a cell wider than twice the widest contact: refuse before
     // the minimisation rather than after it.
     if length <= 4.0 * rmax {
@@ -287,7 +380,12 @@ pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthEr
     }
     let mut rng = StdRng::seed_from_u64(params.seed);
     let mut x: Vec<Vector3<f64>> = (0..n)
-        .map(|_| Vector3::new(rng.random(), rng.random(), rng.random()) * length)
+        .map(|_| {
+            let (a, b) = (rng.random(), rng.random());
+            // The 3D stream draws z third: 3D packings stay those of the same seed as before.
+            let c = if planar { 0.0 } else { rng.random() };
+            Vector3::new(a, b, c) * length
+        })
         .collect();
     let mut v = vec![Vector3::zeros(); n];
     let forces = |x: &[Vector3<f64>]| -> (Vec<Vector3<f64>>, f64, usize) {
@@ -356,7 +454,13 @@ pub fn jammed(params: &JammedParams) -> Result<(Assembly, JammedReport), SynthEr
     for xi in &mut x {
         *xi = xi.map(|c| c.rem_euclid(length));
     }
-    let assembly = assembly_from_positions(x, radii, length, 0.0)?;
+    let mut assembly = assembly_from_positions(x, radii, length, 0.0)?;
+    if planar {
+        // z = 0 and every shift's z is 0 (the minimum image of 0 is 0): only the cell needs embedding.
+        let side = nalgebra::Matrix2::identity() * length;
+        assembly.cell = crate::io::assembly::planar_cell(&side);
+        assembly.set_planar();
+    }
     Ok((
         assembly,
         JammedReport {
@@ -483,6 +587,28 @@ mod tests {
     }
 
     #[test]
+    fn planar_lattices_touch_with_their_coordination() {
+        for (kind, z) in [
+            (PlanarLattice::Square, 4.0),
+            (PlanarLattice::Hexagonal, 6.0),
+        ] {
+            let a = planar_lattice(kind, 3, 0.5).unwrap();
+            assert_eq!(a.dimension(), crate::io::assembly::Dimension::Two);
+            let net = Network::from_assembly(&a);
+            assert_eq!(net.len(), 9);
+            assert!((net.coordination() - z).abs() < 1e-15);
+            for c in &a.contacts {
+                let l = a.branch(c);
+                assert!(
+                    (l.norm() - 1.0).abs() < 1e-14 && l.z == 0.0,
+                    "{kind:?}: {l:?}"
+                );
+            }
+        }
+        assert!(planar_lattice(PlanarLattice::Square, 1, 1.0).is_err());
+    }
+
+    #[test]
     fn jammed_packing_is_load_bearing() {
         let (a, report) = jammed(&JammedParams {
             particles: 128,
@@ -498,6 +624,36 @@ mod tests {
         assert!(net.len() > 100);
         // Frictionless jammed spheres are at least isostatic (Z ≥ 6) once rattlers are out.
         assert!(net.coordination() >= 6.0, "Z = {}", net.coordination());
+    }
+
+    #[test]
+    fn jammed_disks_are_planar_and_load_bearing() {
+        let (a, report) = jammed_planar(&JammedParams {
+            particles: 200,
+            sizes: Sizes::PowerLaw {
+                ratio: 1.4,
+                exponent: 0.0,
+            },
+            solid_fraction: 0.87,
+            seed: 5,
+            force_tolerance: 1e-6,
+            max_steps: 200_000,
+        })
+        .unwrap();
+        assert!(report.max_force_ratio < 1e-6, "{report:?}");
+        assert_eq!(a.dimension(), Dimension::Two);
+        assert!(a.particles.iter().all(|p| p.position.z == 0.0));
+        assert!(a.contacts.iter().all(|c| c.shift[2] == 0));
+        let net = Network::from_assembly(&a);
+        assert!(net.len() > 150);
+        // Frictionless jammed disks are at least isostatic (Z ≥ 4 in 2D) once rattlers are out.
+        assert!(net.coordination() >= 4.0, "Z = {}", net.coordination());
+        let phi = net.solid_fraction() * net.volume
+            + (0..a.particles.len())
+                .filter(|i| !net.members.contains(i))
+                .map(|i| std::f64::consts::PI * a.particles[i].radius.powi(2))
+                .sum::<f64>();
+        assert!((phi / a.volume() - 0.87).abs() < 1e-12);
     }
 
     #[test]

@@ -26,6 +26,7 @@ mod liggghts;
 mod limited_precision;
 mod paper_claims;
 mod partition;
+mod planar;
 mod probe_keys;
 mod reader_fuzz;
 mod report;
