@@ -4,7 +4,6 @@
 #![cfg(feature = "external-dem")]
 
 use std::fs;
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use lafield::io::assembly::Assembly;

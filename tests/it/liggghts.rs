@@ -3,7 +3,6 @@
 #![cfg(feature = "external-dem")]
 
 use std::fs;
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use lafield::dem::liggghts::Liggghts;

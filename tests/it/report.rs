@@ -25,7 +25,7 @@ fn deviation_tables_snapshot_beside_the_physics() {
     let scene = default_scene();
     insta::assert_snapshot!(
         "default_scene_deviations",
-        section(&md, "## 5. Relative deviations", "## 6.")
+        section(md, "## 5. Relative deviations", "## 6.")
     );
 
     for (a, info) in results.assemblies.iter().enumerate() {
