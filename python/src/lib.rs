@@ -8,11 +8,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::Duration;
 
+use clap::ValueEnum;
 use lafield::estimate::PredictError;
 use lafield::estimate::exact::{self, ExactOptions};
 use lafield::estimate::laf;
 use lafield::estimate::predict::{self as predictor, AssemblySummary, PredictOptions};
-use lafield::estimate::prestress::{self, LeverArm, ReferenceForces};
+use lafield::estimate::prestress::ReferenceForces;
 use lafield::io::assembly::{Assembly, AssemblyError, ExtraColumns, MaxGap, ReadOptions, Rows};
 use lafield::model::contact::{self, ContactLaw, Convention};
 use lafield::model::network::{self, Network};
@@ -445,25 +446,22 @@ fn read_options(max_gap: Option<f64>) -> ReadOptions {
     }
 }
 
-fn convention(name: &str) -> PyResult<Convention> {
-    match name {
-        "paper" => Ok(Convention::Paper),
-        "mid-overlap" => Ok(Convention::MidOverlap),
-        "yade" => Ok(Convention::Yade),
-        _ => Err(PyValueError::new_err(format!(
-            "convention {name:?}: expected \"paper\", \"mid-overlap\" or \"yade\""
-        ))),
-    }
-}
-
-fn lever(name: &str) -> PyResult<LeverArm> {
-    match name {
-        "radius" => Ok(LeverArm::Radius),
-        "mid-overlap" => Ok(LeverArm::MidOverlap),
-        _ => Err(PyValueError::new_err(format!(
-            "lever {name:?}: expected \"radius\" or \"mid-overlap\""
-        ))),
-    }
+/// A library name (`Convention`, `LeverArm`, `ReferenceForces`: their `--convention`, `--lever`,
+/// `--prestress` spellings) parsed by its own `ValueEnum`, or a `ValueError` listing the accepted ones.
+fn choice<T: ValueEnum>(what: &str, name: &str) -> PyResult<T> {
+    T::from_str(name, false).map_err(|_| {
+        let names: Vec<String> = T::value_variants()
+            .iter()
+            .filter_map(|v| v.to_possible_value())
+            .map(|v| format!("{:?}", v.get_name()))
+            .collect();
+        let expected = match names.split_last() {
+            Some((last, [])) => last.clone(),
+            Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+            None => String::new(),
+        };
+        PyValueError::new_err(format!("{what} {name:?}: expected {expected}"))
+    })
 }
 
 /// The reference forces per unit kn, as `predict --prestress` takes them (kn from meta.json).
@@ -471,32 +469,27 @@ fn prestress_forces(
     assembly: &Assembly,
     network: &Network,
     source: &str,
-    lever_name: &str,
-) -> PyResult<(Vec<Vector3<f64>>, LeverArm)> {
-    let source = match source {
-        "columns" => ReferenceForces::Columns,
-        "overlaps" => ReferenceForces::Overlaps,
-        _ => {
-            return Err(PyValueError::new_err(format!(
-                "prestress {source:?}: expected None, \"columns\" or \"overlaps\""
-            )));
-        }
-    };
-    let kn = assembly
-        .meta
-        .get("kn")
-        .and_then(serde_json::Value::as_f64)
-        .ok_or_else(|| {
-            PyValueError::new_err(
-                "prestress needs the `kn` of meta.json (the stiffness the forces were made with)",
-            )
-        })?;
-    let forces = prestress::reference_forces(assembly, network, source, kn)
-        .map_err(|e| PyValueError::new_err(e.to_string()))?;
-    Ok((
-        forces.into_iter().map(|f| f / kn).collect(),
-        lever(lever_name)?,
-    ))
+    lever: &str,
+) -> PyResult<predictor::Prestress> {
+    let source = choice::<ReferenceForces>("prestress", source).map_err(|_| {
+        PyValueError::new_err(format!(
+            "prestress {source:?}: expected None, \"columns\" or \"overlaps\""
+        ))
+    })?;
+    predictor::prestress_per_unit_kn(assembly, network, source, choice("lever", lever)?)
+        .map_err(|e| PyValueError::new_err(chain(&e)))
+}
+
+/// An error and its causes, `: `-separated (Python shows one message).
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
 }
 
 /// Every estimator on the non-rattler network; returns the `predict --json` object as a dict.
@@ -515,7 +508,7 @@ fn predict<'py>(
     tolerance: f64,
 ) -> PyResult<Bound<'py, PyAny>> {
     let a = &assembly.inner;
-    let conv = self::convention(convention)?;
+    let conv: Convention = choice("convention", convention)?;
     let cancel = Arc::new(AtomicBool::new(false));
     let mut options = PredictOptions::new(kt_kn, shells);
     options.exact = exact;
@@ -554,7 +547,7 @@ fn fields<'py>(
     if let Some(&m) = shells.iter().find(|&&m| m == 0) {
         return Err(predict_err(PredictError::BadShellOrder(m)));
     }
-    let conv = self::convention(convention)?;
+    let conv: Convention = choice("convention", convention)?;
     if !conv.is_symmetric() && !shells.is_empty() {
         return Err(predict_err(PredictError::AsymmetricShells(conv)));
     }

@@ -712,23 +712,11 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
     }
     let stats = network::statistics(&assembly);
     let network = Network::from_assembly(&assembly);
-    let prestress = match args.prestress {
-        None => None,
-        Some(source) => {
-            let kn = assembly
-                .meta
-                .get("kn")
-                .and_then(serde_json::Value::as_f64)
-                .context("--prestress needs the `kn` of meta.json (the stiffness the forces were made with)")?;
-            let forces =
-                lafield::estimate::prestress::reference_forces(&assembly, &network, source, kn)
-                    .context("--prestress: reading the reference forces")?;
-            Some((
-                forces.into_iter().map(|f| f / kn).collect::<Vec<_>>(),
-                args.lever,
-            ))
-        }
-    };
+    let prestress = args
+        .prestress
+        .map(|source| predict::prestress_per_unit_kn(&assembly, &network, source, args.lever))
+        .transpose()
+        .context("--prestress")?;
     let convention = args.convention;
     let mut cost = budget::for_predict(&network, !args.no_exact, &shells);
     cost.seconds *= args.kt_kn.len() as f64;

@@ -3,14 +3,16 @@
 use std::fmt::Write as _;
 use std::time::Instant;
 
-use nalgebra::Matrix6;
+use nalgebra::{Matrix6, Vector3};
 use serde::Serialize;
 
 use crate::estimate::PredictError;
 use crate::estimate::exact::{self, ExactOptions};
 use crate::estimate::laf::{self, ShellStats};
 use crate::estimate::method::{Basis, Method};
+use crate::estimate::prestress::{self, LeverArm, ReferenceForces, ReferenceForcesError};
 use crate::estimate::uniform;
+use crate::io::assembly::Assembly;
 use crate::model::contact::{self, ContactLaw, Convention};
 use crate::model::field::{self, StiffnessPair};
 use crate::model::mandel::Moduli;
@@ -31,10 +33,7 @@ pub struct PredictOptions {
     pub convention: Convention,
     /// Also solve the prestressed problem (row `exact-prestressed`): reference forces `f⁰` of the
     /// network's contacts in units of kn (force / kn), and the lever arm.
-    pub prestress: Option<(
-        Vec<nalgebra::Vector3<f64>>,
-        crate::estimate::prestress::LeverArm,
-    )>,
+    pub prestress: Option<Prestress>,
     /// Parallelism of the LAF shells (`Par::Seq` or `Par::rayon(n)`, 0: every thread of rayon's pool).
     pub par: faer::Par,
     /// Checked before the exact solve and before each shell order: once set, `predict` stops with
@@ -57,6 +56,36 @@ impl PredictOptions {
             cancel: None,
         }
     }
+}
+
+/// The reference forces `f⁰ / kn` of the network's contacts and the lever arm of a prestressed solve.
+pub type Prestress = (Vec<Vector3<f64>>, LeverArm);
+
+/// Why the prestressed problem of a request cannot be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum PrestressSetupError {
+    #[error("prestress needs the `kn` of meta.json (the stiffness the forces were made with)")]
+    MissingKn,
+    #[error("reading the reference forces")]
+    Forces(#[source] ReferenceForcesError),
+}
+
+/// The `prestress` of [`PredictOptions`]: the reference forces of `source` on the network's contacts,
+/// divided by the `kn` of the assembly's meta.json (the stiffness they were made with), and the lever arm.
+pub fn prestress_per_unit_kn(
+    assembly: &Assembly,
+    network: &Network,
+    source: ReferenceForces,
+    lever: LeverArm,
+) -> Result<Prestress, PrestressSetupError> {
+    let kn = assembly
+        .meta
+        .get("kn")
+        .and_then(serde_json::Value::as_f64)
+        .ok_or(PrestressSetupError::MissingKn)?;
+    let forces = prestress::reference_forces(assembly, network, source, kn)
+        .map_err(PrestressSetupError::Forces)?;
+    Ok((forces.into_iter().map(|f| f / kn).collect(), lever))
 }
 
 /// One row: an estimator, its shell order, its basis, and the dimensionless moduli `· R̄ / kn`.

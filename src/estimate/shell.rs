@@ -40,42 +40,28 @@ pub struct ShellGraph {
 }
 
 impl ShellGraph {
-    /// The graph of a network's contacts.
+    /// The graph of a network's contacts, in the order of the network's incidence lists.
     pub fn new(network: &Network) -> Self {
         let n = network.len();
-        let mut start = vec![0usize; n + 1];
-        for c in &network.contacts {
-            start[c.p + 1] += 1;
-            start[c.q + 1] += 1;
-        }
-        for k in 0..n {
-            start[k + 1] += start[k];
-        }
-        let mut fill = start.clone();
-        let empty = HalfEdge {
-            other: 0,
-            contact: 0,
-            shift: [0; 3],
-            forward: false,
-        };
-        let mut half_edges = vec![empty; start[n]];
-        for (k, c) in network.contacts.iter().enumerate() {
-            // A contact of a particle with its own image gives that particle both half-edges: the unfolded
-            // graph joins (p, t) to (p, t + s) and to (p, t − s).
-            let forward = HalfEdge {
-                other: c.q as u32,
-                contact: k as u32,
-                shift: c.shift,
-                forward: true,
-            };
-            half_edges[fill[c.p]] = forward;
-            fill[c.p] += 1;
-            half_edges[fill[c.q]] = HalfEdge {
-                other: c.p as u32,
-                forward: false,
-                ..forward
-            };
-            fill[c.q] += 1;
+        let mut start = Vec::with_capacity(n + 1);
+        start.push(0);
+        let mut half_edges = Vec::with_capacity(2 * network.contacts.len());
+        for i in 0..n {
+            let mut previous = None;
+            for &k in network.incident(i) {
+                let c = &network.contacts[k];
+                // A contact of a particle with its own image is listed twice at that particle, its p end
+                // first: the unfolded graph joins (p, t) to (p, t + s) and to (p, t − s).
+                let forward = c.p == i && previous != Some(k);
+                previous = Some(k);
+                half_edges.push(HalfEdge {
+                    other: if forward { c.q } else { c.p } as u32,
+                    contact: k as u32,
+                    shift: c.shift,
+                    forward,
+                });
+            }
+            start.push(half_edges.len());
         }
         Self { start, half_edges }
     }
@@ -308,5 +294,42 @@ mod tests {
                 .count();
             assert_eq!(degree, 4);
         }
+    }
+
+    #[test]
+    fn a_contact_with_its_own_image_joins_both_neighbouring_images() {
+        // One particle in a cubic cell touching its images along x, y, z: every contact is listed twice at
+        // the particle, once from each end, so its first shell is the centre and its six images.
+        let a = Assembly {
+            particles: vec![Particle {
+                id: 0,
+                position: Vector3::zeros(),
+                radius: 0.5,
+            }],
+            contacts: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+                .map(|shift| Contact { p: 0, q: 0, shift })
+                .to_vec(),
+            cell: Matrix3::identity(),
+            meta: Default::default(),
+            particle_extra: ExtraColumns::default(),
+            contact_extra: ExtraColumns::default(),
+        };
+        let net = Network::from_assembly(&a);
+        let s = Shell::build(&net, 0, 1);
+        let mut images: Vec<[i32; 3]> = s.nodes.iter().map(|&(_, image)| image).collect();
+        images.sort();
+        assert_eq!(
+            images,
+            [
+                [-1, 0, 0],
+                [0, -1, 0],
+                [0, 0, -1],
+                [0, 0, 0],
+                [0, 0, 1],
+                [0, 1, 0],
+                [1, 0, 0]
+            ]
+        );
+        assert_eq!(s.edges.len(), 6);
     }
 }

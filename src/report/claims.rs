@@ -14,7 +14,7 @@ use crate::report::scene::{Scene, Truth};
 
 use super::compute::Results;
 use super::paper::{self, PAPER_KT_KN, laf_deviation, signed_deviation, z_of};
-use super::sections::{PAPER_G_2D, PAPER_G_3D, PAPER_Z};
+use super::reference::{PAPER_G_2D, PAPER_G_3D, PAPER_Z};
 
 /// What the data say about a claim.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -156,6 +156,27 @@ impl<'a> Evidence<'a> {
             .filter(|&m| laf_deviation(self.results, a, kt, m, Basis::Stress, false).is_some())
             .collect()
     }
+
+    /// Every paper-like packing with each of its kt/kn values: `(assembly, kt/kn)`.
+    fn ratios(&self) -> impl Iterator<Item = (usize, f64)> + '_ {
+        self.set
+            .iter()
+            .flat_map(move |&a| self.scene.ratios(a).into_iter().map(move |kt| (a, kt)))
+    }
+
+    /// Every LAF estimate of the paper-like packings: `(assembly, kt/kn, m)`, each kt/kn of each packing,
+    /// each shell order computed there.
+    fn laf_estimates(&self) -> impl Iterator<Item = (usize, f64, usize)> + '_ {
+        self.ratios()
+            .flat_map(move |(a, kt)| self.orders(a, kt).into_iter().map(move |m| (a, kt, m)))
+    }
+
+    /// The same at one kt/kn: `(assembly, m)`.
+    fn laf_estimates_at(&self, kt: f64) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.set
+            .iter()
+            .flat_map(move |&a| self.orders(a, kt).into_iter().map(move |m| (a, m)))
+    }
 }
 
 fn not_measurable(section: &'static str, claim: &'static str, rule: String, why: &str) -> Claim {
@@ -242,16 +263,12 @@ fn energy_above(b: &Evidence) -> Claim {
          −{BOUND_SLACK_PERCENT:e} % (the exact solve's precision)"
     );
     let mut values = Vec::new();
-    for &a in &b.set {
-        for kt in b.scene.ratios(a) {
-            for m in b.orders(a, kt) {
-                for g in [false, true] {
-                    if let Some(d) =
-                        signed_deviation(b.results, a, kt, Method::Laf, Some(m), Basis::Energy, g)
-                    {
-                        values.push(d);
-                    }
-                }
+    for (a, kt, m) in b.laf_estimates() {
+        for g in [false, true] {
+            if let Some(d) =
+                signed_deviation(b.results, a, kt, Method::Laf, Some(m), Basis::Energy, g)
+            {
+                values.push(d);
             }
         }
     }
@@ -349,13 +366,11 @@ fn gap_smaller_for_k(b: &Evidence) -> Claim {
     };
     let mut checked = 0;
     let mut failures = Vec::new();
-    for &a in &b.set {
-        for m in b.orders(a, PAPER_KT_KN) {
-            if let (Some(k), Some(g)) = (gap(a, m, false), gap(a, m, true)) {
-                checked += 1;
-                if k >= g {
-                    failures.push(format!("{} m = {m}: K {k:.2}, G {g:.2}", b.name(a)));
-                }
+    for (a, m) in b.laf_estimates_at(PAPER_KT_KN) {
+        if let (Some(k), Some(g)) = (gap(a, m, false), gap(a, m, true)) {
+            checked += 1;
+            if k >= g {
+                failures.push(format!("{} m = {m}: K {k:.2}, G {g:.2}", b.name(a)));
             }
         }
     }
@@ -392,22 +407,18 @@ fn stress_closer(b: &Evidence) -> Claim {
     let rule = "|stress-based deviation| < |energy-based deviation| for every m, K and G, kt/kn, paper-like packing"
         .to_string();
     let (mut checked, mut failures) = (0, Vec::new());
-    for &a in &b.set {
-        for kt in b.scene.ratios(a) {
-            for m in b.orders(a, kt) {
-                for g in [false, true] {
-                    let s = laf_deviation(b.results, a, kt, m, Basis::Stress, g);
-                    let e = laf_deviation(b.results, a, kt, m, Basis::Energy, g);
-                    if let (Some(s), Some(e)) = (s, e) {
-                        checked += 1;
-                        if s >= e {
-                            failures.push(format!(
-                                "{} kt/kn {kt} m = {m} {}: {s:.2} vs {e:.2}",
-                                b.name(a),
-                                modulus(g)
-                            ));
-                        }
-                    }
+    for (a, kt, m) in b.laf_estimates() {
+        for g in [false, true] {
+            let s = laf_deviation(b.results, a, kt, m, Basis::Stress, g);
+            let e = laf_deviation(b.results, a, kt, m, Basis::Energy, g);
+            if let (Some(s), Some(e)) = (s, e) {
+                checked += 1;
+                if s >= e {
+                    failures.push(format!(
+                        "{} kt/kn {kt} m = {m} {}: {s:.2} vs {e:.2}",
+                        b.name(a),
+                        modulus(g)
+                    ));
                 }
             }
         }
@@ -792,17 +803,15 @@ fn below_seven(b: &Evidence) -> Claim {
     }
     let loosest = b.set[0];
     let mut worst: Option<(f64, String)> = None;
-    for &a in &b.set {
-        for kt in b.scene.ratios(a) {
-            for g in [false, true] {
-                if g && a == loosest {
-                    continue;
-                }
-                if let Some(d) = laf_deviation(b.results, a, kt, 3, Basis::Stress, g)
-                    && worst.as_ref().is_none_or(|w| d > w.0)
-                {
-                    worst = Some((d, format!("{} {} kt/kn {kt}", b.name(a), modulus(g))));
-                }
+    for (a, kt) in b.ratios() {
+        for g in [false, true] {
+            if g && a == loosest {
+                continue;
+            }
+            if let Some(d) = laf_deviation(b.results, a, kt, 3, Basis::Stress, g)
+                && worst.as_ref().is_none_or(|w| d > w.0)
+            {
+                worst = Some((d, format!("{} {} kt/kn {kt}", b.name(a), modulus(g))));
             }
         }
     }

@@ -4,6 +4,7 @@
 use std::collections::HashMap;
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -16,7 +17,8 @@ use crate::io::assembly::Assembly;
 use crate::model::network::{self, Network, Statistics};
 use crate::report::scene::{DemPolicy, Job, JobKind, Scene, Truth};
 
-use super::ReportError;
+use super::meaningful::Quantity;
+use super::{PlanError, ReportError};
 use crate::progress::Progress;
 
 /// One estimate row of a job: method, shell order, basis and the dimensionless moduli.
@@ -49,6 +51,37 @@ pub struct JobRecord {
     /// Whether this run took it from the cache.
     #[serde(skip)]
     pub cached: bool,
+}
+
+impl JobRecord {
+    /// Its rows' moduli, and its exact residual (`detail.residual`) against `tolerance`, for the output
+    /// boundary (`meaningful::check`).
+    pub fn quantities(&self, tolerance: f64) -> Vec<Quantity> {
+        let name = format!("{} kt/kn = {} {}", self.assembly, self.kt_kn, self.kind);
+        let mut out = Vec::new();
+        for r in &self.rows {
+            for (field, x) in [
+                ("K", r.k),
+                ("G", r.g),
+                ("K_iso", r.k_iso),
+                ("G_iso", r.g_iso),
+            ] {
+                out.push(Quantity::Value {
+                    what: format!("{name} {} {field}", r.basis),
+                    value: x,
+                });
+            }
+        }
+        if let Some(residual) = self.detail.get("residual") {
+            out.push(Quantity::Residual {
+                what: name,
+                // A residual stored as null (NaN in JSON) is refused like a NaN.
+                residual: residual.as_f64().unwrap_or(f64::NAN),
+                tolerance,
+            });
+        }
+        out
+    }
 }
 
 /// A truth's moduli at one assembly and kt/kn, and where they come from.
@@ -271,22 +304,20 @@ pub struct RunOptions<'a> {
 /// Checks, before any work, that every declared truth can be had: recorded, or measurable live.
 fn preflight(scene: &Scene) -> Result<HashMap<(usize, u64, Truth), ProbeResult>, ReportError> {
     let mut recorded = HashMap::new();
-    let mut installed: HashMap<EngineKind, Result<String, String>> = HashMap::new();
-    let mut check = |engine: EngineKind| -> Result<(), ReportError> {
+    let mut installed: HashMap<EngineKind, Result<String, Arc<dem::DemError>>> = HashMap::new();
+    let mut check = |engine: EngineKind| -> Result<(), Arc<dem::DemError>> {
         let state = installed
             .entry(engine)
-            .or_insert_with(|| engine.engine().version().map_err(|e| e.to_string()));
-        state.clone().map(|_| ()).map_err(ReportError::Plan)
+            .or_insert_with(|| engine.engine().version().map_err(Arc::new));
+        state.clone().map(|_| ())
     };
     for (a, spec) in scene.assemblies.iter().enumerate() {
         let exists = spec.path.join("meta.json").is_file();
         if !exists {
             // Declared with `generate` (the scene checks that): YADE must be there to make it.
-            check(EngineKind::Yade).map_err(|e| {
-                ReportError::Plan(format!(
-                    "assembly `{}` does not exist yet and must be generated: {e}",
-                    spec.name
-                ))
+            check(EngineKind::Yade).map_err(|source| PlanError::MustGenerate {
+                assembly: spec.name.clone(),
+                source,
             })?;
         }
         let probes = if exists {
@@ -310,27 +341,31 @@ fn preflight(scene: &Scene) -> Result<HashMap<(usize, u64, Truth), ProbeResult>,
                     .then(x.strain.total_cmp(&y.strain))
             });
             if scene.dem == DemPolicy::Live {
-                check(engine)?;
+                check(engine).map_err(PlanError::Engine)?;
                 continue;
             }
             if let Some(r) = found.first() {
                 recorded.insert((a, t.kt_kn.to_bits(), t.truth), (*r).clone());
                 continue;
             }
-            let missing = format!(
-                "truth `{}` of `{}` at kt/kn = {} is not recorded in {}",
-                t.truth.name(),
-                spec.name,
-                t.kt_kn,
-                spec.path.join("probes").display()
-            );
+            let (truth, assembly, kt_kn) = (t.truth, spec.name.clone(), t.kt_kn);
+            let probes = spec.path.join("probes");
             if scene.dem == DemPolicy::Recorded {
-                return Err(ReportError::Plan(format!(
-                    "{missing}, and the scene says dem = \"recorded\""
-                )));
+                return Err(PlanError::NotRecorded {
+                    truth,
+                    assembly,
+                    kt_kn,
+                    probes,
+                }
+                .into());
             }
-            check(engine)
-                .map_err(|e| ReportError::Plan(format!("{missing} and cannot be measured: {e}")))?;
+            check(engine).map_err(|source| PlanError::CannotMeasure {
+                truth,
+                assembly,
+                kt_kn,
+                probes,
+                source,
+            })?;
         }
     }
     Ok(recorded)
@@ -532,4 +567,50 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         truths,
         engines: engines.into_iter().collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::meaningful::check;
+
+    fn job_record(k: f64, residual: serde_json::Value) -> JobRecord {
+        JobRecord {
+            assembly: "a".into(),
+            kt_kn: 0.2,
+            kind: JobKind::Exact,
+            rows: vec![Row {
+                method: Method::Exact,
+                m: None,
+                basis: Basis::Stress,
+                k,
+                g: 0.1,
+                k_iso: k,
+                g_iso: 0.1,
+                warning: None,
+            }],
+            wall_seconds: 1.0,
+            cpu_seconds: 1.0,
+            peak_rss_mib: 1.0,
+            detail: serde_json::json!({ "residual": residual }),
+            cached: false,
+        }
+    }
+
+    #[test]
+    fn a_report_job_is_checked_like_a_prediction() {
+        assert_eq!(
+            check("j", job_record(0.3, 5e-11.into()).quantities(1e-10)),
+            Ok(())
+        );
+        assert_eq!(
+            check("j", job_record(f64::NAN, 5e-11.into()).quantities(1e-10))
+                .unwrap_err()
+                .flaws
+                .len(),
+            2
+        );
+        assert!(check("j", job_record(0.3, 2e-10.into()).quantities(1e-10)).is_err());
+        assert!(check("j", job_record(0.3, serde_json::Value::Null).quantities(1e-10)).is_err());
+    }
 }

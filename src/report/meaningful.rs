@@ -4,12 +4,11 @@
 //! never a number.
 //!
 //! `check` is the one checking function; the functions below it list the quantities of each kind of output
-//! (prediction, report job, DEM probe, benchmark row) for it.
+//! (prediction, DEM probe, benchmark row) for it; a report job lists its own (`JobRecord::quantities`).
 
 use crate::dem::ProbeResult;
 use crate::estimate::method::Method;
 use crate::estimate::predict::Prediction;
-use crate::report::compute::JobRecord;
 use crate::studies::bench::{BenchEstimator, BenchRow, DemRow};
 
 /// A number about to leave the program, with what it is.
@@ -135,31 +134,6 @@ pub fn prediction(p: &Prediction, tolerance: f64) -> Vec<Quantity> {
         out.push(Quantity::Residual {
             what: format!("kt/kn = {}: exact", p.kt_kn),
             residual: x.residual,
-            tolerance,
-        });
-    }
-    out
-}
-
-/// A report job's rows, and its exact residual (`detail.residual`) against `tolerance`.
-pub fn job(j: &JobRecord, tolerance: f64) -> Vec<Quantity> {
-    let name = format!("{} kt/kn = {} {}", j.assembly, j.kt_kn, j.kind);
-    let mut out = Vec::new();
-    for r in &j.rows {
-        for (field, x) in [
-            ("K", r.k),
-            ("G", r.g),
-            ("K_iso", r.k_iso),
-            ("G_iso", r.g_iso),
-        ] {
-            out.push(value(format!("{name} {} {field}", r.basis), x));
-        }
-    }
-    if let Some(residual) = j.detail.get("residual") {
-        out.push(Quantity::Residual {
-            what: name,
-            // A residual stored as null (NaN in JSON) is refused like a NaN.
-            residual: residual.as_f64().unwrap_or(f64::NAN),
             tolerance,
         });
     }
@@ -332,46 +306,6 @@ mod tests {
             check("probe", probe(&inf)).unwrap_err().flaws[..],
             [Flaw::NonFinite { .. }]
         ));
-    }
-
-    fn job_record(k: f64, residual: serde_json::Value) -> JobRecord {
-        JobRecord {
-            assembly: "a".into(),
-            kt_kn: 0.2,
-            kind: crate::report::scene::JobKind::Exact,
-            rows: vec![crate::report::compute::Row {
-                method: Method::Exact,
-                m: None,
-                basis: Basis::Stress,
-                k,
-                g: 0.1,
-                k_iso: k,
-                g_iso: 0.1,
-                warning: None,
-            }],
-            wall_seconds: 1.0,
-            cpu_seconds: 1.0,
-            peak_rss_mib: 1.0,
-            detail: serde_json::json!({ "residual": residual }),
-            cached: false,
-        }
-    }
-
-    #[test]
-    fn a_report_job_is_checked_like_a_prediction() {
-        assert_eq!(
-            check("j", job(&job_record(0.3, 5e-11.into()), 1e-10)),
-            Ok(())
-        );
-        assert_eq!(
-            check("j", job(&job_record(f64::NAN, 5e-11.into()), 1e-10))
-                .unwrap_err()
-                .flaws
-                .len(),
-            2
-        );
-        assert!(check("j", job(&job_record(0.3, 2e-10.into()), 1e-10)).is_err());
-        assert!(check("j", job(&job_record(0.3, serde_json::Value::Null), 1e-10)).is_err());
     }
 
     #[test]

@@ -7,9 +7,10 @@
 use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use crate::model::network::Statistics;
-use crate::report::scene::Scene;
+use crate::report::scene::{Scene, Truth};
 
 pub mod bundled;
 pub mod claims;
@@ -19,6 +20,7 @@ pub mod figures;
 pub mod meaningful;
 pub mod paper;
 pub mod plots;
+pub mod reference;
 pub mod scene;
 pub mod sections;
 pub mod summary;
@@ -47,8 +49,50 @@ pub enum ReportError {
     #[error(transparent)]
     Meaningless(#[from] crate::report::meaningful::Meaningless),
     /// The scene cannot be carried out as declared (found before any work).
-    #[error("{0}")]
-    Plan(String),
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+}
+
+/// Why a scene's plan cannot be carried out, found before any work. The engine's own error is the cause
+/// (shared: one failed version check answers every truth that needs the engine).
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    /// A truth is to be measured live, and its engine cannot run.
+    #[error(transparent)]
+    Engine(Arc<crate::dem::DemError>),
+    /// A declared assembly is to be generated, and YADE cannot run.
+    #[error("assembly `{assembly}` does not exist yet and must be generated")]
+    MustGenerate {
+        assembly: String,
+        #[source]
+        source: Arc<crate::dem::DemError>,
+    },
+    /// A truth is not recorded, and the scene forbids measuring it.
+    #[error(
+        "truth `{}` of `{assembly}` at kt/kn = {kt_kn} is not recorded in {}, and the scene says dem = \"recorded\"",
+        truth.name(),
+        probes.display()
+    )]
+    NotRecorded {
+        truth: Truth,
+        assembly: String,
+        kt_kn: f64,
+        probes: PathBuf,
+    },
+    /// A truth is not recorded, and its engine cannot run to measure it.
+    #[error(
+        "truth `{}` of `{assembly}` at kt/kn = {kt_kn} is not recorded in {} and cannot be measured",
+        truth.name(),
+        probes.display()
+    )]
+    CannotMeasure {
+        truth: Truth,
+        assembly: String,
+        kt_kn: f64,
+        probes: PathBuf,
+        #[source]
+        source: Arc<crate::dem::DemError>,
+    },
 }
 
 /// Marks the start and end of the Markdown section whose numbers are timings (not reproducible).
@@ -103,7 +147,7 @@ pub fn render(
     // The output boundary: no job row that means nothing reaches a CSV, the Markdown or a figure.
     let tolerance = crate::estimate::exact::ExactOptions::default().tolerance;
     for job in &results.jobs {
-        crate::report::meaningful::check("report", crate::report::meaningful::job(job, tolerance))?;
+        crate::report::meaningful::check("report", job.quantities(tolerance))?;
     }
     // Concurrent reports into one OUT write it one after the other; the holder removes the temporaries a
     // killed report left in OUT and OUT/figures (every writer there holds this lock).

@@ -14,7 +14,7 @@ use crate::estimate::method::{Basis, Method};
 use crate::report::scene::{Scene, Truth};
 
 use super::compute::Results;
-use super::sections::{PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation};
+use super::reference::{PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation};
 
 /// How far a packing's network Z may be from the paper's to count as "at the paper's Z" (issue 19:
 /// 5.52 ± 0.02; 2,000-sphere packings of one protocol and pressure scatter by a few hundredths in Z).

@@ -5,7 +5,7 @@ use crate::report::figures::{self, FigureError, Legend, Panel, Series, Style};
 use crate::report::scene::{Scene, Truth};
 
 use super::compute::{AssemblyInfo, Results, TruthRecord};
-use super::sections::{PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation, truths_of};
+use super::reference::{PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation, truths_of};
 
 const WIDTH: u32 = 1100;
 const HEIGHT: u32 = 440;

@@ -395,21 +395,84 @@ impl Scene {
     }
 
     /// Parses and checks a scene's text; `source` names it in errors, `base` resolves its paths.
+    ///
+    /// The steps, in the order their errors are reported: the TOML, the assemblies, the runs into the plan
+    /// (jobs and truths), the figures against the plan, the probe settings.
     pub fn parse(text: &str, source: &Path, base: &Path) -> Result<Self, SceneError> {
-        let err = |span: Option<Range<usize>>, message: String| SceneError {
-            path: source.to_path_buf(),
-            line: span.map_or(0, |s| line_of(text, s.start)),
-            message,
-        };
+        let p = Parser { text, source };
         let raw: RawScene =
-            toml::from_str(text).map_err(|e| err(e.span(), e.message().trim().to_string()))?;
-        if raw.assemblies.is_empty() {
-            return Err(err(None, "the scene declares no [[assembly]]".into()));
+            toml::from_str(text).map_err(|e| p.err(e.span(), e.message().trim().to_string()))?;
+        let assemblies = p.assemblies(&raw.assemblies, base)?;
+        let (jobs, truths) = p.plan(&raw.runs, &assemblies)?;
+        let figures = p.figures(&raw.figures, &assemblies, &jobs, &truths)?;
+        if raw.probe.yade_strain <= 0.0 || raw.probe.liggghts_strain <= 0.0 {
+            return Err(p.err(None, "[probe] strains must be positive".into()));
+        }
+        Ok(Scene {
+            title: raw.title.unwrap_or_else(|| "lafield report".into()),
+            source: source.to_path_buf(),
+            text: text.to_string(),
+            dem: raw.dem,
+            assemblies,
+            probe: raw.probe,
+            jobs,
+            truths,
+            figures,
+        })
+    }
+
+    /// The distinct kt/kn values the plan uses on an assembly, ascending.
+    pub fn ratios(&self, assembly: usize) -> Vec<f64> {
+        let mut k: Vec<f64> = self
+            .jobs
+            .iter()
+            .filter(|j| j.assembly == assembly)
+            .map(|j| j.kt_kn)
+            .collect();
+        k.sort_by(f64::total_cmp);
+        k.dedup();
+        k
+    }
+
+    /// The truths declared for an assembly at kt/kn, in a fixed order.
+    pub fn truths_at(&self, assembly: usize, kt_kn: f64) -> Vec<Truth> {
+        self.truths
+            .iter()
+            .filter(|t| t.assembly == assembly && t.kt_kn == kt_kn)
+            .map(|t| t.truth)
+            .collect()
+    }
+}
+
+/// The steps of [`Scene::parse`], each refusing what it checks with the line of the scene's text.
+struct Parser<'a> {
+    text: &'a str,
+    source: &'a Path,
+}
+
+impl Parser<'_> {
+    /// An error at the line of `span` (line 0: the whole scene).
+    fn err(&self, span: Option<Range<usize>>, message: String) -> SceneError {
+        SceneError {
+            path: self.source.to_path_buf(),
+            line: span.map_or(0, |s| line_of(self.text, s.start)),
+            message,
+        }
+    }
+
+    /// The declared assemblies: unique names, each an assembly directory or generated.
+    fn assemblies(
+        &self,
+        raw: &[RawAssembly],
+        base: &Path,
+    ) -> Result<Vec<SceneAssembly>, SceneError> {
+        if raw.is_empty() {
+            return Err(self.err(None, "the scene declares no [[assembly]]".into()));
         }
         let mut assemblies: Vec<SceneAssembly> = Vec::new();
-        for a in &raw.assemblies {
+        for a in raw {
             if assemblies.iter().any(|b| b.name == *a.name.get_ref()) {
-                return Err(err(
+                return Err(self.err(
                     Some(a.name.span()),
                     format!("assembly `{}` is declared twice", a.name.get_ref()),
                 ));
@@ -417,7 +480,7 @@ impl Scene {
             let path = base.join(a.path.get_ref());
             let exists = path.join("meta.json").is_file();
             if !exists && a.generate.is_none() {
-                return Err(err(
+                return Err(self.err(
                     Some(a.path.span()),
                     format!(
                         "assembly `{}`: {} is not an assembly directory (no meta.json) and no \
@@ -430,7 +493,7 @@ impl Scene {
             if let Some(g) = &a.generate
                 && !(g.pressure > 0.0 && g.pressure < 0.1 && g.particles >= 4)
             {
-                return Err(err(
+                return Err(self.err(
                     Some(a.path.span()),
                     format!(
                         "assembly `{}`: generate needs particles ≥ 4 and 0 < pressure < 0.1",
@@ -445,73 +508,50 @@ impl Scene {
                 max_gap: a.max_gap,
             });
         }
-        let index = |name: &Spanned<String>| {
-            assemblies
-                .iter()
-                .position(|a| a.name == *name.get_ref())
-                .ok_or_else(|| {
-                    err(
-                        Some(name.span()),
-                        format!(
-                            "unknown assembly `{}` (declared: {})",
-                            name.get_ref(),
-                            assemblies
-                                .iter()
-                                .map(|a| a.name.as_str())
-                                .collect::<Vec<_>>()
-                                .join(", ")
-                        ),
-                    )
-                })
-        };
+        Ok(assemblies)
+    }
 
+    /// The index of a declared assembly, or the error naming the declared ones.
+    fn index(
+        &self,
+        assemblies: &[SceneAssembly],
+        name: &Spanned<String>,
+    ) -> Result<usize, SceneError> {
+        assemblies
+            .iter()
+            .position(|a| a.name == *name.get_ref())
+            .ok_or_else(|| {
+                self.err(
+                    Some(name.span()),
+                    format!(
+                        "unknown assembly `{}` (declared: {})",
+                        name.get_ref(),
+                        assemblies
+                            .iter()
+                            .map(|a| a.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                )
+            })
+    }
+
+    /// The plan: the union of the runs' jobs and truths, deduplicated, ordered by (assembly, kt/kn, kind).
+    fn plan(
+        &self,
+        runs: &[Spanned<RawRun>],
+        assemblies: &[SceneAssembly],
+    ) -> Result<(Vec<Job>, Vec<TruthJob>), SceneError> {
         let mut jobs: BTreeSet<(usize, u64, JobKind)> = BTreeSet::new();
         let mut truths: BTreeSet<(usize, u64, Truth)> = BTreeSet::new();
-        if raw.runs.is_empty() {
-            return Err(err(None, "the scene declares no [[run]]".into()));
+        if runs.is_empty() {
+            return Err(self.err(None, "the scene declares no [[run]]".into()));
         }
-        for run in &raw.runs {
-            let span = run.span();
+        for run in runs {
+            let shells = self.check_run(run)?;
             let run = run.get_ref();
-            if run.assemblies.is_empty() {
-                return Err(err(Some(span), "a run with no assemblies".into()));
-            }
-            if let Some(&k) = run
-                .kt_kn
-                .get_ref()
-                .iter()
-                .find(|k| !(k.is_finite() && **k >= 0.0))
-            {
-                return Err(err(
-                    Some(run.kt_kn.span()),
-                    format!("kt_kn = {k}: must be finite and ≥ 0"),
-                ));
-            }
-            if run.kt_kn.get_ref().is_empty() {
-                return Err(err(Some(run.kt_kn.span()), "kt_kn is empty".into()));
-            }
-            let laf = run.estimators.get_ref().contains(&Estimator::Laf);
-            let (shells, shells_span): (&[usize], _) = match &run.shells {
-                Some(s) => (s.get_ref(), s.span()),
-                None => (&[], span.clone()),
-            };
-            if laf && shells.is_empty() {
-                return Err(err(
-                    Some(run.estimators.span()),
-                    "estimator `laf` needs `shells = [...]`".into(),
-                ));
-            }
-            if !laf && !shells.is_empty() {
-                return Err(err(
-                    Some(shells_span.clone()),
-                    "`shells` given but the run has no `laf` estimator".into(),
-                ));
-            }
-            // The command line's rule (`--shells`), one definition for both.
-            crate::estimate::shell_orders::ShellOrders::new(shells.to_vec())
-                .map_err(|e| err(Some(shells_span), e.to_string()))?;
             for name in &run.assemblies {
-                let a = index(name)?;
+                let a = self.index(assemblies, name)?;
                 for &k in run.kt_kn.get_ref() {
                     let key = k.to_bits();
                     for e in run.estimators.get_ref() {
@@ -555,7 +595,62 @@ impl Scene {
                 truth,
             })
             .collect();
+        Ok((jobs, truths))
+    }
 
+    /// One run's own checks (assemblies, kt/kn, shells against the estimators); its shell orders.
+    fn check_run<'r>(&self, run: &'r Spanned<RawRun>) -> Result<&'r [usize], SceneError> {
+        let span = run.span();
+        let run = run.get_ref();
+        if run.assemblies.is_empty() {
+            return Err(self.err(Some(span), "a run with no assemblies".into()));
+        }
+        if let Some(&k) = run
+            .kt_kn
+            .get_ref()
+            .iter()
+            .find(|k| !(k.is_finite() && **k >= 0.0))
+        {
+            return Err(self.err(
+                Some(run.kt_kn.span()),
+                format!("kt_kn = {k}: must be finite and ≥ 0"),
+            ));
+        }
+        if run.kt_kn.get_ref().is_empty() {
+            return Err(self.err(Some(run.kt_kn.span()), "kt_kn is empty".into()));
+        }
+        let laf = run.estimators.get_ref().contains(&Estimator::Laf);
+        let (shells, shells_span): (&[usize], _) = match &run.shells {
+            Some(s) => (s.get_ref(), s.span()),
+            None => (&[], span.clone()),
+        };
+        if laf && shells.is_empty() {
+            return Err(self.err(
+                Some(run.estimators.span()),
+                "estimator `laf` needs `shells = [...]`".into(),
+            ));
+        }
+        if !laf && !shells.is_empty() {
+            return Err(self.err(
+                Some(shells_span.clone()),
+                "`shells` given but the run has no `laf` estimator".into(),
+            ));
+        }
+        // The command line's rule (`--shells`), one definition for both.
+        crate::estimate::shell_orders::ShellOrders::new(shells.to_vec())
+            .map_err(|e| self.err(Some(shells_span), e.to_string()))?;
+        Ok(shells)
+    }
+
+    /// The declared figures, each checked against the plan it draws from.
+    fn figures(
+        &self,
+        raw: &RawFigures,
+        assemblies: &[SceneAssembly],
+        jobs: &[Job],
+        truths: &[TruthJob],
+    ) -> Result<Figures, SceneError> {
+        let index = |name: &Spanned<String>| self.index(assemblies, name);
         let has_job = |a: usize, k: f64, f: &dyn Fn(JobKind) -> bool| {
             jobs.iter()
                 .any(|j| j.assembly == a && j.kt_kn == k && f(j.kind))
@@ -567,11 +662,11 @@ impl Scene {
         };
         let is_laf = |k: JobKind| matches!(k, JobKind::Laf(_));
         let mut figures = Figures::default();
-        if let Some(f) = &raw.figures.shell_size {
+        if let Some(f) = &raw.shell_size {
             let a = index(&f.get_ref().assembly)?;
             let k = f.get_ref().kt_kn;
             if !has_job(a, k, &is_laf) {
-                return Err(err(
+                return Err(self.err(
                     Some(f.span()),
                     format!(
                         "figure shell_size: no run computes laf on `{}` at kt/kn = {k}",
@@ -581,7 +676,7 @@ impl Scene {
             }
             figures.shell_size = Some((a, k));
         }
-        if let Some(f) = &raw.figures.coordination {
+        if let Some(f) = &raw.coordination {
             let (k, t) = (f.get_ref().kt_kn, f.get_ref().truth);
             let chosen: Vec<usize> = if f.get_ref().assemblies.is_empty() {
                 (0..assemblies.len()).collect()
@@ -598,7 +693,7 @@ impl Scene {
                 .collect();
             let n = chosen.len();
             if n < 2 {
-                return Err(err(
+                return Err(self.err(
                     Some(f.span()),
                     format!(
                         "figure coordination: needs laf and truth `{}` on at least two assemblies at \
@@ -609,7 +704,7 @@ impl Scene {
             }
             figures.coordination = Some((k, t, chosen));
         }
-        if let Some(f) = &raw.figures.stiffness_ratio {
+        if let Some(f) = &raw.stiffness_ratio {
             let a = index(&f.get_ref().assembly)?;
             let ratios: BTreeSet<u64> = jobs
                 .iter()
@@ -617,7 +712,7 @@ impl Scene {
                 .map(|j| j.kt_kn.to_bits())
                 .collect();
             if ratios.len() < 2 {
-                return Err(err(
+                return Err(self.err(
                     Some(f.span()),
                     format!(
                         "figure stiffness_ratio: needs laf on `{}` at two kt/kn values or more",
@@ -627,11 +722,11 @@ impl Scene {
             }
             figures.stiffness_ratio = Some(a);
         }
-        if let Some(f) = &raw.figures.speed_accuracy {
+        if let Some(f) = &raw.speed_accuracy {
             let s = f.get_ref();
             let a = index(&s.assembly)?;
             if !has_job(a, s.kt_kn, &|_| true) || !has_truth(a, s.kt_kn, s.truth) {
-                return Err(err(
+                return Err(self.err(
                     Some(f.span()),
                     format!(
                         "figure speed_accuracy: no run computes `{}` at kt/kn = {} with truth `{}`",
@@ -643,42 +738,7 @@ impl Scene {
             }
             figures.speed_accuracy = Some((a, s.kt_kn, s.truth));
         }
-        if raw.probe.yade_strain <= 0.0 || raw.probe.liggghts_strain <= 0.0 {
-            return Err(err(None, "[probe] strains must be positive".into()));
-        }
-        Ok(Scene {
-            title: raw.title.unwrap_or_else(|| "lafield report".into()),
-            source: source.to_path_buf(),
-            text: text.to_string(),
-            dem: raw.dem,
-            assemblies,
-            probe: raw.probe,
-            jobs,
-            truths,
-            figures,
-        })
-    }
-
-    /// The distinct kt/kn values the plan uses on an assembly, ascending.
-    pub fn ratios(&self, assembly: usize) -> Vec<f64> {
-        let mut k: Vec<f64> = self
-            .jobs
-            .iter()
-            .filter(|j| j.assembly == assembly)
-            .map(|j| j.kt_kn)
-            .collect();
-        k.sort_by(f64::total_cmp);
-        k.dedup();
-        k
-    }
-
-    /// The truths declared for an assembly at kt/kn, in a fixed order.
-    pub fn truths_at(&self, assembly: usize, kt_kn: f64) -> Vec<Truth> {
-        self.truths
-            .iter()
-            .filter(|t| t.assembly == assembly && t.kt_kn == kt_kn)
-            .map(|t| t.truth)
-            .collect()
+        Ok(figures)
     }
 }
 

@@ -9,7 +9,7 @@ use crate::report::scene::{Scene, Truth};
 
 use super::compute::Results;
 use super::paper::{self, AGREEMENT_POINTS, difference};
-use super::sections::{PAPER_Z, deviation};
+use super::reference::{PAPER_Z, deviation};
 use super::{TIMING_BEGIN, TIMING_END, claims};
 
 /// The heading of the truth-agreement section (section 8), for its link.

@@ -396,14 +396,33 @@ fn fixture(dir: &Path, name: &str) -> Result<Assembly, StabilityError> {
 pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
     let start = std::time::Instant::now();
     let mut rows = Vec::new();
+    stiffness_ratios(&mut rows, fixtures)?;
+    let loose = Network::from_assembly(&fixture(fixtures, "jammed-z4.5-500")?);
+    floppy(&mut rows, &loose)?;
+    floppy_small_kt(&mut rows, &loose)?;
+    near_isostatic(&mut rows, fixtures)?;
+    polydisperse(&mut rows, fixtures)?;
+    let fcc = fixture(fixtures, "fcc-perturbed-3")?;
+    units(&mut rows, &fcc)?;
+    sheared_and_wrapping(&mut rows, &fcc)?;
+    Ok(Table {
+        rows,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
 
+/// Case 1: the stiffness-ratio sweep on the dense network.
+fn stiffness_ratios(rows: &mut Vec<Row>, fixtures: &Path) -> Result<(), StabilityError> {
     // 1. Stiffness ratios 0 … 10 on a network rigid even frictionless (Z = 6.44 > 6).
     let dense = Network::from_assembly(&fixture(fixtures, "jammed-z6-500")?);
-    sweep(&mut rows, "z6.44", &dense, &[1, 2, 3])?;
+    sweep(rows, "z6.44", &dense, &[1, 2, 3])?;
+    Ok(())
+}
 
+/// Case 2: the floppy network at kt = 0.
+fn floppy(rows: &mut Vec<Row>, loose: &Network) -> Result<(), StabilityError> {
     // 2. Floppy: Z = 4.50 < 6 at kt = 0. The Maxwell count (3 dofs per particle, 1 constraint per
     // contact) leaves 3N − Nc − 3 > 0 mechanisms, generically coupled to every strain: exact moduli 0.
-    let loose = Network::from_assembly(&fixture(fixtures, "jammed-z4.5-500")?);
     let case = "floppy z4.50 kt/kn=0";
     let s = solve(case, &loose, 0.0, 1.0, &[1, 2, 3])?;
     let zero = Matrix6::zeros();
@@ -435,7 +454,11 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
             )],
         ));
     }
+    Ok(())
+}
 
+/// Case 2b: the floppy network at small kt > 0, by sparse LU and CG.
+fn floppy_small_kt(rows: &mut Vec<Row>, loose: &Network) -> Result<(), StabilityError> {
     // 2b. The same floppy network at small kt > 0: rigid again, but only through the tangential springs, so
     // the exact moduli vanish linearly with kt (the mechanisms are resisted by energy ∝ kt). CG needs
     // ~√κ ∝ kt^(-1/2) iterations here; the sparse LU does not care. Expectations: each modulus below
@@ -487,7 +510,11 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
             hi.exact.norm(),
         )],
     ));
+    Ok(())
+}
 
+/// Case 3: the dense network thinned to near the frictional isostatic limit.
+fn near_isostatic(rows: &mut Vec<Row>, fixtures: &Path) -> Result<(), StabilityError> {
     // 3. Near the frictional isostatic limit: contacts of the dense network removed at random to Z ≈ 4.2
     // (Z_iso = 4 with tangential stiffness).
     let thin = Network::from_assembly(&crate::model::synth::thin(
@@ -501,7 +528,11 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
     for i in 0..s.laf.len() {
         rows.push(laf_row(&case, &s, i, Vec::new()));
     }
+    Ok(())
+}
 
+/// Case 4: polydispersity 1:10, its conditioning, and its invariance under translation and replication.
+fn polydisperse(rows: &mut Vec<Row>, fixtures: &Path) -> Result<(), StabilityError> {
     // 4. Polydispersity 1:10 (network radius ratio 9.8). Conditioning: with `U = [u; Rω]` and the
     // block-Jacobi preconditioner the radii enter the preconditioned operator only through the ratios
     // R_p/(R_p + R_q) ∈ (0, 1) of the contact arms, so the spread should not degrade κ: it must stay within
@@ -549,15 +580,18 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
         &solve(case, &big, 0.8, 1.0, &[1, 2, 3])?,
         "1x1x1",
     ));
+    Ok(())
+}
 
+/// Case 5: units (lengths and kn scaled) leave the dimensionless moduli unchanged.
+fn units(rows: &mut Vec<Row>, fcc: &Assembly) -> Result<(), StabilityError> {
     // 5. Units: lengths × λ and kn × μ leave every dimensionless modulus unchanged (the problem is the
     // same after scaling U by λ and forces by μλ).
-    let fcc = fixture(fixtures, "fcc-perturbed-3")?;
-    let fcc_net = Network::from_assembly(&fcc);
+    let fcc_net = Network::from_assembly(fcc);
     let base = solve("units", &fcc_net, 0.7, 1.0, &[1, 2])?;
     for (lambda, kn) in [(1e-6, 1e12), (1e6, 1e-6), (1e-6, 1e-6), (1e6, 1e12)] {
         let case = format!("units L×{lambda:e} kn={kn:e}");
-        let net = Network::from_assembly(&transform::scale(&fcc, lambda));
+        let net = Network::from_assembly(&transform::scale(fcc, lambda));
         rows.extend(invariance_rows(
             &case,
             &base,
@@ -565,11 +599,16 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
             "L×1 kn=1",
         ));
     }
+    Ok(())
+}
 
+/// Cases 6 and 7: a sheared description of the cell, and shells that wrap it (against one base solution).
+fn sheared_and_wrapping(rows: &mut Vec<Row>, fcc: &Assembly) -> Result<(), StabilityError> {
+    let fcc_net = Network::from_assembly(fcc);
     // 6. A sheared (triclinic) description of the same periodic cell: the same infinite packing.
     let base = solve("sheared", &fcc_net, 0.4, 1.0, &[1, 2, 3, 4])?;
     let u = [[1, 0, 0], [2, 1, 0], [-1, 1, 1]];
-    let sheared = transform::rebase(&fcc, u)
+    let sheared = transform::rebase(fcc, u)
         .ok_or_else(|| StabilityError::Setup(format!("{u:?} is not unimodular")))?;
     let case = "sheared cell [[1,0,0],[2,1,0],[-1,1,1]]";
     let net = Network::from_assembly(&sheared);
@@ -585,7 +624,7 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
     let shell = Shell::build(&fcc_net, 0, 4);
     let distinct: std::collections::HashSet<usize> = shell.nodes.iter().map(|(p, _)| *p).collect();
     let images = shell.nodes.len() as f64 / distinct.len() as f64;
-    let big = Network::from_assembly(&transform::replicate(&fcc, [2, 1, 2]));
+    let big = Network::from_assembly(&transform::replicate(fcc, [2, 1, 2]));
     let case = format!("wrapping m≤4 ({images:.1} img/particle) 2x1x2");
     let mut wrap = invariance_rows(
         &case,
@@ -602,11 +641,7 @@ pub fn run(fixtures: &Path) -> Result<Table, StabilityError> {
         last.pass = last.checks.iter().all(|c| c.pass);
     }
     rows.extend(wrap);
-
-    Ok(Table {
-        rows,
-        seconds: start.elapsed().as_secs_f64(),
-    })
+    Ok(())
 }
 
 /// The human table: one line per row, its checks (worst measured/tolerance), pass or FAIL.

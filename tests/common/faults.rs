@@ -35,6 +35,100 @@ pub fn kill_after(child: &mut Child, delay: Duration, sig: i32) -> bool {
     true
 }
 
+/// Sends SIGINT to a child and waits up to 10 s for it to stop (then kills it: a run that ignores Ctrl-C
+/// fails the check, it does not hang the suite); its exit status, if it stopped, and how long it took.
+pub fn interrupt(child: &mut Child) -> (Option<std::process::ExitStatus>, Duration) {
+    signal(child, libc::SIGINT);
+    let sent = Instant::now();
+    while sent.elapsed() < Duration::from_secs(10) {
+        if let Some(s) = child.try_wait().unwrap() {
+            return (Some(s), sent.elapsed());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    (None, sent.elapsed())
+}
+
+/// Whether an interrupted run stopped as Ctrl-C must: status 130 (or 0, had it finished before the signal
+/// arrived) within 1 s.
+pub fn stopped_in_time(status: Option<std::process::ExitStatus>, stopped: Duration) -> bool {
+    status.is_some_and(|s| s.code() == Some(130) || s.success()) && stopped < Duration::from_secs(1)
+}
+
+/// What a series of random kills found.
+pub struct Kills {
+    /// Runs killed.
+    pub runs: usize,
+    /// Runs killed before they ended.
+    pub killed: usize,
+    pub failures: usize,
+    pub problems: Vec<String>,
+}
+
+impl Kills {
+    /// `runs` times: `reset`, `start` a run, SIGKILL it at a random fraction in `0..1.1` of `duration`
+    /// (seeded by `seed`), and count a failure when `intact` (the outputs are the old or the complete new
+    /// ones) is false.
+    pub fn at_random(
+        runs: usize,
+        seed: u64,
+        duration: Duration,
+        mut reset: impl FnMut(),
+        mut start: impl FnMut() -> Child,
+        mut intact: impl FnMut() -> bool,
+    ) -> Self {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut kills = Kills {
+            runs,
+            killed: 0,
+            failures: 0,
+            problems: Vec::new(),
+        };
+        for k in 0..runs {
+            reset();
+            let mut child = start();
+            let delay = duration.mul_f64(rng.random_range(0.0..1.1));
+            kills.killed += usize::from(kill_after(&mut child, delay, libc::SIGKILL));
+            if !intact() {
+                kills.fail(format!(
+                    "kill {k}: the output is neither the old one nor the complete new one"
+                ));
+            }
+        }
+        kills
+    }
+
+    /// Counts a failure with its description.
+    pub fn fail(&mut self, problem: String) {
+        self.failures += 1;
+        self.problems.push(problem);
+    }
+
+    /// Records the row `id` (the fault described with how many runs were killed before they ended), then
+    /// asserts that nothing failed and that at least half of the runs were killed before they ended.
+    pub fn finish(self, id: &str, fault: &str, checked: &str) {
+        let (killed, runs) = (self.killed, self.runs);
+        record(
+            id,
+            FaultRow {
+                fault: format!("{fault} ({killed} of {runs} killed before they ended)"),
+                checked: checked.into(),
+                cases: 1,
+                runs,
+                failures: self.failures,
+            },
+        );
+        assert_eq!(self.failures, 0, "{:#?}", self.problems);
+        assert!(
+            killed >= runs / 2,
+            "only {killed} of {runs} runs were killed before ending"
+        );
+    }
+}
+
 /// How many runs of each fault: `LAFIELD_FAULT_RUNS` scales the default (e.g. 10 for a long soak).
 pub fn runs(default: usize) -> usize {
     let scale: usize = std::env::var("LAFIELD_FAULT_RUNS")

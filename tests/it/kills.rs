@@ -1,4 +1,5 @@
-//! Killed at any point: `report`, `predict --partition` (and, with `external-dem`, `probe` and `generate`)
+//! Killed at any point: `report`, `predict --partition`, `import` (and, with `external-dem`, `probe` and
+//! `generate`)
 //! are SIGKILLed at random moments many times; afterwards every cache entry and output is the old one or
 //! the complete new one, the next run cleans up what the killed ones left and succeeds. SIGINT stops a run
 //! at once with the same guarantee.
@@ -9,8 +10,12 @@ use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 
-use crate::common::faults::{FaultRow, kill_after, leftovers, record, runs, signal};
-use crate::common::{copy_fixture, spawn, without_seconds};
+use lafield::io::assembly::Assembly;
+
+use crate::common::faults::{
+    FaultRow, Kills, interrupt, kill_after, leftovers, record, runs, stopped_in_time,
+};
+use crate::common::{copy_fixture, fixture, spawn, without_seconds};
 
 /// The fault tests' scene on a 2,000-particle fixture: long enough (≈ 1–3 s) to be killed in any phase:
 /// reading, jobs, cache writes, figures, report files.
@@ -148,7 +153,6 @@ fn report_killed_at_random_moments() {
 
 #[test]
 fn partition_killed_at_random_moments() {
-    let kills = runs(24);
     let dir = tempfile::tempdir().unwrap();
     let tmp = dir.path().join("tmp");
     fs::create_dir_all(&tmp).unwrap();
@@ -183,48 +187,29 @@ fn partition_killed_at_random_moments() {
     let old = without_seconds(&old_bytes).unwrap();
     assert_ne!(old, new);
 
-    let mut rng = rand::rngs::StdRng::seed_from_u64(1818);
-    let (mut failures, mut killed) = (0, 0);
-    let mut problems = Vec::new();
-    for k in 0..kills {
-        lafield::io::atomic::write_atomic(&slice, &old_bytes).unwrap();
-        let mut child = run("0.8");
-        killed += usize::from(kill_after(
-            &mut child,
-            duration.mul_f64(rng.random_range(0.0..1.1)),
-            libc::SIGKILL,
-        ));
-        let now = without_seconds(&fs::read(&slice).unwrap());
-        if now.as_ref() != Some(&old) && now.as_ref() != Some(&new) {
-            failures += 1;
-            problems.push(format!(
-                "kill {k}: the slice is neither the old nor the new one"
-            ));
-        }
-    }
+    let mut kills = Kills::at_random(
+        runs(24),
+        1818,
+        duration,
+        || lafield::io::atomic::write_atomic(&slice, &old_bytes).unwrap(),
+        || run("0.8"),
+        || {
+            let now = without_seconds(&fs::read(&slice).unwrap());
+            now.as_ref() == Some(&old) || now.as_ref() == Some(&new)
+        },
+    );
     let next_ok = run("0.8").wait().unwrap().success();
     let left = leftovers(dir.path());
     let final_ok = next_ok
         && without_seconds(&fs::read(&slice).unwrap()).as_ref() == Some(&new)
         && left.is_empty();
     if !final_ok {
-        failures += 1;
-        problems.push(format!("next run: success {next_ok}, leftovers {left:?}"));
+        kills.fail(format!("next run: success {next_ok}, leftovers {left:?}"));
     }
-    record(
+    kills.finish(
         "kill-partition",
-        FaultRow {
-            fault: format!("SIGKILL of `predict --partition 0/2 --shells 1..4 --out FILE` over an existing FILE ({killed} of {kills} killed before they ended)"),
-            checked: "FILE is the old slice or the complete new one; next run succeeds and removes the killed runs' temporaries".into(),
-            cases: 1,
-            runs: kills,
-            failures,
-        },
-    );
-    assert_eq!(failures, 0, "{problems:#?}");
-    assert!(
-        killed >= kills / 2,
-        "only {killed} of {kills} runs were killed before ending"
+        "SIGKILL of `predict --partition 0/2 --shells 1..4 --out FILE` over an existing FILE",
+        "FILE is the old slice or the complete new one; next run succeeds and removes the killed runs' temporaries",
     );
 }
 
@@ -253,28 +238,9 @@ fn sigint_stops_a_report_at_once_with_the_same_guarantee() {
             ],
         );
         std::thread::sleep(Duration::from_millis(150 + 100 * k as u64));
-        signal(&child, libc::SIGINT);
-        let sent = Instant::now();
-        // Waits up to 10 s, then kills: a run that ignores Ctrl-C fails the check, it does not hang the suite.
-        let mut status = None;
-        while sent.elapsed() < Duration::from_secs(10) {
-            if let Some(s) = child.try_wait().unwrap() {
-                status = Some(s);
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        let stopped = sent.elapsed();
+        let (status, stopped) = interrupt(&mut child);
         slowest = slowest.max(stopped);
-        let ok = match status {
-            // 130: interrupted; 0: it had finished before the signal arrived.
-            Some(s) => (s.code() == Some(130) || s.success()) && stopped < Duration::from_secs(1),
-            None => {
-                let _ = child.kill();
-                let _ = child.wait();
-                false
-            }
-        };
+        let ok = stopped_in_time(status, stopped);
         if !ok {
             problems.push(format!("interrupt {k}: {status:?} after {stopped:?}"));
         }
@@ -303,6 +269,143 @@ fn sigint_stops_a_report_at_once_with_the_same_guarantee() {
             fault: "SIGINT (Ctrl-C) to `report` during its jobs".into(),
             checked: "exit status 130 within 1 s of the signal; next run succeeds, no temporaries"
                 .into(),
+            cases: 1,
+            runs: interrupts,
+            failures,
+        },
+    );
+    assert_eq!(failures, 0, "{problems:#?} (slowest stop {slowest:?})");
+}
+
+/// An import's source and target: a LAMMPS data file of the 2,000-particle fixture replicated 2×2×2
+/// (16,000 particles, contacts found geometrically: ≈ 1–2 s, long enough to be killed while reading,
+/// finding contacts, writing or reading back), and `out` holding an older import (the fixture itself).
+struct ImportCase {
+    tmp: std::path::PathBuf,
+    data: std::path::PathBuf,
+    out: std::path::PathBuf,
+    old: Assembly,
+    new: Assembly,
+    duration: Duration,
+}
+
+impl ImportCase {
+    fn new(dir: &Path) -> Self {
+        let tmp = dir.join("tmp");
+        fs::create_dir_all(&tmp).unwrap();
+        let big = lafield::model::transform::replicate(&fixture("yade-p7e-3-2000"), [2, 2, 2]);
+        let data = dir.join("big.data");
+        fs::write(&data, lafield::dem::liggghts::data_file(&big).unwrap()).unwrap();
+        let small = dir.join("small.data");
+        fs::write(
+            &small,
+            lafield::dem::liggghts::data_file(&fixture("yade-p7e-3-2000")).unwrap(),
+        )
+        .unwrap();
+        let out = dir.join("imported");
+        let mut case = ImportCase {
+            tmp,
+            data,
+            out,
+            old: fixture("sc-3"),
+            new: fixture("sc-3"),
+            duration: Duration::ZERO,
+        };
+        // The old content: an import of the fixture itself; the new one: of the replicated packing.
+        assert!(case.run(&small).wait().unwrap().success());
+        case.old = Assembly::read(&case.out).unwrap();
+        let start = Instant::now();
+        assert!(case.run(&case.data.clone()).wait().unwrap().success());
+        case.duration = start.elapsed();
+        case.new = Assembly::read(&case.out).unwrap();
+        assert_ne!(case.old.particles.len(), case.new.particles.len());
+        case
+    }
+
+    fn run(&self, source: &Path) -> std::process::Child {
+        spawn(
+            &self.tmp,
+            &[
+                "import",
+                "--format",
+                "lammps-data",
+                "--atoms",
+                source.to_str().unwrap(),
+                "--out",
+                self.out.to_str().unwrap(),
+            ],
+        )
+    }
+
+    /// Puts the old import back in place.
+    fn reset(&self) {
+        self.old.write_atomic(&self.out).unwrap();
+    }
+
+    /// Whether `out` is the old import or the complete new one (the whole assembly, provenance included).
+    fn old_or_new(&self) -> bool {
+        Assembly::read(&self.out).is_ok_and(|a| a == self.old || a == self.new)
+    }
+}
+
+#[test]
+fn import_killed_at_random_moments() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = ImportCase::new(dir.path());
+    let mut kills = Kills::at_random(
+        runs(24),
+        1812,
+        case.duration,
+        || case.reset(),
+        || case.run(&case.data),
+        || case.old_or_new(),
+    );
+    // The next run succeeds, writes the new import, and removes the killed runs' temporary directories.
+    let next_ok = case.run(&case.data).wait().unwrap().success();
+    let left = leftovers(dir.path());
+    let final_ok =
+        next_ok && Assembly::read(&case.out).is_ok_and(|a| a == case.new) && left.is_empty();
+    if !final_ok {
+        kills.fail(format!("next run: success {next_ok}, leftovers {left:?}"));
+    }
+    kills.finish(
+        "kill-import",
+        "SIGKILL of `import --format lammps-data` (16,000 particles) over an existing import",
+        "the output is the old assembly or the complete new one; next run succeeds and removes the killed runs' temporary directories",
+    );
+}
+
+#[test]
+fn sigint_stops_an_import_at_once_with_the_same_guarantee() {
+    let interrupts = runs(6);
+    let dir = tempfile::tempdir().unwrap();
+    let case = ImportCase::new(dir.path());
+    let (mut failures, mut slowest) = (0, Duration::ZERO);
+    let mut problems = Vec::new();
+    for k in 0..interrupts {
+        case.reset();
+        let mut child = case.run(&case.data);
+        // Spread over the run: reading, finding contacts, writing.
+        std::thread::sleep(case.duration.mul_f64((k as f64 + 0.5) / interrupts as f64));
+        let (status, stopped) = interrupt(&mut child);
+        slowest = slowest.max(stopped);
+        let ok = stopped_in_time(status, stopped) && case.old_or_new();
+        if !ok {
+            problems.push(format!("interrupt {k}: {status:?} after {stopped:?}"));
+        }
+        failures += usize::from(!ok);
+    }
+    let next_ok = case.run(&case.data).wait().unwrap().success();
+    let left = leftovers(dir.path());
+    if !(next_ok && left.is_empty()) {
+        failures += 1;
+        problems.push(format!("next run: success {next_ok}, leftovers {left:?}"));
+    }
+    record(
+        "sigint-import",
+        FaultRow {
+            fault: "SIGINT (Ctrl-C) to `import` (16,000 particles) at spread moments of its run".into(),
+            checked: "exit status 130 within 1 s of the signal; the output is the old assembly or the complete new one; next run succeeds, no temporaries".into(),
             cases: 1,
             runs: interrupts,
             failures,

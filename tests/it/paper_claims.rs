@@ -7,7 +7,7 @@ use std::collections::HashMap;
 
 use lafield::report::claims::{self, Verdict};
 use lafield::report::paper::{self, AGREEMENT_POINTS, PAPER_KT_KN, Z_TOLERANCE};
-use lafield::report::sections::PAPER_Z;
+use lafield::report::reference::PAPER_Z;
 use lafield::report::summary::anchor;
 
 use crate::common::{DefaultReport, default_report, default_scene, section};

@@ -2,12 +2,11 @@
 //! pair/gran/local`). Frames are `ITEM: TIMESTEP`, `ITEM: NUMBER OF ATOMS|ENTRIES`, `ITEM: BOX BOUNDS`
 //! (orthogonal, or triclinic with `xy xz yz`), then `ITEM: ATOMS|ENTRIES <columns>` and the rows.
 
-use std::fs;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::{Digits, ImportError, Listed, Particles, error_of, words};
+use super::{Digits, ImportError, Listed, Particles, error_of, read_text, words};
 use crate::io::assembly::ExtraColumns;
 
 /// One frame of a dump: its timestep, box, column names and rows (with their 1-based line numbers).
@@ -29,14 +28,6 @@ fn malformed(path: &Path, line: usize, message: impl Into<String>) -> ImportErro
         line,
         message: message.into(),
     }
-}
-
-/// Reads a file into a string, naming it on failure.
-pub(crate) fn read_text(path: &Path) -> Result<String, ImportError> {
-    fs::read_to_string(path).map_err(|source| ImportError::Read {
-        path: path.to_path_buf(),
-        source,
-    })
 }
 
 /// Every frame of a dump text; `kind` is `ATOMS` or `ENTRIES`. Truncated frames are errors at the line

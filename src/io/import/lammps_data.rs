@@ -6,7 +6,7 @@ use std::path::Path;
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::{Digits, ImportError, Particles, error_of, words};
+use super::{Digits, ImportError, Particles, error_of, read_text, words};
 
 fn malformed(path: &Path, line: usize, message: impl Into<String>) -> ImportError {
     ImportError::Malformed {
@@ -18,7 +18,7 @@ fn malformed(path: &Path, line: usize, message: impl Into<String>) -> ImportErro
 
 /// Reads a data file's particles and cell.
 pub fn read(path: &Path) -> Result<Particles, ImportError> {
-    let text = super::dump::read_text(path)?;
+    let text = read_text(path)?;
     let lines: Vec<&str> = text.lines().collect();
     let mut atoms_count: Option<usize> = None;
     let mut lo_hi = [[f64::NAN; 2]; 3];

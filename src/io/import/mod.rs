@@ -13,7 +13,6 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector3};
 use serde_json::{Value, json};
-use sha2::{Digest, Sha256};
 
 use crate::io::assembly::{Assembly, AssemblyError, Contact, ExtraColumns, Particle};
 use crate::io::precision::{self, DigitCount, Written};
@@ -371,14 +370,12 @@ pub fn file_sha256(path: &Path) -> Result<String, ImportError> {
         path: path.to_path_buf(),
         source,
     })?;
-    Ok(Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
+    Ok(crate::io::digest::sha256_hex(&bytes))
 }
 
 /// Writes the assembly atomically into `out` with a `provenance` block (format, source files with their
-/// SHA-256, the command), then reads it back: the reader's checks are the import's acceptance test.
+/// SHA-256, the command), then reads it back: the reader's checks are the import's acceptance test. A
+/// killed import leaves the old `out` or the complete new one; the next import removes its temporaries.
 pub fn write(
     mut assembly: Assembly,
     out: &Path,
@@ -395,8 +392,25 @@ pub fn write(
         "provenance".into(),
         json!({"import": format, "sources": files, "command": command, "details": details}),
     );
+    // One import into `out` at a time, and a killed one's temporary directory goes first: every writer of
+    // `out` holds this lock, so none of those temporaries can be in progress.
+    let lock = crate::io::lock::EntryLock::acquire(out, |_| {}).map_err(|source| {
+        AssemblyError::Write {
+            path: crate::io::lock::lock_path(out),
+            source,
+        }
+    })?;
+    lock.remove_stale_temporaries(out);
     assembly.write_atomic(out)?;
     Ok(Assembly::read_reporting(out, Default::default())?)
+}
+
+/// Reads a file into a string, naming it on failure (every text format).
+pub(crate) fn read_text(path: &Path) -> Result<String, ImportError> {
+    std::fs::read_to_string(path).map_err(|source| ImportError::Read {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Splits a line into whitespace-separated words (the dump formats).
