@@ -611,6 +611,12 @@ mod tests {
             2
         );
         assert!(check("j", job_record(0.3, 2e-10.into()).quantities(1e-10)).is_err());
-        assert!(check("j", job_record(0.3, serde_json::Value::Null).quantities(1e-10)).is_err());
+        assert!(
+            check(
+                "j",
+                job_record(0.3, serde_json::Value::Null).quantities(1e-10)
+            )
+            .is_err()
+        );
     }
 }

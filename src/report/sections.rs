@@ -6,7 +6,9 @@ use crate::estimate::method::{Basis, Method};
 use crate::report::scene::{JobKind, Scene, Truth};
 
 use super::compute::{Results, Row, TruthRecord};
-use super::reference::{PAPER_G_2D, PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation, truths_of};
+use super::reference::{
+    PAPER_G_2D, PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation, truths_of,
+};
 use super::{TIMING_BEGIN, TIMING_END, plots};
 
 /// The deviation of a row's G (`g`) or K from a truth's, relative to the uniform scale `(K, G)`.
