@@ -8,6 +8,7 @@ use serde_json::json;
 
 use lafield::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, yade::Yade};
 use lafield::estimate::budget;
+use lafield::estimate::exact::{ExactOptions, PreconditionerKind, Solver};
 use lafield::estimate::method::Method;
 use lafield::estimate::predict::{self, AssemblySummary, PredictDocument, PredictOptions};
 use lafield::estimate::prestress::{LeverArm, ReferenceForces};
@@ -72,6 +73,13 @@ enum Command {
         /// Skip the exact global solution (then no deviations are shown).
         #[arg(long)]
         no_exact: bool,
+        /// Solver of the exact solution: auto, cg or direct (as for predict).
+        #[arg(long, value_enum, default_value = "auto")]
+        solver: Solver,
+        /// Also the exact solution with the two-level preconditioner in CG (block-Jacobi plus the rigid
+        /// motions of aggregates; same `--solver`), measured after the block-Jacobi row in the same run.
+        #[arg(long)]
+        two_level: bool,
         /// Also run a live YADE frozen probe of the same network and the exact solution under YADE's
         /// convention, and print their cost ratio.
         #[arg(long)]
@@ -125,6 +133,25 @@ enum Command {
     },
 }
 
+/// The exact solves of `bench`: none, the `--solver` one, and the two-level CG after it.
+fn exact_runs(no_exact: bool, solver: Solver, two_level: bool) -> Vec<ExactOptions> {
+    let base = ExactOptions {
+        solver,
+        ..ExactOptions::default()
+    };
+    let mut runs = Vec::new();
+    if !no_exact {
+        runs.push(base);
+        if two_level {
+            runs.push(ExactOptions {
+                preconditioner: PreconditionerKind::TwoLevel,
+                ..base
+            });
+        }
+    }
+    runs
+}
+
 #[derive(Args)]
 struct PredictArgs {
     /// Assembly directory (particles.csv, contacts.csv, meta.json).
@@ -146,6 +173,10 @@ struct PredictArgs {
     /// Relative residual of the exact solve.
     #[arg(long, default_value_t = 1e-10)]
     tolerance: f64,
+    /// Solver of the exact solution: auto (CG, giving way to direct when its Lanczos estimate predicts
+    /// it slow), cg (block-Jacobi CG only) or direct (sparse Cholesky, any conditioning).
+    #[arg(long, value_enum, default_value = "auto")]
+    solver: Solver,
     /// Contact kinematics of the exact solution: paper, mid-overlap (R − δ/2 arms) or yade (AGR).
     #[arg(long, value_enum, default_value = "paper")]
     convention: Convention,
@@ -385,6 +416,8 @@ fn run(cli: Cli) -> Result<()> {
             shells,
             replicate,
             no_exact,
+            solver,
+            two_level,
             yade,
             json,
             force,
@@ -405,7 +438,7 @@ fn run(cli: Cli) -> Result<()> {
                 &net,
                 kt_kn,
                 &shells,
-                !no_exact,
+                &exact_runs(no_exact, solver, two_level),
                 progress(!json).as_ref(),
             )?;
             if yade {
@@ -743,6 +776,7 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         let mut options = PredictOptions::new(kt_kn, shells.clone());
         options.exact = !args.no_exact;
         options.exact_options.tolerance = args.tolerance;
+        options.exact_options.solver = args.solver;
         options.convention = convention;
         options.prestress = prestress.clone();
         let p = predict::predict_with_progress(&network, &options, bars.as_ref()).with_context(

@@ -11,19 +11,81 @@ use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector6};
 use rayon::prelude::*;
 
 use crate::estimate::PredictError;
+use crate::estimate::aggregation::{self, Aggregates};
 use crate::model::contact::ContactElement;
 use crate::model::field::Field;
-use crate::model::network::Network;
+use crate::model::network::{Network, incidence_lists};
+
+/// Which solver the exact estimator uses (`--solver`, a scene's `solver`).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    Hash,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Solver {
+    /// Block-Jacobi CG, abandoned for the direct solve when the Lanczos estimate from its first iterations
+    /// predicts more than [`AUTO_PREDICTED_LIMIT`] iterations (small kt on a network below Z = 6), or when
+    /// it reaches [`AUTO_ITERATION_LIMIT`].
+    #[default]
+    Auto,
+    /// Block-Jacobi CG only; reaching the iteration limit is an error.
+    Cg,
+    /// CG preconditioned by a sparse Cholesky factorisation of `K` (plus a relative shift of 1e-12 on its
+    /// diagonal): a few iterations at any kt, at the cost of the factorisation.
+    Direct,
+}
+
+impl Solver {
+    /// The name in options, scenes and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Solver::Auto => "auto",
+            Solver::Cg => "cg",
+            Solver::Direct => "direct",
+        }
+    }
+}
+
+impl std::fmt::Display for Solver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+/// Under [`Solver::Auto`], CG gives way to the direct solve when the classical bound on its iterations,
+/// `½ √κ ln(2/tol)` with κ the Lanczos estimate at a checkpoint, exceeds this. The bound overestimates CG
+/// on these networks by 2–3× (see reports/bench/README.md), so well-conditioned solves (a few hundred
+/// iterations) stay on CG, and the direct solve costs less than this many iterations up to ~10⁵ particles.
+pub const AUTO_PREDICTED_LIMIT: f64 = 5000.0;
+
+/// Under [`Solver::Auto`], CG gives way to the direct solve at this many iterations whatever the estimate.
+pub const AUTO_ITERATION_LIMIT: usize = 5000;
+
+/// Iterations at which [`Solver::Auto`] checks the Lanczos estimate (the tridiagonal eigenproblem costs
+/// O(k³), negligible up to a few hundred).
+const AUTO_CHECKPOINTS: [usize; 4] = [32, 64, 128, 256];
+
+/// The final Lanczos estimate uses at most this many CG coefficients (a dense eigenproblem of that size).
+const LANCZOS_MAX: usize = 1000;
 
 /// Options of the exact solve.
 #[derive(Clone, Copy, Debug)]
 pub struct ExactOptions {
     /// Target relative residual `‖b − K U'‖ / ‖b‖`, per probe.
     pub tolerance: f64,
+    /// CG's iteration limit; reaching it is an error ([`PredictError::IterationLimit`]).
     pub max_iterations: usize,
-    /// Solve by sparse LU instead of CG: for nearly floppy networks at tiny kt (κ ≳ 1e9), where CG
-    /// needs ~√κ iterations but a direct factorisation costs the same as at any kt.
-    pub direct: bool,
+    pub solver: Solver,
+    /// CG's preconditioner (the direct solve has its own).
+    pub preconditioner: PreconditionerKind,
 }
 
 impl Default for ExactOptions {
@@ -31,9 +93,22 @@ impl Default for ExactOptions {
         Self {
             tolerance: 1e-10,
             max_iterations: 50_000,
-            direct: false,
+            solver: Solver::Auto,
+            preconditioner: PreconditionerKind::BlockJacobi,
         }
     }
+}
+
+/// CG's preconditioner.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum PreconditionerKind {
+    /// The pseudo-inverse of each particle's diagonal block.
+    #[default]
+    BlockJacobi,
+    /// Block-Jacobi plus a coarse correction on the six rigid motions of aggregates of ~40 particles
+    /// (additive two-level Schwarz with unsmoothed aggregation).
+    TwoLevel,
 }
 
 /// The exact field and how it was reached.
@@ -48,12 +123,14 @@ pub struct ExactSolution {
     /// Condition number of the preconditioned operator on the Krylov space (zero modes excluded),
     /// estimated from the CG coefficients of the first loaded probe (Lanczos); none for direct solves.
     pub condition_estimate: Option<f64>,
+    /// The solver that produced the field: [`Solver::Cg`] or [`Solver::Direct`] (never `Auto`).
+    pub solver: Solver,
 }
 
 /// Extreme eigenvalues of the Lanczos tridiagonal built from CG's `α_j`, `β_j` (Saad, Iterative
 /// Methods, §6.7.3): `T_jj = 1/α_j + β_{j−1}/α_{j−1}`, `T_{j,j+1} = √β_j / α_j`. Returns λmax/λmin.
 fn lanczos_condition(alpha: &[f64], beta: &[f64]) -> Option<f64> {
-    let k = alpha.len();
+    let k = alpha.len().min(LANCZOS_MAX);
     if k < 2 {
         return None;
     }
@@ -194,22 +271,17 @@ impl ContactOperator {
             ends.push((rank[e.p], rank[e.q]));
             mats.push([row_major(&e.s), row_major(&rp), row_major(&rq)]);
         }
-        let mut start = vec![0usize; n + 1];
-        for &(p, q) in &ends {
-            start[p + 1] += 1;
-            start[q + 1] += 1;
-        }
-        for i in 0..n {
-            start[i + 1] += start[i];
-        }
-        let mut fill = start.clone();
-        let mut incidence = vec![0; start[n]];
-        for (k, &(p, q)) in ends.iter().enumerate() {
-            incidence[fill[p]] = 2 * k;
-            fill[p] += 1;
-            incidence[fill[q]] = 2 * k + 1;
-            fill[q] += 1;
-        }
+        // The shared incidence lists, with each contact's end in the low bit. A contact of a particle with
+        // its own image is listed twice in a row, its p end first.
+        let (start, edges) = incidence_lists(n, ends.iter().copied());
+        let incidence = (0..n)
+            .flat_map(|i| (start[i]..start[i + 1]).map(move |slot| (i, slot)))
+            .map(|(i, slot)| {
+                let k = edges[slot];
+                let second = slot > start[i] && edges[slot - 1] == k;
+                2 * k + usize::from(ends[k].0 != i || second)
+            })
+            .collect();
         Some(Self {
             ends,
             mats,
@@ -323,26 +395,100 @@ fn rhs_from_loads(
     (b, scale.map(f64::sqrt))
 }
 
-/// Solves Eq. 22 for all non-rattlers and the six unit probes: CG when `K` is symmetric, else a sparse LU.
+/// Solves Eq. 22 for all non-rattlers and the six unit probes. A symmetric `K` is solved as
+/// `options.solver` says (CG, the Cholesky-preconditioned direct solve, or CG giving way to it); a
+/// non-symmetric one (the yade convention) always by sparse LU.
 pub fn solve(
     network: &Network,
     elements: &[ContactElement],
     options: &ExactOptions,
 ) -> Result<ExactSolution, PredictError> {
-    if !options.direct && elements.iter().all(|e| e.wp == e.bp && e.wq == e.bq) {
-        solve_cg(network, elements, options)
-    } else {
+    if !elements.iter().all(|e| e.wp == e.bp && e.wq == e.bq) {
         let general: Vec<GeneralElement> = elements.iter().map(GeneralElement::from).collect();
         let (field, residual) = solve_general(network.len(), &general, options)?;
-        let zero_block_modes = 0;
-        Ok(ExactSolution {
+        return Ok(ExactSolution {
             field,
             residual,
             iterations: 0,
-            zero_block_modes,
+            zero_block_modes: 0,
             condition_estimate: None,
-        })
+            solver: Solver::Direct,
+        });
     }
+    let mut system = SymmetricSystem::new(network, elements);
+    let jacobi = system.block_jacobi();
+    let auto = options.solver == Solver::Auto;
+    if options.solver == Solver::Direct || (auto && ill_conditioned(network, elements)) {
+        return system.direct(elements, &jacobi, options);
+    }
+    let two_level = match options.preconditioner {
+        PreconditionerKind::TwoLevel => Some(TwoLevel::new(&system, network, elements, options)?),
+        PreconditionerKind::BlockJacobi => None,
+    };
+    let precond = match &two_level {
+        Some(two) => Preconditioner::TwoLevel(&jacobi.0, two),
+        None => Preconditioner::BlockJacobi(&jacobi.0),
+    };
+    let limit = if auto {
+        options.max_iterations.min(AUTO_ITERATION_LIMIT)
+    } else {
+        options.max_iterations
+    };
+    let mut too_slow = |alphas: &[f64], betas: &[f64]| {
+        lanczos_condition(alphas, betas).is_some_and(|kappa| {
+            predicted_iterations(kappa, options.tolerance) > AUTO_PREDICTED_LIMIT
+        })
+    };
+    let monitor: Option<&mut dyn FnMut(&[f64], &[f64]) -> bool> =
+        if auto { Some(&mut too_slow) } else { None };
+    let run = system.cg(&precond, limit, options.tolerance, monitor);
+    if run.stop == Stop::Converged || !auto {
+        system.finish(run, jacobi.1, Solver::Cg, options)
+    } else {
+        system.direct(elements, &jacobi, options)
+    }
+}
+
+/// Whether [`Solver::Auto`] goes to the direct solve without trying CG: a network below the frictionless
+/// isostatic Z = 6 has mechanisms that only the tangential springs resist, so κ ∝ kn/kt (measured on the
+/// Z = 4.95 YADE fixture: 215 CG iterations at kt/kn = 0.8, 1,133 at 1e-3, > 5,000 at 1e-6), while the
+/// direct solve's cost does not depend on kt. At kt = 0 exactly the mechanisms are zero modes, which CG
+/// on the consistent system never enters (136 iterations on the same fixture): CG stays. Up to
+/// [`AUTO_DIRECT_PARTICLES`], where the factor fits in memory; beyond, CG and its Lanczos checkpoints
+/// decide.
+fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
+    let kt_kn = stiffness_ratio(elements);
+    network.len() <= AUTO_DIRECT_PARTICLES
+        && network.coordination() < 6.0
+        && kt_kn > 0.0
+        && kt_kn < AUTO_DIRECT_KT
+}
+
+/// [`Solver::Auto`] solves a network below Z = 6 directly when kt/kn is below this: there CG needs more
+/// than ~5× its iterations at kt/kn = 0.8 (1,133 against 215 at 1e-3 on the Z = 4.95 fixture).
+pub const AUTO_DIRECT_KT: f64 = 1e-2;
+
+/// [`Solver::Auto`] decides for the direct solve before trying CG only up to this many particles (the
+/// sparse factor of a 3-D network grows as N^(4/3) in memory).
+pub const AUTO_DIRECT_PARTICLES: usize = 50_000;
+
+/// The largest `kt/kn` over the contacts, read from `S = kn n nᵀ + kt (I − n nᵀ)`:
+/// `kn = nᵀ S n`, `kt = (tr S − kn) / 2`.
+fn stiffness_ratio(elements: &[ContactElement]) -> f64 {
+    elements
+        .iter()
+        .map(|e| {
+            let n = e.branch.normalize();
+            let kn = n.dot(&(e.s * n));
+            (e.s.trace() - kn) / (2.0 * kn)
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The classical bound on the CG iterations that reduce the error by `tolerance` at condition number
+/// `kappa`: `½ √κ ln(2/tol)` (Saad, Iterative Methods, §6.11.3).
+fn predicted_iterations(kappa: f64, tolerance: f64) -> f64 {
+    0.5 * kappa.sqrt() * (2.0 / tolerance).ln()
 }
 
 /// Sparse LU of a general (non-symmetric) `K` over `n` particles, with particle 0's translation pinned
@@ -405,7 +551,7 @@ pub fn solve_general(
         .map(|i| Matrix6::from_fn(|r, c| rhs[(6 * i + r, c)]))
         .collect();
     remove_mean_translation(&mut x);
-    let residual = true_residual(&op, &b, &x, &scale);
+    let residual = true_residual(|x, y| op.apply(x, y), &b, &x, &scale);
     if residual.is_nan() || residual > options.tolerance * 10.0 {
         return Err(PredictError::NotConverged {
             residual,
@@ -416,15 +562,16 @@ pub fn solve_general(
     Ok((x, residual))
 }
 
-/// `max_a ‖b − K x‖_a / ‖b‖_a` over the probes, against the force scale where `b` is rounding noise.
+/// `max_a ‖b − K x‖_a / ‖b‖_a` over the probes with `K` applied by `apply`, against the force scale where
+/// `b` is rounding noise: the true residual, recomputed from the field (CG's recurrence drifts from it).
 fn true_residual(
-    op: &BlockOperator,
+    apply: impl FnOnce(&[Matrix6<f64>], &mut [Matrix6<f64>]),
     b: &[Matrix6<f64>],
     x: &[Matrix6<f64>],
     scale: &Vector6<f64>,
 ) -> f64 {
     let mut kx = vec![Matrix6::zeros(); x.len()];
-    op.apply(x, &mut kx);
+    apply(x, &mut kx);
     let r: Field = b.iter().zip(&kx).map(|(bi, ki)| bi - ki).collect();
     relative_residual(b, &r, scale)
 }
@@ -462,106 +609,319 @@ impl SymmetricOperator {
             }
         }
     }
+}
 
-    fn residual(&mut self, b: &[Matrix6<f64>], x: &[Matrix6<f64>], scale: &Vector6<f64>) -> f64 {
-        let mut kx = vec![Matrix6::zeros(); x.len()];
-        self.apply(x, &mut kx);
-        let r: Field = b.iter().zip(&kx).map(|(bi, ki)| bi - ki).collect();
-        relative_residual(b, &r, scale)
+/// CG's preconditioner `M ≈ K⁻¹`.
+enum Preconditioner<'a> {
+    /// Per particle, the pseudo-inverse of its diagonal block.
+    BlockJacobi(&'a [Matrix6<f64>]),
+    /// The sparse Cholesky factor of the shifted `K`.
+    Cholesky(&'a ShiftedCholesky),
+    /// Block-Jacobi plus the coarse correction on the aggregates' rigid motions, added:
+    /// `M = D⁺ + P A_c⁻¹ Pᵀ`.
+    TwoLevel(&'a [Matrix6<f64>], &'a TwoLevel),
+}
+
+/// The coarse level of [`Preconditioner::TwoLevel`]: the aggregates and the factorised `A_c = Pᵀ K P`.
+struct TwoLevel {
+    aggregates: Aggregates,
+    coarse: ShiftedCholesky,
+}
+
+/// Aggregates of the two-level preconditioner reach this many contacts from their seed (~40 particles
+/// at Z ≈ 6, so the coarse problem is ~1/7 of the particles' count in unknowns and cheap to factorise).
+const AGGREGATE_RADIUS: usize = 2;
+
+impl TwoLevel {
+    fn new(
+        system: &SymmetricSystem,
+        network: &Network,
+        elements: &[ContactElement],
+        options: &ExactOptions,
+    ) -> Result<Self, PredictError> {
+        let radii: Vec<f64> = system.order.iter().map(|&i| network.radius[i]).collect();
+        let aggregates = aggregation::aggregate(
+            system.b.len(),
+            elements,
+            &system.rank,
+            &radii,
+            AGGREGATE_RADIUS,
+        );
+        let (diag, couplings) = aggregates.coarse_operator(&system.diag, elements, &system.rank);
+        let coarse = ShiftedCholesky::new(diag, couplings.into_iter(), options)?;
+        Ok(Self { aggregates, coarse })
     }
 }
 
-/// Block-Jacobi preconditioned CG for symmetric `K`.
-fn solve_cg(
-    network: &Network,
-    elements: &[ContactElement],
-    options: &ExactOptions,
-) -> Result<ExactSolution, PredictError> {
-    let n = network.len();
-    // CG runs on particles renumbered breadth-first: neighbours get nearby numbers, so the operator's
-    // gathers hit cache (a generated network's numbering is spatially random). Every vector is permuted
-    // alike, so nothing but the order of floating-point sums changes.
-    let order = breadth_first_order(n, elements);
-    let mut rank = vec![0; n];
-    for (k, &i) in order.iter().enumerate() {
-        rank[i] = k;
-    }
-    let mut diag = vec![Matrix6::<f64>::zeros(); n];
-    for e in elements {
-        let [kpp, _, _, kqq] = e.blocks();
-        diag[rank[e.p]] += kpp;
-        diag[rank[e.q]] += kqq;
-    }
-    let mut op = match ContactOperator::new(n, elements, &rank) {
-        Some(op) => SymmetricOperator::Contacts(op, Vec::new()),
-        None => SymmetricOperator::Blocks(BlockOperator::new(
-            n,
-            elements.iter().map(|e| (rank[e.p], rank[e.q], e.blocks())),
-        )),
-    };
-    let mut zero_block_modes = 0;
-    let precond: Vec<Matrix6<f64>> = diag
-        .iter()
-        .map(|d| {
-            let (inv, dropped) = block_pseudo_inverse(d);
-            zero_block_modes += dropped;
-            inv
-        })
-        .collect();
-    drop(diag);
-    let (b, scale) = right_hand_side(network, elements);
-    let b: Field = order.iter().map(|&i| b[i]).collect();
-    let bnorm = column_dots(&b, &b).map(f64::sqrt);
-    // A probe whose load is rounding noise (perfect lattices: every particle is a centre of symmetry) has
-    // U' = 0 as its exact answer; CG on noise would only chase it.
-    let active: Vec<bool> = (0..6).map(|a| bnorm[a] > 1e-12 * scale[a]).collect();
-    let reference: Vector6<f64> = Vector6::from_fn(|a, _| {
-        if active[a] {
-            bnorm[a]
-        } else {
-            scale[a].max(f64::MIN_POSITIVE)
-        }
-    });
+/// Why CG stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stop {
+    Converged,
+    /// The iteration limit it was given.
+    Limit,
+    /// The monitor predicted too many iterations.
+    Abandoned,
+}
 
-    let mask = Matrix6::from_fn(|_, a| if active[a] { 1.0 } else { 0.0 });
-    let mut x = vec![Matrix6::zeros(); n];
-    let mut r: Field = b.iter().map(|bi| bi.component_mul(&mask)).collect();
-    let mut z: Field = r
-        .par_iter()
-        .zip(precond.par_iter())
-        .map(|(ri, mi)| mi * ri)
-        .collect();
-    let mut p = z.clone();
-    let mut kp = vec![Matrix6::zeros(); n];
-    let mut rz = column_dots(&r, &z);
-    let mut rr = column_dots(&r, &r);
-    let mut iterations = 0;
-    let watched = active.iter().position(|&a| a);
-    let (mut alphas, mut betas) = (Vec::new(), Vec::new());
-    let converged = |rr: &Vector6<f64>| {
-        (0..6).all(|a| !active[a] || rr[a].sqrt() <= options.tolerance * reference[a])
-    };
-    while !converged(&rr) {
-        if iterations >= options.max_iterations {
-            break;
+/// The end state of a CG run (in the solver's particle order).
+struct CgRun {
+    x: Field,
+    iterations: usize,
+    /// CG coefficients of the first loaded probe (for the Lanczos estimate).
+    alphas: Vec<f64>,
+    betas: Vec<f64>,
+    stop: Stop,
+}
+
+/// Eq. 22 set up for CG on the symmetric `K`: particles renumbered breadth-first, the operator, and the
+/// right-hand side with the probes that carry a load.
+struct SymmetricSystem {
+    /// `order[k]` is the network particle at position k; `rank` its inverse.
+    order: Vec<usize>,
+    rank: Vec<usize>,
+    op: SymmetricOperator,
+    /// Diagonal blocks of `K`, in solver order.
+    diag: Vec<Matrix6<f64>>,
+    b: Field,
+    scale: Vector6<f64>,
+    /// A probe whose load is rounding noise (perfect lattices: every particle is a centre of symmetry)
+    /// has U' = 0 as its exact answer; CG on noise would only chase it.
+    active: [bool; 6],
+    /// `‖b_a‖`, or the force scale for an inactive probe.
+    reference: Vector6<f64>,
+}
+
+impl SymmetricSystem {
+    fn new(network: &Network, elements: &[ContactElement]) -> Self {
+        let n = network.len();
+        // CG runs on particles renumbered breadth-first: neighbours get nearby numbers, so the operator's
+        // gathers hit cache (a generated network's numbering is spatially random). Every vector is
+        // permuted alike, so nothing but the order of floating-point sums changes.
+        let order = breadth_first_order(network, elements);
+        let mut rank = vec![0; n];
+        for (k, &i) in order.iter().enumerate() {
+            rank[i] = k;
         }
-        iterations += 1;
-        let pkp = op.apply(&p, &mut kp);
-        // Probes already converged (or inactive) keep alpha = 0: their search directions may vanish.
-        let alpha = Vector6::from_fn(|a, _| {
-            if pkp[a] > 0.0 && rz[a] > 0.0 {
-                rz[a] / pkp[a]
+        let mut diag = vec![Matrix6::<f64>::zeros(); n];
+        for e in elements {
+            let [kpp, _, _, kqq] = e.blocks();
+            diag[rank[e.p]] += kpp;
+            diag[rank[e.q]] += kqq;
+        }
+        let op = match ContactOperator::new(n, elements, &rank) {
+            Some(op) => SymmetricOperator::Contacts(op, Vec::new()),
+            None => SymmetricOperator::Blocks(BlockOperator::new(
+                n,
+                elements.iter().map(|e| (rank[e.p], rank[e.q], e.blocks())),
+            )),
+        };
+        let (b, scale) = right_hand_side(network, elements);
+        let b: Field = order.iter().map(|&i| b[i]).collect();
+        let bnorm = column_dots(&b, &b).map(f64::sqrt);
+        let active: [bool; 6] = std::array::from_fn(|a| bnorm[a] > 1e-12 * scale[a]);
+        let reference = Vector6::from_fn(|a, _| {
+            if active[a] {
+                bnorm[a]
             } else {
-                0.0
+                scale[a].max(f64::MIN_POSITIVE)
             }
         });
-        let da = Matrix6::from_diagonal(&alpha);
-        // One pass over memory for the x, r, z updates and both dots the next step needs.
-        let (rz_new, rr_new) = x
+        Self {
+            order,
+            rank,
+            op,
+            diag,
+            b,
+            scale,
+            active,
+            reference,
+        }
+    }
+
+    /// The block-Jacobi preconditioner and the number of zero modes it dropped.
+    fn block_jacobi(&self) -> (Vec<Matrix6<f64>>, usize) {
+        let mut dropped = 0;
+        let precond = self
+            .diag
+            .iter()
+            .map(|d| {
+                let (inv, zero) = block_pseudo_inverse(d);
+                dropped += zero;
+                inv
+            })
+            .collect();
+        (precond, dropped)
+    }
+
+    /// Preconditioned CG from zero for the six probes at once, until every loaded probe meets
+    /// `tolerance`, `limit` iterations, or `too_slow` (asked at [`AUTO_CHECKPOINTS`] with the Lanczos
+    /// coefficients so far) says stop.
+    fn cg(
+        &mut self,
+        precond: &Preconditioner,
+        limit: usize,
+        tolerance: f64,
+        mut too_slow: Option<&mut dyn FnMut(&[f64], &[f64]) -> bool>,
+    ) -> CgRun {
+        let n = self.b.len();
+        let active = self.active;
+        let mask = Matrix6::from_fn(|_, a| if active[a] { 1.0 } else { 0.0 });
+        let mut x = vec![Matrix6::zeros(); n];
+        let mut r: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
+        let mut z = vec![Matrix6::zeros(); n];
+        precond.apply(&r, &mut z);
+        let mut p = z.clone();
+        let mut kp = vec![Matrix6::zeros(); n];
+        let mut rz = column_dots(&r, &z);
+        let mut rr = column_dots(&r, &r);
+        let mut iterations = 0;
+        let watched = active.iter().position(|&a| a);
+        let (mut alphas, mut betas) = (Vec::new(), Vec::new());
+        let reference = self.reference;
+        let converged = |rr: &Vector6<f64>| {
+            (0..6).all(|a| !active[a] || rr[a].sqrt() <= tolerance * reference[a])
+        };
+        let stop = loop {
+            if converged(&rr) {
+                break Stop::Converged;
+            }
+            if iterations >= limit {
+                break Stop::Limit;
+            }
+            if let Some(f) = too_slow.as_mut()
+                && AUTO_CHECKPOINTS.contains(&iterations)
+                && f(&alphas, &betas)
+            {
+                break Stop::Abandoned;
+            }
+            iterations += 1;
+            let pkp = self.op.apply(&p, &mut kp);
+            // Probes already converged (or inactive) keep alpha = 0: their search directions may vanish.
+            let alpha = Vector6::from_fn(|a, _| {
+                if pkp[a] > 0.0 && rz[a] > 0.0 {
+                    rz[a] / pkp[a]
+                } else {
+                    0.0
+                }
+            });
+            let (rz_new, rr_new) = step(&mut x, &mut r, &mut z, &p, &kp, &alpha, precond);
+            let beta = Vector6::from_fn(|a, _| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
+            if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
+                alphas.push(alpha[w]);
+                betas.push(beta[w]);
+            }
+            let db = Matrix6::from_diagonal(&beta);
+            p.par_iter_mut()
+                .zip(z.par_iter())
+                .for_each(|(pi, zi)| *pi = zi + *pi * db);
+            rz = rz_new;
+            rr = rr_new;
+        };
+        CgRun {
+            x,
+            iterations,
+            alphas,
+            betas,
+            stop,
+        }
+    }
+
+    /// The solution of a finished CG run in network order, its true residual checked: an unconverged run
+    /// is an error naming `--solver`, never a result.
+    fn finish(
+        &mut self,
+        run: CgRun,
+        zero_block_modes: usize,
+        solver: Solver,
+        options: &ExactOptions,
+    ) -> Result<ExactSolution, PredictError> {
+        let CgRun {
+            mut x,
+            iterations,
+            alphas,
+            betas,
+            stop,
+        } = run;
+        remove_mean_translation(&mut x);
+        let op = &mut self.op;
+        let residual = true_residual(
+            |x, y| {
+                op.apply(x, y);
+            },
+            &self.b,
+            &x,
+            &self.scale,
+        );
+        if stop != Stop::Converged {
+            return Err(PredictError::IterationLimit {
+                solver,
+                iterations,
+                residual,
+                target: options.tolerance,
+            });
+        }
+        if residual.is_nan() || residual > options.tolerance * 10.0 {
+            return Err(PredictError::NotConverged {
+                residual,
+                iterations,
+                target: options.tolerance,
+            });
+        }
+        let mut field = vec![Matrix6::zeros(); x.len()];
+        for (k, &i) in self.order.iter().enumerate() {
+            field[i] = x[k];
+        }
+        Ok(ExactSolution {
+            field,
+            residual,
+            iterations,
+            zero_block_modes,
+            condition_estimate: match solver {
+                Solver::Direct => None,
+                _ => lanczos_condition(&alphas, &betas),
+            },
+            solver,
+        })
+    }
+
+    /// The direct solve: CG preconditioned by the Cholesky factor of the shifted `K`, which converges in a
+    /// few iterations at any conditioning (iterative refinement in CG's clothes).
+    fn direct(
+        &mut self,
+        elements: &[ContactElement],
+        jacobi: &(Vec<Matrix6<f64>>, usize),
+        options: &ExactOptions,
+    ) -> Result<ExactSolution, PredictError> {
+        let cholesky = ShiftedCholesky::of_contacts(&self.diag, elements, &self.rank, options)?;
+        let limit = options.max_iterations.min(DIRECT_ITERATION_LIMIT);
+        let run = self.cg(
+            &Preconditioner::Cholesky(&cholesky),
+            limit,
+            options.tolerance,
+            None,
+        );
+        self.finish(run, jacobi.1, Solver::Direct, options)
+    }
+}
+
+/// One CG update: `x += p α`, `r −= K p α`, `z = M r`, and the column dots `rᵀz`, `rᵀr` the next step
+/// needs. Block-Jacobi does it in one pass over memory.
+fn step(
+    x: &mut [Matrix6<f64>],
+    r: &mut [Matrix6<f64>],
+    z: &mut [Matrix6<f64>],
+    p: &[Matrix6<f64>],
+    kp: &[Matrix6<f64>],
+    alpha: &Vector6<f64>,
+    precond: &Preconditioner,
+) -> (Vector6<f64>, Vector6<f64>) {
+    let da = Matrix6::from_diagonal(alpha);
+    match precond {
+        Preconditioner::BlockJacobi(blocks) => x
             .par_iter_mut()
             .zip(r.par_iter_mut())
             .zip(z.par_iter_mut())
-            .zip(p.par_iter().zip(kp.par_iter()).zip(precond.par_iter()))
+            .zip(p.par_iter().zip(kp.par_iter()).zip(blocks.par_iter()))
             .with_min_len(1024)
             .map(|(((xi, ri), zi), ((pi, kpi), mi))| {
                 *xi += pi * da;
@@ -576,61 +936,171 @@ fn solve_cg(
             .into_iter()
             .fold((Vector6::zeros(), Vector6::zeros()), |(a, b), (c, d)| {
                 (a + c, b + d)
-            });
-        let beta = Vector6::from_fn(|a, _| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
-        if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
-            alphas.push(alpha[w]);
-            betas.push(beta[w]);
+            }),
+        Preconditioner::Cholesky(_) | Preconditioner::TwoLevel(..) => {
+            x.par_iter_mut()
+                .zip(r.par_iter_mut())
+                .zip(p.par_iter().zip(kp.par_iter()))
+                .with_min_len(1024)
+                .for_each(|((xi, ri), (pi, kpi))| {
+                    *xi += pi * da;
+                    *ri -= kpi * da;
+                });
+            precond.apply(r, z);
+            (column_dots(r, z), column_dots(r, r))
         }
-        let db = Matrix6::from_diagonal(&beta);
-        p.par_iter_mut()
-            .zip(z.par_iter())
-            .for_each(|(pi, zi)| *pi = zi + *pi * db);
-        rz = rz_new;
-        rr = rr_new;
     }
-    remove_mean_translation(&mut x);
-    // The recurrence residual drifts from the true one; report the true one.
-    let residual = op.residual(&b, &x, &scale);
-    let mut field = vec![Matrix6::zeros(); n];
-    for (k, &i) in order.iter().enumerate() {
-        field[i] = x[k];
+}
+
+impl Preconditioner<'_> {
+    /// `z = M r`.
+    fn apply(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
+        match self {
+            Preconditioner::BlockJacobi(blocks) => z
+                .par_iter_mut()
+                .zip(r.par_iter().zip(blocks.par_iter()))
+                .for_each(|(zi, (ri, mi))| *zi = mi * ri),
+            Preconditioner::Cholesky(c) => c.apply(r, z),
+            Preconditioner::TwoLevel(blocks, two) => {
+                Preconditioner::BlockJacobi(blocks).apply(r, z);
+                let rc = two.aggregates.restrict(r);
+                let mut zc = vec![Matrix6::zeros(); rc.len()];
+                two.coarse.apply(&rc, &mut zc);
+                two.aggregates.prolong_add(&zc, z);
+            }
+        }
     }
-    if residual.is_nan() || residual > options.tolerance * 10.0 {
-        return Err(PredictError::NotConverged {
-            residual,
-            iterations,
-            target: options.tolerance,
+}
+
+/// The direct solve's refinement iterations: with the 1e-12 shift each reduces the error by ≳ 1e3 even at
+/// kt/kn = 1e-9, so a tolerance of 1e-12 needs a handful; more means the factorisation failed.
+const DIRECT_ITERATION_LIMIT: usize = 200;
+
+/// Relative shifts `ε` tried in turn for `K + ε diag(K)`: the smallest keeps the preconditioned spectrum
+/// `λ/(λ + ε d)` within 1e-3 of 1 down to floppy-mode eigenvalues ~kt d at kt/kn = 1e-9 and makes the
+/// semi-definite `K` (translations, floppy mechanisms at kt = 0) definite; the larger ones are for a
+/// factorisation that meets a non-positive pivot by rounding.
+const SHIFTS: [f64; 3] = [1e-12, 1e-9, 1e-6];
+
+/// `K + ε diag(K)` by sparse Cholesky (faer, supernodal with an AMD ordering), over the solver's order;
+/// dofs without stiffness (rotations at kt = 0, whose rows of `K` are zero) get a unit diagonal.
+struct ShiftedCholesky {
+    llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
+}
+
+impl ShiftedCholesky {
+    /// Of the fine `K`, from its diagonal blocks and its contacts (solver order).
+    fn of_contacts(
+        diag: &[Matrix6<f64>],
+        elements: &[ContactElement],
+        rank: &[usize],
+        options: &ExactOptions,
+    ) -> Result<Self, PredictError> {
+        let couplings = elements.iter().map(|e| {
+            let [_, kpq, kqp, _] = e.blocks();
+            (rank[e.p], rank[e.q], kpq, kqp)
         });
+        Self::new(diag.to_vec(), couplings, options)
     }
-    Ok(ExactSolution {
-        field,
-        residual,
-        iterations,
-        zero_block_modes,
-        condition_estimate: lanczos_condition(&alphas, &betas),
-    })
+
+    /// Of the block-sparse symmetric matrix with diagonal blocks `diagonal` and couplings
+    /// `(p, q, A_pq, A_qp)` (several for one pair add up).
+    fn new(
+        mut diagonal: Vec<Matrix6<f64>>,
+        couplings: impl Iterator<Item = (usize, usize, Matrix6<f64>, Matrix6<f64>)>,
+        options: &ExactOptions,
+    ) -> Result<Self, PredictError> {
+        use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+        use faer::sparse::{SparseColMat, Triplet};
+        let dofs = 6 * diagonal.len();
+        // The lower triangle: diagonal blocks (with a contact's coupling to its own image), then each
+        // coupling on the lower side.
+        let mut off = Vec::new();
+        for (p, q, kpq, kqp) in couplings {
+            if p == q {
+                diagonal[p] += kpq + kqp;
+                continue;
+            }
+            let (row, col, block) = if p > q { (p, q, kpq) } else { (q, p, kqp) };
+            for r in 0..6 {
+                for c in 0..6 {
+                    if block[(r, c)] != 0.0 {
+                        off.push(Triplet::new(6 * row + r, 6 * col + c, block[(r, c)]));
+                    }
+                }
+            }
+        }
+        let failed = |residual: f64| PredictError::NotConverged {
+            residual,
+            iterations: 0,
+            target: options.tolerance,
+        };
+        for shift in SHIFTS {
+            let mut triplets = off.clone();
+            for (i, d) in diagonal.iter().enumerate() {
+                for c in 0..6 {
+                    for r in c..6 {
+                        let v = if r == c {
+                            if d[(r, r)] > 0.0 {
+                                d[(r, r)] * (1.0 + shift)
+                            } else {
+                                1.0
+                            }
+                        } else {
+                            d[(r, c)]
+                        };
+                        if v != 0.0 {
+                            triplets.push(Triplet::new(6 * i + r, 6 * i + c, v));
+                        }
+                    }
+                }
+            }
+            let a = SparseColMat::<usize, f64>::try_new_from_triplets(dofs, dofs, &triplets)
+                .map_err(|_| failed(f64::INFINITY))?;
+            let symbolic = SymbolicLlt::try_new(a.symbolic(), faer::Side::Lower)
+                .map_err(|_| failed(f64::INFINITY))?;
+            if let Ok(llt) = Llt::try_new_with_symbolic(symbolic, a.as_ref(), faer::Side::Lower) {
+                return Ok(Self { llt });
+            }
+        }
+        Err(failed(f64::INFINITY))
+    }
+
+    /// `z = (K + ε diag K)⁻¹ r`, the six probes as six right-hand sides.
+    fn apply(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
+        use faer::linalg::solvers::Solve;
+        let n = r.len();
+        let mut rhs = faer::Mat::<f64>::from_fn(6 * n, 6, |d, c| r[d / 6][(d % 6, c)]);
+        self.llt.solve_in_place(rhs.as_mut());
+        for (i, zi) in z.iter_mut().enumerate() {
+            *zi = Matrix6::from_fn(|row, c| rhs[(6 * i + row, c)]);
+        }
+    }
 }
 
 /// Particles in breadth-first order over the contacts (Cuthill–McKee without the degree sort), every
-/// connected component in turn.
-fn breadth_first_order(n: usize, elements: &[ContactElement]) -> Vec<usize> {
-    let mut start = vec![0usize; n + 1];
-    for e in elements {
-        start[e.p + 1] += 1;
-        start[e.q + 1] += 1;
-    }
-    for i in 0..n {
-        start[i + 1] += start[i];
-    }
-    let mut fill = start.clone();
-    let mut adjacent = vec![0; start[n]];
-    for e in elements {
-        adjacent[fill[e.p]] = e.q;
-        fill[e.p] += 1;
-        adjacent[fill[e.q]] = e.p;
-        fill[e.q] += 1;
-    }
+/// connected component in turn. Uses the network's incidence lists when `elements` are its contacts.
+fn breadth_first_order(network: &Network, elements: &[ContactElement]) -> Vec<usize> {
+    let n = network.len();
+    let own = elements.len() == network.contacts.len()
+        && elements
+            .iter()
+            .zip(&network.contacts)
+            .all(|(e, c)| e.p == c.p && e.q == c.q);
+    let built = (!own).then(|| incidence_lists(n, elements.iter().map(|e| (e.p, e.q))));
+    let incident = |i: usize| -> &[usize] {
+        match &built {
+            None => network.incident(i),
+            Some((start, edges)) => &edges[start[i]..start[i + 1]],
+        }
+    };
+    let other = |i: usize, k: usize| {
+        if elements[k].p == i {
+            elements[k].q
+        } else {
+            elements[k].p
+        }
+    };
     let mut seen = vec![false; n];
     let mut order = Vec::with_capacity(n);
     for root in 0..n {
@@ -643,7 +1113,8 @@ fn breadth_first_order(n: usize, elements: &[ContactElement]) -> Vec<usize> {
         while head < order.len() {
             let i = order[head];
             head += 1;
-            for &j in &adjacent[start[i]..start[i + 1]] {
+            for &k in incident(i) {
+                let j = other(i, k);
                 if !seen[j] {
                     seen[j] = true;
                     order.push(j);
@@ -700,6 +1171,179 @@ mod tests {
     }
 
     use super::*;
+    use crate::io::assembly::Assembly;
+    use crate::model::contact::{self, ContactLaw};
+    use crate::model::field;
+
+    fn fixture(name: &str) -> Network {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("fixtures")
+            .join(name);
+        Network::from_assembly(&Assembly::read(&dir).expect("fixture"))
+    }
+
+    /// The stress- and energy-based stiffness of the exact field under `solver`, and how it was solved.
+    fn stiffness(
+        network: &Network,
+        kt_kn: f64,
+        solver: Solver,
+        tolerance: f64,
+    ) -> (Matrix6<f64>, Matrix6<f64>, ExactSolution) {
+        let law = ContactLaw::with_ratio(kt_kn);
+        let elements = contact::elements(network, &law);
+        let options = ExactOptions {
+            tolerance,
+            solver,
+            ..ExactOptions::default()
+        };
+        let s = solve(network, &elements, &options).expect("solved");
+        let pair = field::evaluate(&elements, Some(&s.field), network.volume);
+        (pair.stress, pair.energy, s)
+    }
+
+    /// `‖a − b‖ / s` with `s` the uniform-strain stiffness's norm: the scale of a network even where the
+    /// exact stiffness vanishes (floppy at kt = 0).
+    fn gap(a: &Matrix6<f64>, b: &Matrix6<f64>, network: &Network, kt_kn: f64) -> f64 {
+        let elements = contact::elements(network, &ContactLaw::with_ratio(kt_kn));
+        let s = field::evaluate(&elements, None, network.volume)
+            .energy
+            .norm();
+        (a - b).norm() / s
+    }
+
+    /// CG and the direct solve answer the same linear problem: at a residual of 1e-12 their moduli differ
+    /// by ≲ κ · 1e-12 (stress) relative, far below the 1e-9 asked, on every kind of fixture (lattices with
+    /// unloaded probes, frictionless jammed, thinned near-floppy, polydisperse, YADE frictional).
+    #[test]
+    fn cg_and_direct_agree_on_the_fixtures() {
+        for name in [
+            "sc-3",
+            "fcc-2",
+            "fcc-perturbed-3",
+            "jammed-z6-500",
+            "jammed-z4.5-500",
+            "jammed-poly10-600",
+            "yade-p7e-3-500",
+            "yade-p0.9e-3-2000",
+        ] {
+            let net = fixture(name);
+            let (cs, ce, c) = stiffness(&net, 0.8, Solver::Cg, 1e-12);
+            let (ds, de, d) = stiffness(&net, 0.8, Solver::Direct, 1e-12);
+            assert_eq!((c.solver, d.solver), (Solver::Cg, Solver::Direct));
+            assert!(d.residual <= 1e-11, "{name}: {}", d.residual);
+            // A direct solve needs a handful of refinement steps, CG tens to hundreds.
+            assert!(d.iterations <= 10, "{name}: {} iterations", d.iterations);
+            for (a, b) in [(cs, ds), (ce, de)] {
+                let g = gap(&a, &b, &net, 0.8);
+                assert!(g < 1e-9, "{name}: {g:e}");
+            }
+            // At kt/kn = 0.8 auto keeps block-Jacobi CG: the same iterations, the same numbers.
+            let (auto, _, a) = stiffness(&net, 0.8, Solver::Auto, 1e-12);
+            assert_eq!(
+                (a.solver, a.iterations),
+                (Solver::Cg, c.iterations),
+                "{name}"
+            );
+            assert_eq!(auto, cs, "{name}");
+        }
+    }
+
+    /// The extremes of the stability table's stiffness sweep (kt/kn from 0 to 10) on the network rigid even
+    /// frictionless: CG and direct agree to 1e-9 of the uniform scale (κ ≲ 1e4 here, so CG copes).
+    #[test]
+    fn cg_and_direct_agree_at_the_stiffness_extremes() {
+        let net = fixture("jammed-z6-500");
+        for kt in crate::studies::stability::STIFFNESS_RATIOS {
+            let (cs, ce, _) = stiffness(&net, kt, Solver::Cg, 1e-12);
+            let (ds, de, _) = stiffness(&net, kt, Solver::Direct, 1e-12);
+            for (a, b) in [(cs, ds), (ce, de)] {
+                let g = gap(&a, &b, &net, kt);
+                assert!(g < 1e-9, "kt/kn = {kt}: {g:e}");
+            }
+        }
+    }
+
+    /// Below Z = 6 at small kt the mechanisms of the frictionless network are resisted only by the
+    /// tangential springs, κ ∝ kn/kt: auto recognises it from the first CG iterations and solves directly,
+    /// in the direct solve's handful of iterations; at kt = 0 the floppy network's exact moduli vanish, and
+    /// the direct solve (its `K` semi-definite, made definite by the shift) finds them too.
+    #[test]
+    fn auto_solves_the_floppy_network_at_small_kt_directly() {
+        let net = fixture("jammed-z4.5-500");
+        for kt in [1e-9, 1e-6] {
+            let (a, _, s) = stiffness(&net, kt, Solver::Auto, 1e-10);
+            let (d, _, _) = stiffness(&net, kt, Solver::Direct, 1e-10);
+            assert_eq!(s.solver, Solver::Direct, "kt/kn = {kt}");
+            assert!(s.iterations <= 10, "{}", s.iterations);
+            assert_eq!(a, d);
+        }
+        let (cs, _, _) = stiffness(&net, 0.0, Solver::Cg, 1e-12);
+        let (ds, de, d) = stiffness(&net, 0.0, Solver::Direct, 1e-12);
+        assert!(d.residual <= 1e-11);
+        assert!(gap(&ds, &Matrix6::zeros(), &net, 0.0) < 1e-9);
+        assert!(gap(&de, &Matrix6::zeros(), &net, 0.0) < 1e-9);
+        assert!(gap(&cs, &ds, &net, 0.0) < 1e-9);
+        // The kt = 0 field is admissible at kt, so 0 ⪯ M(kt) ⪯ M(0) + kt T = kt T, T its tangential energy
+        // (the energy is linear in kt at a fixed field): the direct solve at 1e-9 and 1e-6 inside the bound.
+        let energy = |kt: f64| {
+            let elements = contact::elements(&net, &ContactLaw::with_ratio(kt));
+            field::evaluate(&elements, Some(&d.field), net.volume).energy
+        };
+        let tangential = energy(1.0) - energy(0.0);
+        for kt in [1e-9, 1e-6] {
+            let (_, m, _) = stiffness(&net, kt, Solver::Direct, 1e-12);
+            let scale = (tangential * kt).norm();
+            let lowest = |a: Matrix6<f64>| {
+                SymmetricEigen::new((a + a.transpose()) * 0.5)
+                    .eigenvalues
+                    .min()
+            };
+            assert!(lowest(m) > -1e-9 * scale, "kt/kn = {kt}: M(kt) ⪰ 0");
+            assert!(
+                lowest(tangential * kt - m) > -1e-9 * scale,
+                "kt/kn = {kt}: M(kt) ⪯ kt T"
+            );
+            assert!(
+                m.norm() > 1e-3 * scale,
+                "kt/kn = {kt}: rigid again ({:e})",
+                m.norm() / scale
+            );
+        }
+    }
+
+    /// CG that runs out of iterations is an error naming the way out, never a result.
+    #[test]
+    fn the_iteration_limit_is_an_error_naming_the_option() {
+        let net = fixture("jammed-z6-500");
+        let elements = contact::elements(&net, &ContactLaw::with_ratio(0.8));
+        let options = ExactOptions {
+            max_iterations: 5,
+            solver: Solver::Cg,
+            ..ExactOptions::default()
+        };
+        let err = solve(&net, &elements, &options).unwrap_err();
+        assert!(
+            matches!(err, PredictError::IterationLimit { iterations: 5, .. }),
+            "{err}"
+        );
+        assert!(err.to_string().contains("--solver direct"), "{err}");
+    }
+
+    /// The breadth-first order from the network's incidence lists is the one from lists built afresh.
+    #[test]
+    fn breadth_first_order_is_a_permutation_from_either_list() {
+        let net = fixture("yade-p7e-3-500");
+        let elements = contact::elements(&net, &ContactLaw::with_ratio(0.8));
+        let own = breadth_first_order(&net, &elements);
+        let reversed: Vec<ContactElement> = elements.iter().rev().cloned().collect();
+        let other = breadth_first_order(&net, &reversed);
+        for order in [&own, &other] {
+            let mut sorted = order.to_vec();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..net.len()).collect::<Vec<_>>());
+        }
+        assert_eq!(own[0], 0);
+    }
 
     #[test]
     fn pseudo_inverse_drops_exact_zero_modes() {

@@ -2,6 +2,7 @@
 //! (Eq. 22), the prestressed exact solution, and the local adjustment field (Section 4) with its shells and
 //! their block factorisation; `predict` runs them together and `partition` splits the LAF work.
 
+mod aggregation;
 pub mod budget;
 mod dense;
 pub mod exact;
@@ -38,6 +39,15 @@ pub enum PredictError {
         "the exact solve did not converge: relative residual {residual:.3e} after {iterations} iterations (target {target:.1e})"
     )]
     NotConverged {
+        residual: f64,
+        iterations: usize,
+        target: f64,
+    },
+    #[error(
+        "the exact solve ({solver}) reached its iteration limit: relative residual {residual:.3e} after {iterations} iterations (target {target:.1e}); the network is too ill-conditioned for CG: use --solver direct (in a scene, solver = \"direct\"), which does not depend on the conditioning"
+    )]
+    IterationLimit {
+        solver: crate::estimate::exact::Solver,
         residual: f64,
         iterations: usize,
         target: f64,

@@ -7,7 +7,7 @@ use nalgebra::Matrix6;
 use serde::Serialize;
 
 use crate::estimate::PredictError;
-use crate::estimate::exact::{self, ExactOptions};
+use crate::estimate::exact::{self, ExactOptions, Solver};
 use crate::estimate::laf::{self, ShellStats};
 use crate::estimate::method::{Basis, Method};
 use crate::estimate::uniform;
@@ -115,6 +115,14 @@ pub struct ExactReport {
     /// Lanczos estimate of the preconditioned condition number (CG solves only).
     pub condition_estimate: Option<f64>,
     pub seconds: f64,
+    /// The solver used; absent for block-Jacobi CG (the only solver before `--solver`), so that the JSON
+    /// of a CG solve is what it always was.
+    #[serde(skip_serializing_if = "is_cg")]
+    pub solver: Solver,
+}
+
+fn is_cg(solver: &Solver) -> bool {
+    *solver == Solver::Cg
 }
 
 /// All estimates at one stiffness ratio.
@@ -265,6 +273,7 @@ pub fn predict_with_progress(
             zero_block_modes: solution.zero_block_modes,
             condition_estimate: solution.condition_estimate,
             seconds,
+            solver: solution.solver,
         });
     }
 
@@ -417,9 +426,13 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
     if let Some(x) = prediction.exact.as_ref().filter(|_| with_time) {
         let _ = writeln!(
             out,
-            "exact: relative residual {:.2e} after {} CG iterations, {} zero block modes, condition ≈ {}",
+            "exact: relative residual {:.2e} after {} {} iterations, {} zero block modes, condition ≈ {}",
             x.residual,
             x.iterations,
+            match x.solver {
+                Solver::Direct => "direct (Cholesky-preconditioned CG)",
+                _ => "CG",
+            },
             x.zero_block_modes,
             x.condition_estimate.map_or("-".to_string(), |c| format!(
                 "{c:.2e} (preconditioned, Lanczos)"

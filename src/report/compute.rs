@@ -10,6 +10,7 @@ use serde_json::Value;
 
 use crate::dem::yade::Yade;
 use crate::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, ProbeResult};
+use crate::estimate::exact::Solver;
 use crate::estimate::method::{Basis, Method};
 use crate::estimate::predict::{self, PredictOptions};
 use crate::io::assembly::Assembly;
@@ -163,10 +164,16 @@ fn sha_hex(text: &str) -> String {
     crate::io::digest::sha256_hex(text.as_bytes())
 }
 
-/// The cache key of a job: lafield's version, the assembly's content hash and the job's parameters.
-pub fn job_key(assembly_sha: &str, job: &Job) -> String {
+/// The cache key of a job: lafield's version, the assembly's content hash and the job's parameters. An
+/// exact job under a solver other than the default `auto` names it (so the keys of every existing cache
+/// entry are unchanged).
+pub fn job_key(assembly_sha: &str, job: &Job, solver: Solver) -> String {
+    let solver = match (job.kind, solver) {
+        (JobKind::Exact, Solver::Cg | Solver::Direct) => format!("solver {solver}\n"),
+        _ => String::new(),
+    };
     sha_hex(&format!(
-        "lafield {}\nassembly {assembly_sha}\nkt_kn {:?}\njob {}\n",
+        "lafield {}\nassembly {assembly_sha}\nkt_kn {:?}\njob {}\n{solver}",
         env!("CARGO_PKG_VERSION"),
         job.kt_kn,
         job.kind.label()
@@ -212,9 +219,11 @@ fn compute_job(
     net: &Network,
     job: &Job,
     name: &str,
+    solver: Solver,
 ) -> Result<JobRecord, crate::estimate::PredictError> {
     let mut options = PredictOptions::new(job.kt_kn, Vec::new());
     options.exact = job.kind == JobKind::Exact;
+    options.exact_options.solver = solver;
     if let JobKind::Laf(m) = job.kind {
         options.shells = vec![m];
     }
@@ -416,10 +425,10 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             job.kt_kn,
             job.kind.label()
         ));
-        let key = job_key(&info.sha256, job);
+        let key = job_key(&info.sha256, job, scene.solver);
         let path = options.cache.map(|c| c.join(format!("{key}.json")));
         let compute = || {
-            compute_job(&networks[job.assembly], job, &info.name).map_err(|source| {
+            compute_job(&networks[job.assembly], job, &info.name, scene.solver).map_err(|source| {
                 ReportError::Predict {
                     assembly: info.path.clone(),
                     source,

@@ -261,6 +261,7 @@ mod tests {
                 zero_block_modes: 0,
                 condition_estimate: None,
                 seconds: 0.0,
+                solver: crate::estimate::exact::Solver::Cg,
             }),
         }
     }

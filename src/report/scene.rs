@@ -184,6 +184,9 @@ struct RawScene {
     probe: ProbeSettings,
     #[serde(default)]
     figures: RawFigures,
+    /// Solver of the exact jobs (`--solver` of predict).
+    #[serde(default)]
+    solver: crate::estimate::exact::Solver,
 }
 
 #[derive(Deserialize)]
@@ -364,6 +367,8 @@ pub struct Scene {
     /// Every truth a run declares (the exact truth is also a job).
     pub truths: Vec<TruthJob>,
     pub figures: Figures,
+    /// Solver of the exact jobs.
+    pub solver: crate::estimate::exact::Solver,
 }
 
 fn line_of(text: &str, offset: usize) -> usize {
@@ -656,6 +661,7 @@ impl Scene {
             jobs,
             truths,
             figures,
+            solver: raw.solver,
         })
     }
 

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::estimate::exact::{self, ExactOptions};
+use crate::estimate::exact::{self, ExactOptions, PreconditionerKind, Solver};
 use crate::estimate::laf;
 use crate::estimate::method::Method;
 use crate::model::contact::{self, ContactLaw};
@@ -112,12 +112,13 @@ pub fn measure<T>(f: impl FnOnce() -> T) -> (T, f64, f64, f64) {
     )
 }
 
-/// Runs uniform, exact (if `with_exact`) and LAF for each shell order on a network and measures each.
+/// Runs uniform, the exact solve under each of `exact` (the first is the reference of the deviations)
+/// and LAF for each shell order on a network and measures each.
 pub fn run(
     network: &Network,
     kt_kn: f64,
     shells: &[usize],
-    with_exact: bool,
+    exact: &[ExactOptions],
     progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<BenchRow>, crate::estimate::PredictError> {
     let law = ContactLaw::with_ratio(kt_kn);
@@ -146,18 +147,19 @@ pub fn run(
         dev_g: None,
     });
 
-    // Deviations are relative to the exact moduli when they were computed.
+    // Deviations are relative to the exact moduli (the first exact row's) when they were computed.
     let mut exact_moduli: Option<Moduli> = None;
-    if with_exact {
+    for options in exact {
         let (solution, wall, cpu, rss) = measure(|| {
             let elements = contact::elements(network, &law);
-            exact::solve(network, &elements, &ExactOptions::default()).map(|s| {
+            exact::solve(network, &elements, options).map(|s| {
                 let pair = field::evaluate(&elements, Some(&s.field), network.volume);
-                (s.iterations, s.residual, pair)
+                (s.iterations, s.solver, s.residual, pair)
             })
         });
-        let (iterations, residual, pair) = solution?;
+        let (iterations, used, residual, pair) = solution?;
         let x = moduli(&pair.stress);
+        let reference = *exact_moduli.get_or_insert(x);
         rows.push(BenchRow {
             estimator: BenchEstimator::Estimate(Method::Exact),
             particles: n,
@@ -165,16 +167,21 @@ pub fn run(
             wall_seconds: wall,
             cpu_seconds: cpu,
             peak_rss_mib: rss,
-            work: format!("{iterations} CG it."),
+            work: match (used, options.preconditioner) {
+                (Solver::Direct, _) => format!("{iterations} chol it."),
+                (_, PreconditionerKind::BlockJacobi) => format!("{iterations} CG it."),
+                (_, PreconditionerKind::TwoLevel) => format!("{iterations} 2L it."),
+            },
             residual: Some(residual),
             k: x.k,
             g: x.g,
-            dev_k: Some(0.0),
-            dev_g: Some(0.0),
+            dev_k: Some(x.k / reference.k - 1.0),
+            dev_g: Some(x.g / reference.g - 1.0),
         });
+    }
+    if let Some(x) = exact_moduli {
         rows[0].dev_k = Some(u.k / x.k - 1.0);
         rows[0].dev_g = Some(u.g / x.g - 1.0);
-        exact_moduli = Some(x);
     }
 
     for &m in shells {

@@ -163,7 +163,11 @@ fn solve_with(
     let uniform = field::evaluate(&elements, None, network.volume).energy * factor;
     let options = ExactOptions {
         tolerance: RESIDUAL,
-        direct,
+        solver: if direct {
+            exact::Solver::Direct
+        } else {
+            exact::Solver::Cg
+        },
         ..ExactOptions::default()
     };
     let solution = exact::solve(network, &elements, &options).map_err(err)?;
