@@ -458,9 +458,11 @@ pub fn solve(
 /// decide.
 fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
     let kt_kn = stiffness_ratio(elements);
+    // kt/kn read back from S carries rounding of ~1e-16 (tr S at kt = 0); 1e-12 is far above it and far
+    // below any kt a user sets.
     network.len() <= AUTO_DIRECT_PARTICLES
         && network.coordination() < 6.0
-        && kt_kn > 0.0
+        && kt_kn > 1e-12
         && kt_kn < AUTO_DIRECT_KT
 }
 
@@ -1035,22 +1037,34 @@ impl ShiftedCholesky {
             iterations: 0,
             target: options.tolerance,
         };
+        // A dof without stiffness (a rotation at kt = 0, its diagonal rounding noise against its block's
+        // largest, the same 1e-12 as the block pseudo-inverse's) has a zero row of K: pinned, unit diagonal.
+        let pinned: Vec<bool> = diagonal
+            .iter()
+            .flat_map(|d| {
+                let largest = (0..6).map(|k| d[(k, k)]).fold(0.0, f64::max);
+                (0..6).map(move |k| d[(k, k)] <= 1e-12 * largest)
+            })
+            .collect();
         for shift in SHIFTS {
-            let mut triplets = off.clone();
+            let mut triplets: Vec<_> = off
+                .iter()
+                .filter(|t| !pinned[t.row] && !pinned[t.col])
+                .copied()
+                .collect();
             for (i, d) in diagonal.iter().enumerate() {
                 for c in 0..6 {
                     for r in c..6 {
-                        let v = if r == c {
-                            if d[(r, r)] > 0.0 {
-                                d[(r, r)] * (1.0 + shift)
-                            } else {
-                                1.0
-                            }
+                        let (row, col) = (6 * i + r, 6 * i + c);
+                        let v = if pinned[row] || pinned[col] {
+                            if r == c { 1.0 } else { 0.0 }
+                        } else if r == c {
+                            d[(r, r)] * (1.0 + shift)
                         } else {
                             d[(r, c)]
                         };
                         if v != 0.0 {
-                            triplets.push(Triplet::new(6 * i + r, 6 * i + c, v));
+                            triplets.push(Triplet::new(row, col, v));
                         }
                     }
                 }
