@@ -171,10 +171,10 @@ mod tests {
         let rank: Vec<usize> = (0..net.len()).collect();
         let agg = aggregate(net.len(), &elements, &rank, &net.radius, 1);
         assert!(agg.count > 1 && agg.count < net.len());
-        // d_i from P_i's block −[d_i]×.
+        // d_i from P_i's block −[d_i]× = [[0, d_z, −d_y], [−d_z, 0, d_x], [d_y, −d_x, 0]].
         let d = |i: usize| {
             let m = agg.prolongation[i];
-            Vector3::new(m[(2, 4)], m[(0, 5)], m[(1, 3)])
+            Vector3::new(m[(1, 5)], m[(2, 3)], m[(0, 4)])
         };
         let mut rigid = 0;
         for e in &elements {

@@ -38,8 +38,8 @@ pub enum Solver {
     Auto,
     /// Block-Jacobi CG only; reaching the iteration limit is an error.
     Cg,
-    /// CG preconditioned by a sparse Cholesky factorisation of `K` (plus a relative shift of 1e-12 on its
-    /// diagonal): a few iterations at any kt, at the cost of the factorisation.
+    /// Iterative refinement with a sparse Cholesky factorisation of `K` (plus a relative shift of 1e-12
+    /// on its diagonal): a few iterations at any kt, at the cost of the factorisation.
     Direct,
 }
 
@@ -396,7 +396,7 @@ fn rhs_from_loads(
 }
 
 /// Solves Eq. 22 for all non-rattlers and the six unit probes. A symmetric `K` is solved as
-/// `options.solver` says (CG, the Cholesky-preconditioned direct solve, or CG giving way to it); a
+/// `options.solver` says (CG, the Cholesky-refined direct solve, or CG giving way to it); a
 /// non-symmetric one (the yade convention) always by sparse LU.
 pub fn solve(
     network: &Network,
@@ -617,8 +617,6 @@ impl SymmetricOperator {
 enum Preconditioner<'a> {
     /// Per particle, the pseudo-inverse of its diagonal block.
     BlockJacobi(&'a [Matrix6<f64>]),
-    /// The sparse Cholesky factor of the shifted `K`.
-    Cholesky(&'a ShiftedCholesky),
     /// Block-Jacobi plus the coarse correction on the aggregates' rigid motions, added:
     /// `M = D⁺ + P A_c⁻¹ Pᵀ`.
     TwoLevel(&'a [Matrix6<f64>], &'a TwoLevel),
@@ -886,8 +884,10 @@ impl SymmetricSystem {
         })
     }
 
-    /// The direct solve: CG preconditioned by the Cholesky factor of the shifted `K`, which converges in a
-    /// few iterations at any conditioning (iterative refinement in CG's clothes).
+    /// The direct solve: iterative refinement `x += M (b − K x)` with `M` the Cholesky factor of the
+    /// shifted `K`, which contracts the error by ≳ 1e2 per step at any conditioning. Not CG: with `M`
+    /// this close to `K⁻¹`, CG's directions degenerate after the first step, and `M`'s large eigenvalues
+    /// on the null space (translations, mechanisms) blow rounding up through its coefficients.
     fn direct(
         &mut self,
         elements: &[ContactElement],
@@ -896,12 +896,38 @@ impl SymmetricSystem {
     ) -> Result<ExactSolution, PredictError> {
         let cholesky = ShiftedCholesky::of_contacts(&self.diag, elements, &self.rank, options)?;
         let limit = options.max_iterations.min(DIRECT_ITERATION_LIMIT);
-        let run = self.cg(
-            &Preconditioner::Cholesky(&cholesky),
-            limit,
-            options.tolerance,
-            None,
-        );
+        let n = self.b.len();
+        let active = self.active;
+        let mask = Matrix6::from_fn(|_, a| if active[a] { 1.0 } else { 0.0 });
+        let b: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
+        let mut x = vec![Matrix6::zeros(); n];
+        let (mut kx, mut z) = (vec![Matrix6::zeros(); n], vec![Matrix6::zeros(); n]);
+        let mut iterations = 0;
+        let stop = loop {
+            self.op.apply(&x, &mut kx);
+            let r: Field = b.iter().zip(&kx).map(|(bi, ki)| bi - ki).collect();
+            let rr = column_dots(&r, &r);
+            if (0..6).all(|a| !active[a] || rr[a].sqrt() <= options.tolerance * self.reference[a]) {
+                break Stop::Converged;
+            }
+            if iterations >= limit {
+                break Stop::Limit;
+            }
+            iterations += 1;
+            cholesky.apply(&r, &mut z);
+            // The null space's share of z is rounding amplified by 1/ε; its translations go at once.
+            remove_mean_translation(&mut z);
+            for (xi, zi) in x.iter_mut().zip(&z) {
+                *xi += zi;
+            }
+        };
+        let run = CgRun {
+            x,
+            iterations,
+            alphas: Vec::new(),
+            betas: Vec::new(),
+            stop,
+        };
         self.finish(run, jacobi.1, Solver::Direct, options)
     }
 }
@@ -939,7 +965,7 @@ fn step(
             .fold((Vector6::zeros(), Vector6::zeros()), |(a, b), (c, d)| {
                 (a + c, b + d)
             }),
-        Preconditioner::Cholesky(_) | Preconditioner::TwoLevel(..) => {
+        Preconditioner::TwoLevel(..) => {
             x.par_iter_mut()
                 .zip(r.par_iter_mut())
                 .zip(p.par_iter().zip(kp.par_iter()))
@@ -962,7 +988,6 @@ impl Preconditioner<'_> {
                 .par_iter_mut()
                 .zip(r.par_iter().zip(blocks.par_iter()))
                 .for_each(|(zi, (ri, mi))| *zi = mi * ri),
-            Preconditioner::Cholesky(c) => c.apply(r, z),
             Preconditioner::TwoLevel(blocks, two) => {
                 Preconditioner::BlockJacobi(blocks).apply(r, z);
                 let rc = two.aggregates.restrict(r);
@@ -974,7 +999,7 @@ impl Preconditioner<'_> {
     }
 }
 
-/// The direct solve's refinement iterations: with the 1e-12 shift each reduces the error by ≳ 1e3 even at
+/// The direct solve's refinement iterations: with the 1e-12 shift each reduces the error by ≳ 1e2 even at
 /// kt/kn = 1e-9, so a tolerance of 1e-12 needs a handful; more means the factorisation failed.
 const DIRECT_ITERATION_LIMIT: usize = 200;
 

@@ -430,7 +430,7 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
             x.residual,
             x.iterations,
             match x.solver {
-                Solver::Direct => "direct (Cholesky-preconditioned CG)",
+                Solver::Direct => "direct (Cholesky refinement)",
                 _ => "CG",
             },
             x.zero_block_modes,
