@@ -54,7 +54,7 @@ pub fn solve(
         options,
     );
     remove_mean_translation(&mut x);
-    let residual = true_residual(&op, &b, &x, &scale);
+    let residual = true_residual(|x, y| op.apply(x, y), &b, &x, &scale);
     if residual.is_nan() || residual > options.tolerance * 10.0 {
         return Err(PredictError::NotConverged {
             residual,
@@ -230,7 +230,7 @@ mod tests {
     /// On a YADE packing under YADE's (non-symmetric) convention, BiCGStab and the sparse LU give the
     /// same field: max entry difference ≤ 1e-8 of the field's largest entry, which a 1e-11 residual with
     /// κ ~ 1e3 (these packings' Lanczos estimates) bounds at ~1e-8. (Near-floppy cases, kt → 0 on a
-    /// packing below Z = 6, are the sparse LU's: `ExactOptions::direct`.)
+    /// packing below Z = 6, are the sparse LU's: `Solver::Direct`.)
     #[test]
     fn agrees_with_the_sparse_lu_on_a_yade_packing() {
         use crate::io::assembly::Assembly;

@@ -3,6 +3,7 @@
 //! their block factorisation; `predict` runs them together, `field_export` writes their fields for ParaView,
 //! and `partition` splits the LAF work.
 
+mod aggregation;
 mod bicgstab;
 pub mod budget;
 mod dense;
@@ -41,6 +42,15 @@ pub enum PredictError {
         "the exact solve did not converge: relative residual {residual:.3e} after {iterations} iterations (target {target:.1e})"
     )]
     NotConverged {
+        residual: f64,
+        iterations: usize,
+        target: f64,
+    },
+    #[error(
+        "the exact solve ({solver}) reached its iteration limit: relative residual {residual:.3e} after {iterations} iterations (target {target:.1e}); the network is too ill-conditioned for CG: use --solver direct (in a scene, solver = \"direct\"), which does not depend on the conditioning"
+    )]
+    IterationLimit {
+        solver: crate::estimate::exact::Solver,
         residual: f64,
         iterations: usize,
         target: f64,

@@ -11,6 +11,7 @@ use serde_json::Value;
 
 use crate::dem::yade::Yade;
 use crate::dem::{self, EngineKind, Paths, ProbeMode, ProbeRequest, ProbeResult};
+use crate::estimate::exact::Solver;
 use crate::estimate::method::{Basis, Method};
 use crate::estimate::predict::{self, PredictOptions};
 use crate::io::assembly::Assembly;
@@ -245,10 +246,16 @@ fn sha_hex(text: &str) -> String {
     crate::io::digest::sha256_hex(text.as_bytes())
 }
 
-/// The cache key of a job: lafield's version, the assembly's content hash and the job's parameters.
-pub fn job_key(assembly_sha: &str, job: &Job) -> String {
+/// The cache key of a job: lafield's version, the assembly's content hash and the job's parameters. An
+/// exact job under a solver other than the default `auto` names it (so the keys of every existing cache
+/// entry are unchanged).
+pub fn job_key(assembly_sha: &str, job: &Job, solver: Solver) -> String {
+    let solver = match (job.kind, solver) {
+        (JobKind::Exact, Solver::Cg | Solver::Direct) => format!("solver {solver}\n"),
+        _ => String::new(),
+    };
     sha_hex(&format!(
-        "lafield {}\nassembly {assembly_sha}\nkt_kn {:?}\njob {}\n",
+        "lafield {}\nassembly {assembly_sha}\nkt_kn {:?}\njob {}\n{solver}",
         env!("CARGO_PKG_VERSION"),
         job.kt_kn,
         job.kind.label()
@@ -296,9 +303,11 @@ fn compute_job(
     job: &Job,
     name: &str,
     keep: bool,
+    solver: Solver,
 ) -> Result<(JobRecord, Option<crate::model::field::Field>), crate::estimate::PredictError> {
     let mut options = PredictOptions::new(job.kt_kn, Vec::new());
     options.exact = job.kind == JobKind::Exact;
+    options.exact_options.solver = solver;
     if let JobKind::Laf(m) = job.kind {
         options.shells = vec![m];
     }
@@ -520,12 +529,12 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             job.kt_kn,
             job.kind.label()
         ));
-        let key = job_key(&info.sha256, job);
+        let key = job_key(&info.sha256, job, scene.solver);
         let path = options.cache.map(|c| c.join(format!("{key}.json")));
         let keep = super::fluctuations::needed(&targets, job.assembly, job.kt_kn, job.kind);
         let mut field = None;
         let mut compute = || {
-            compute_job(&networks[job.assembly], job, &info.name, keep)
+            compute_job(&networks[job.assembly], job, &info.name, keep, scene.solver)
                 .map(|(record, f)| {
                     field = f;
                     record
