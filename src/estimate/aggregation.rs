@@ -13,6 +13,9 @@ use nalgebra::{Matrix3, Matrix6, Vector3};
 
 use crate::model::contact::ContactElement;
 
+/// The coupling of two coarse aggregates: `(a, b, A_ab, A_ba)`.
+type CoarseCoupling = (usize, usize, Matrix6<f64>, Matrix6<f64>);
+
 /// Aggregates and the prolongation of their rigid motions.
 pub(crate) struct Aggregates {
     /// Aggregate of each particle (solver order).
@@ -101,10 +104,7 @@ impl Aggregates {
         diag: &[Matrix6<f64>],
         elements: &[ContactElement],
         rank: &[usize],
-    ) -> (
-        Vec<Matrix6<f64>>,
-        Vec<(usize, usize, Matrix6<f64>, Matrix6<f64>)>,
-    ) {
+    ) -> (Vec<Matrix6<f64>>, Vec<CoarseCoupling>) {
         let p = &self.prolongation;
         let mut coarse = vec![Matrix6::zeros(); self.count];
         for (i, d) in diag.iter().enumerate() {

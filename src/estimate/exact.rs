@@ -399,6 +399,9 @@ pub(super) fn rhs_from_loads(
     (b, scale.map(f64::sqrt))
 }
 
+/// Watches CG's Lanczos coefficients (alphas, betas) and says when the run is too slow to go on.
+type CgMonitor<'a> = dyn FnMut(&[f64], &[f64]) -> bool + 'a;
+
 /// Networks from this size on solve a non-symmetric `K` by BiCGStab rather than sparse LU under
 /// `Solver::Auto`: the LU's fill-in grows faster than N (at 30,000 particles it passed 20 GB); below it
 /// the LU is cheap and exact.
@@ -461,8 +464,7 @@ pub fn solve(
             predicted_iterations(kappa, options.tolerance) > AUTO_PREDICTED_LIMIT
         })
     };
-    let monitor: Option<&mut dyn FnMut(&[f64], &[f64]) -> bool> =
-        if auto { Some(&mut too_slow) } else { None };
+    let monitor: Option<&mut CgMonitor> = if auto { Some(&mut too_slow) } else { None };
     let run = system.cg(&precond, limit, options.tolerance, monitor);
     if run.stop == Stop::Converged || !auto {
         system.finish(run, jacobi.1, Solver::Cg, options)
@@ -783,7 +785,7 @@ impl SymmetricSystem {
         precond: &Preconditioner,
         limit: usize,
         tolerance: f64,
-        mut too_slow: Option<&mut dyn FnMut(&[f64], &[f64]) -> bool>,
+        mut too_slow: Option<&mut CgMonitor>,
     ) -> CgRun {
         let n = self.b.len();
         let active = self.active;

@@ -428,7 +428,7 @@ fn floppy(rows: &mut Vec<Row>, loose: &Network) -> Result<(), StabilityError> {
     // 2. Floppy: Z = 4.50 < 6 at kt = 0. The Maxwell count (3 dofs per particle, 1 constraint per
     // contact) leaves 3N − Nc − 3 > 0 mechanisms, generically coupled to every strain: exact moduli 0.
     let case = "floppy z4.50 kt/kn=0";
-    let s = solve(case, &loose, 0.0, 1.0, &[1, 2, 3])?;
+    let s = solve(case, loose, 0.0, 1.0, &[1, 2, 3])?;
     let zero = Matrix6::zeros();
     let mut r = exact_row(
         case,
@@ -471,7 +471,7 @@ fn floppy_small_kt(rows: &mut Vec<Row>, loose: &Network) -> Result<(), Stability
     let mut small = Vec::new();
     for kt in [1e-6, 1e-3] {
         let case = format!("floppy z4.50 kt/kn={kt:e} (LU)");
-        let s = solve_with(&case, &loose, kt, 1.0, &[], true)?;
+        let s = solve_with(&case, loose, kt, 1.0, &[], true)?;
         small.push((case, s));
     }
     let (lo, hi) = (&small[0].1, &small[1].1);
@@ -503,7 +503,7 @@ fn floppy_small_kt(rows: &mut Vec<Row>, loose: &Network) -> Result<(), Stability
             ),
         ],
     ));
-    let cg = solve("floppy z4.50 kt/kn=1e-3 (CG)", &loose, 1e-3, 1.0, &[])?;
+    let cg = solve("floppy z4.50 kt/kn=1e-3 (CG)", loose, 1e-3, 1.0, &[])?;
     rows.push(exact_row(
         &small[1].0,
         hi,
