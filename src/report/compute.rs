@@ -16,7 +16,7 @@ use crate::estimate::method::{Basis, Method};
 use crate::estimate::predict::{self, PredictOptions};
 use crate::io::assembly::Assembly;
 use crate::model::network::{self, Network, Statistics};
-use crate::report::scene::{DemPolicy, Job, JobKind, Scene, Truth};
+use crate::report::scene::{DemPolicy, Job, JobKind, Scene, Truth, TruthJob};
 
 use super::meaningful::Quantity;
 use super::{PlanError, ReportError};
@@ -452,16 +452,51 @@ fn read_options(spec: &crate::report::scene::SceneAssembly) -> crate::io::assemb
     }
 }
 
-/// Carries out the scene's plan.
+/// Carries out the scene's plan: the missing assemblies generated, every assembly read, the jobs
+/// computed or taken from the cache, the fluctuation records, then every truth.
 pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> {
     let recorded = preflight(scene)?;
+    generate_missing(scene, options.progress)?;
+    let read = read_assemblies(scene)?;
+    let targets = super::fluctuations::targets(scene);
+    let (jobs, kept) = run_jobs(scene, options, &read, &targets)?;
+    let fluctuations = super::fluctuations::compute(
+        &targets,
+        &read.infos,
+        &read.networks,
+        kept,
+        options.cache,
+        options.progress,
+    )?;
+    let mut truths = Vec::new();
+    let mut engines = std::collections::BTreeSet::new();
+    for t in &scene.truths {
+        let record = if t.truth == Truth::Exact {
+            exact_truth(t, &read.infos[t.assembly], &jobs)
+        } else {
+            let record = dem_truth(scene, t, &read, &recorded, options.progress)?;
+            engines.insert(record.producer.clone());
+            record
+        };
+        truths.push(record);
+    }
+    Ok(Results {
+        assemblies: read.infos,
+        jobs,
+        fluctuations,
+        truths,
+        engines: engines.into_iter().collect(),
+    })
+}
 
+/// Generates with YADE every assembly of the scene whose directory does not exist yet.
+fn generate_missing(scene: &Scene, progress: &dyn Progress) -> Result<(), ReportError> {
     for spec in &scene.assemblies {
         if spec.path.join("meta.json").is_file() {
             continue;
         }
         let g = spec.generate.as_ref().expect("the scene requires generate");
-        options.progress.note(&format!(
+        progress.note(&format!(
             "generating `{}` with YADE: {} particles at p R/kn = {}",
             spec.name, g.particles, g.pressure
         ));
@@ -475,13 +510,26 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             max_seconds: g.max_seconds,
         };
         Yade::default()
-            .generate(&params, &spec.path, options.progress)
+            .generate(&params, &spec.path, progress)
             .map_err(ReportError::Dem)?;
     }
+    Ok(())
+}
 
-    let mut assemblies = Vec::new();
-    let mut networks = Vec::new();
-    let mut assemblies_read = Vec::new();
+/// The scene's assemblies as read: their report information, networks and the assemblies themselves
+/// (index = the scene's assembly index).
+struct ReadAssemblies {
+    infos: Vec<AssemblyInfo>,
+    networks: Vec<Network>,
+    assemblies: Vec<Assembly>,
+}
+
+fn read_assemblies(scene: &Scene) -> Result<ReadAssemblies, ReportError> {
+    let mut read = ReadAssemblies {
+        infos: Vec::new(),
+        networks: Vec::new(),
+        assemblies: Vec::new(),
+    };
     for spec in &scene.assemblies {
         let assembly = Assembly::read_with(&spec.path, read_options(spec))?;
         let provenance = assembly.meta.get("provenance");
@@ -492,7 +540,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             .and_then(|p| p.get("command"))
             .and_then(Value::as_str)
             .map(str::to_string);
-        assemblies.push(AssemblyInfo {
+        read.infos.push(AssemblyInfo {
             name: spec.name.clone(),
             path: spec.path.clone(),
             sha256: dem::assembly_hash(&spec.path).map_err(ReportError::Dem)?,
@@ -500,16 +548,26 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
             pressure,
             command,
         });
-        networks.push(Network::from_assembly(&assembly));
-        assemblies_read.push(assembly);
+        read.networks.push(Network::from_assembly(&assembly));
+        read.assemblies.push(assembly);
     }
+    Ok(read)
+}
 
+/// Every job of the plan, computed or taken from `OUT/cache/` (locked per entry, so concurrent reports
+/// on one cache compute each job once), with the fields the fluctuation section needs kept.
+fn run_jobs(
+    scene: &Scene,
+    options: &RunOptions,
+    read: &ReadAssemblies,
+    targets: &[super::fluctuations::Target],
+) -> Result<(Vec<JobRecord>, super::fluctuations::Kept), ReportError> {
     let progress = options.progress;
     // The estimate against the elapsed time: cached jobs cost nothing, so it is an upper bound.
     let estimate: f64 = scene
         .jobs
         .iter()
-        .map(|j| super::cost::job(&networks[j.assembly], j).seconds)
+        .map(|j| super::cost::job(&read.networks[j.assembly], j).seconds)
         .sum();
     progress.start(
         &format!(
@@ -518,11 +576,10 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         ),
         scene.jobs.len() as u64,
     );
-    let targets = super::fluctuations::targets(scene);
     let mut kept = super::fluctuations::Kept::new();
     let mut jobs = Vec::with_capacity(scene.jobs.len());
     for job in &scene.jobs {
-        let info = &assemblies[job.assembly];
+        let info = &read.infos[job.assembly];
         progress.message(&format!(
             "{} kt/kn = {} {}",
             info.name,
@@ -531,21 +588,26 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         ));
         let key = job_key(&info.sha256, job, scene.solver);
         let path = options.cache.map(|c| c.join(format!("{key}.json")));
-        let keep = super::fluctuations::needed(&targets, job.assembly, job.kt_kn, job.kind);
+        let keep = super::fluctuations::needed(targets, job.assembly, job.kt_kn, job.kind);
         let mut field = None;
         let mut compute = || {
-            compute_job(&networks[job.assembly], job, &info.name, keep, scene.solver)
-                .map(|(record, f)| {
-                    field = f;
-                    record
-                })
-                .map_err(|source| ReportError::Predict {
-                    assembly: info.path.clone(),
-                    source,
-                })
+            compute_job(
+                &read.networks[job.assembly],
+                job,
+                &info.name,
+                keep,
+                scene.solver,
+            )
+            .map(|(record, f)| {
+                field = f;
+                record
+            })
+            .map_err(|source| ReportError::Predict {
+                assembly: info.path.clone(),
+                source,
+            })
         };
         let record = match &path {
-            // Locked per entry: concurrent reports on one cache compute each job once.
             Some(p) => {
                 let (mut r, cached) = crate::io::lock::cached_or_compute(
                     p,
@@ -569,103 +631,94 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
         progress.step();
     }
     progress.finish();
-    let fluctuations = super::fluctuations::compute(
-        &targets,
-        &assemblies,
-        &networks,
-        kept,
-        options.cache,
-        progress,
-    )?;
+    Ok((jobs, kept))
+}
 
-    let mut truths = Vec::new();
-    let mut engines = std::collections::BTreeSet::new();
-    for t in &scene.truths {
-        let info = &assemblies[t.assembly];
-        if t.truth == Truth::Exact {
-            let job = jobs
-                .iter()
-                .find(|j| j.assembly == info.name && j.kt_kn == t.kt_kn && j.kind == JobKind::Exact)
-                .expect("the plan computes the exact job of an exact truth");
-            let row = job
-                .rows
-                .iter()
-                .find(|r| r.basis == Basis::Stress)
-                .expect("exact rows");
-            truths.push(TruthRecord {
-                assembly: t.assembly,
-                kt_kn: t.kt_kn,
-                truth: t.truth,
-                k: row.k,
-                g: row.g,
-                source: "computed",
-                producer: format!("lafield {} exact", env!("CARGO_PKG_VERSION")),
-                seconds: job.wall_seconds,
-                strain: None,
-                residual: job.detail.get("residual").and_then(Value::as_f64),
-                note: None,
-                model: None,
-            });
-            continue;
-        }
-        let (result, source) = match recorded.get(&(t.assembly, t.kt_kn.to_bits(), t.truth)) {
-            Some(r) => (r.clone(), "recorded"),
-            None => {
-                let engine = t.truth.engine().expect("DEM truth").engine();
-                progress.note(&format!(
-                    "probing `{}` at kt/kn = {} with {} (live)",
-                    info.name,
-                    t.kt_kn,
-                    engine.name()
-                ));
-                let request = live_request(scene, t.truth, t.kt_kn);
-                // The engine sees the contacts the estimators see: the same gap bound.
-                let read = read_options(&scene.assemblies[t.assembly]);
-                if scene.dem == DemPolicy::Live {
-                    let copy = dem::private_copy(&info.path).map_err(ReportError::Dem)?;
-                    let (r, _) = dem::probe_with(engine.as_ref(), copy.path(), &request, &read)
-                        .map_err(ReportError::Dem)?;
-                    (r, "live")
-                } else {
-                    let (r, cached) = dem::probe_with(engine.as_ref(), &info.path, &request, &read)
-                        .map_err(ReportError::Dem)?;
-                    (r, if cached { "recorded" } else { "live" })
-                }
-            }
-        };
-        crate::report::meaningful::check(
-            &info.path.display().to_string(),
-            crate::report::meaningful::probe(&result),
-        )?;
-        let model = truth_model(&info.path, &assemblies_read[t.assembly], &result)?;
-        let producer = format!("{} {}", result.engine, result.engine_version);
-        engines.insert(producer.clone());
-        truths.push(TruthRecord {
-            assembly: t.assembly,
-            kt_kn: t.kt_kn,
-            truth: t.truth,
-            k: result.k,
-            g: result.g,
-            source,
-            producer,
-            seconds: result.seconds,
-            strain: Some(result.strain),
-            residual: Some(result.residual),
-            note: result.reference.as_ref().map(|_| {
-                format!(
-                    "probed its own relaxed reference network ({} particles, {} contacts)",
-                    result.particles, result.contacts
-                )
-            }),
-            model,
-        });
+/// The exact truth of an assembly at kt/kn: its exact job's stress-based moduli.
+fn exact_truth(t: &TruthJob, info: &AssemblyInfo, jobs: &[JobRecord]) -> TruthRecord {
+    let job = jobs
+        .iter()
+        .find(|j| j.assembly == info.name && j.kt_kn == t.kt_kn && j.kind == JobKind::Exact)
+        .expect("the plan computes the exact job of an exact truth");
+    let row = job
+        .rows
+        .iter()
+        .find(|r| r.basis == Basis::Stress)
+        .expect("exact rows");
+    TruthRecord {
+        assembly: t.assembly,
+        kt_kn: t.kt_kn,
+        truth: t.truth,
+        k: row.k,
+        g: row.g,
+        source: "computed",
+        producer: format!("lafield {} exact", env!("CARGO_PKG_VERSION")),
+        seconds: job.wall_seconds,
+        strain: None,
+        residual: job.detail.get("residual").and_then(Value::as_f64),
+        note: None,
+        model: None,
     }
-    Ok(Results {
-        assemblies,
-        jobs,
-        fluctuations,
-        truths,
-        engines: engines.into_iter().collect(),
+}
+
+/// A DEM truth: the recorded probe, or a live one as the scene's `dem` policy allows, checked at the
+/// output boundary and set beside its engine's own model.
+fn dem_truth(
+    scene: &Scene,
+    t: &TruthJob,
+    read: &ReadAssemblies,
+    recorded: &HashMap<(usize, u64, Truth), ProbeResult>,
+    progress: &dyn Progress,
+) -> Result<TruthRecord, ReportError> {
+    let info = &read.infos[t.assembly];
+    let (result, source) = match recorded.get(&(t.assembly, t.kt_kn.to_bits(), t.truth)) {
+        Some(r) => (r.clone(), "recorded"),
+        None => {
+            let engine = t.truth.engine().expect("DEM truth").engine();
+            progress.note(&format!(
+                "probing `{}` at kt/kn = {} with {} (live)",
+                info.name,
+                t.kt_kn,
+                engine.name()
+            ));
+            let request = live_request(scene, t.truth, t.kt_kn);
+            // The engine sees the contacts the estimators see: the same gap bound.
+            let options = read_options(&scene.assemblies[t.assembly]);
+            if scene.dem == DemPolicy::Live {
+                let copy = dem::private_copy(&info.path).map_err(ReportError::Dem)?;
+                let (r, _) = dem::probe_with(engine.as_ref(), copy.path(), &request, &options)
+                    .map_err(ReportError::Dem)?;
+                (r, "live")
+            } else {
+                let (r, cached) = dem::probe_with(engine.as_ref(), &info.path, &request, &options)
+                    .map_err(ReportError::Dem)?;
+                (r, if cached { "recorded" } else { "live" })
+            }
+        }
+    };
+    crate::report::meaningful::check(
+        &info.path.display().to_string(),
+        crate::report::meaningful::probe(&result),
+    )?;
+    let model = truth_model(&info.path, &read.assemblies[t.assembly], &result)?;
+    Ok(TruthRecord {
+        assembly: t.assembly,
+        kt_kn: t.kt_kn,
+        truth: t.truth,
+        k: result.k,
+        g: result.g,
+        source,
+        producer: format!("{} {}", result.engine, result.engine_version),
+        seconds: result.seconds,
+        strain: Some(result.strain),
+        residual: Some(result.residual),
+        note: result.reference.as_ref().map(|_| {
+            format!(
+                "probed its own relaxed reference network ({} particles, {} contacts)",
+                result.particles, result.contacts
+            )
+        }),
+        model,
     })
 }
 
