@@ -490,6 +490,12 @@ pub fn probe_with(
     // A missing or different program is found before any work, not after the first relaxation.
     engine.version()?;
     let assembly = Assembly::read_with(dir, *read)?;
+    if assembly.dimension() == crate::io::assembly::Dimension::Two {
+        return Err(DemError::BadRequest(
+            "the DEM probes are 3D only for now: this assembly is 2D (\"dimension\": 2 in meta.json)"
+                .into(),
+        ));
+    }
     let reduced = network_assembly(&assembly);
     let net = Network::from_assembly(&reduced);
     let work = crate::io::workdir::WorkDir::new().map_err(io_error(&std::env::temp_dir()))?;

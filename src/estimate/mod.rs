@@ -36,6 +36,10 @@ pub enum PredictError {
         "the {0:?} convention gives a non-symmetric stiffness: shells (and energy bounds) need a symmetric one; use --shells none"
     )]
     AsymmetricShells(crate::model::contact::Convention),
+    /// A part of the harness not yet made dimension-aware, asked for on a 2D assembly: refused rather than
+    /// answered with the 3D formulas.
+    #[error("{0} is 3D only for now: this assembly is 2D (\"dimension\": 2 in meta.json)")]
+    PlanarUnsupported(&'static str),
     #[error("cancelled (interrupted between solves)")]
     Cancelled,
     #[error(

@@ -355,6 +355,11 @@ fn run(
     }
 
     if let Some((forces, lever)) = &options.prestress {
+        if network.dimension == Dimension::Two {
+            return Err(PredictError::PlanarUnsupported(
+                "the prestressed solve (--prestress)",
+            ));
+        }
         let start = Instant::now();
         // Forces are given per unit kn; the solve takes them in the units of `law`.
         let scaled: Vec<_> = forces.iter().map(|f| f * law.kn).collect();

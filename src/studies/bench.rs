@@ -121,6 +121,9 @@ pub fn run(
     exact: &[ExactOptions],
     progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<BenchRow>, crate::estimate::PredictError> {
+    if network.dimension == crate::io::assembly::Dimension::Two {
+        return Err(crate::estimate::PredictError::PlanarUnsupported("bench"));
+    }
     let law = ContactLaw::with_ratio(kt_kn);
     let factor = network.mean_radius() / law.kn;
     let n = network.len();

@@ -409,3 +409,31 @@ fn bad_2d_input_is_refused_clearly() {
     let duplicate = refusal(|d| write(d, "contacts.csv", "p,q,sx,sy\n0,1,0,0\n1,0,0,0\n"));
     assert!(duplicate.contains("duplicate contact"), "{duplicate}");
 }
+
+/// The parts not yet made dimension-aware refuse a 2D assembly by name instead of answering with the 3D
+/// formulas: `bench` and the prestressed solve.
+#[test]
+fn three_d_only_parts_refuse_a_planar_assembly() {
+    let a = planar_lattice(PlanarLattice::Hexagonal, 4, 1.0).unwrap();
+    let net = Network::from_assembly(&a);
+    let bench = lafield::studies::bench::run(
+        &net,
+        0.75,
+        &[1],
+        &[lafield::estimate::exact::ExactOptions::default()],
+        &lafield::progress::Silent,
+    );
+    assert!(
+        matches!(
+            bench,
+            Err(lafield::estimate::PredictError::PlanarUnsupported("bench"))
+        ),
+        "{:?}",
+        bench.map(|r| r.len())
+    );
+    let mut options = PredictOptions::new(0.75, vec![]);
+    let forces = vec![nalgebra::Vector3::zeros(); net.contacts.len()];
+    options.prestress = Some((forces, lafield::estimate::prestress::LeverArm::Radius));
+    let err = predict(&net, &options).unwrap_err().to_string();
+    assert!(err.contains("--prestress") && err.contains("2D"), "{err}");
+}
