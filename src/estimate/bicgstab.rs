@@ -13,7 +13,7 @@ use rayon::prelude::*;
 
 use super::PredictError;
 use super::exact::{
-    BlockOperator, ExactOptions, GeneralElement, block_pseudo_inverse, column_dots,
+    BlockOperator, ExactOptions, GeneralElement, block_pseudo_inverse, column_dots, loaded_probes,
     remove_mean_translation, rhs_from_loads, true_residual,
 };
 use crate::model::field::Field;
@@ -35,16 +35,7 @@ pub fn solve(
         .iter()
         .map(|d| block_pseudo_inverse(&((d + d.transpose()) * 0.5)).0)
         .collect();
-    let bnorm = column_dots(&b, &b).map(f64::sqrt);
-    // Probes whose load is rounding noise have U' = 0 as their answer (see the CG).
-    let active: [bool; 6] = std::array::from_fn(|a| bnorm[a] > 1e-12 * scale[a]);
-    let reference = Vector6::from_fn(|a, _| {
-        if active[a] {
-            bnorm[a]
-        } else {
-            scale[a].max(f64::MIN_POSITIVE)
-        }
-    });
+    let (active, reference) = loaded_probes(&b, &scale);
     let (mut x, iterations) = iterate(
         |x, y| op.apply(x, y),
         &precond,

@@ -364,6 +364,22 @@ pub(super) fn block_pseudo_inverse(d: &Matrix6<f64>) -> (Matrix6<f64>, usize) {
     (v * Matrix6::from_diagonal(&inv) * v.transpose(), dropped)
 }
 
+/// Which probes carry a load above rounding noise (a probe whose load is noise, as on perfect lattices
+/// where every particle is a centre of symmetry, has U' = 0 as its exact answer), and the norm each
+/// probe's residual is measured against: ‖b‖, or the force scale where b is noise.
+pub(super) fn loaded_probes(b: &[Matrix6<f64>], scale: &Vector6<f64>) -> ([bool; 6], Vector6<f64>) {
+    let bnorm = column_dots(b, b).map(f64::sqrt);
+    let active: [bool; 6] = std::array::from_fn(|a| bnorm[a] > 1e-12 * scale[a]);
+    let reference = Vector6::from_fn(|a, _| {
+        if active[a] {
+            bnorm[a]
+        } else {
+            scale[a].max(f64::MIN_POSITIVE)
+        }
+    });
+    (active, reference)
+}
+
 /// Column-wise dot products `Σ_i a_i ∘ b_i` summed over rows: one value per probe.
 pub(super) fn column_dots(a: &[Matrix6<f64>], b: &[Matrix6<f64>]) -> Vector6<f64> {
     a.par_iter()
@@ -741,15 +757,7 @@ impl SymmetricSystem {
         };
         let (b, scale) = right_hand_side(network, elements);
         let b: Field = order.iter().map(|&i| b[i]).collect();
-        let bnorm = column_dots(&b, &b).map(f64::sqrt);
-        let active: [bool; 6] = std::array::from_fn(|a| bnorm[a] > 1e-12 * scale[a]);
-        let reference = Vector6::from_fn(|a, _| {
-            if active[a] {
-                bnorm[a]
-            } else {
-                scale[a].max(f64::MIN_POSITIVE)
-            }
-        });
+        let (active, reference) = loaded_probes(&b, &scale);
         Self {
             order,
             rank,
