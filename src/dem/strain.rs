@@ -8,12 +8,13 @@
 //! fluctuations (non-affine, several times the affine motion in loose packings) and the engine's dynamic
 //! ramp add to that, hence the safety factor and the retries.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::io::assembly::Assembly;
+use crate::io::assembly::{Assembly, branch_vector};
+use crate::io::import::geometric;
 
 /// How `--strain auto` chooses the amplitude (part of the probe's cache key).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -132,99 +133,51 @@ fn key(p: usize, q: usize, s: [i32; 3]) -> (usize, usize, [i32; 3]) {
     }
 }
 
-/// The smallest `g/|l|` over unlisted pairs with gap `g < search · R̄`, by binning the fractional
-/// coordinates (each bin at least as wide as the largest interaction distance).
+/// The smallest `g/|l|` over unlisted pairs with gap `g < search · R̄`, from the contact search of the
+/// importers (`io::import::geometric`, a cell list on the fractional coordinates) widened by that gap.
+/// Ties go to the first pair in index order, so the pair named does not depend on the search order.
 fn min_gap(
     a: &Assembly,
     search: f64,
     listed: &HashSet<(usize, usize, [i32; 3])>,
 ) -> Option<(f64, [i64; 2])> {
     let n = a.particles.len();
-    if n == 0 {
+    // A singular cell has no neighbours to speak of (the reader refuses one; a hand-made one is skipped).
+    if n == 0 || a.cell.try_inverse().is_none() {
         return None;
     }
     let rbar = a.particles.iter().map(|p| p.radius).sum::<f64>() / n as f64;
-    let rmax = a.particles.iter().map(|p| p.radius).fold(0.0, f64::max);
-    let cutoff = 2.0 * rmax + search * rbar;
-    let h = a.cell;
-    let inv = h.try_inverse()?;
-    // Width of the cell across each pair of faces: V / |a_j × a_k|.
-    let vol = h.determinant().abs();
-    let widths: [f64; 3] = std::array::from_fn(|i| {
-        let (j, k) = ((i + 1) % 3, (i + 2) % 3);
-        vol / h.column(j).cross(&h.column(k)).norm()
+    let width = search * rbar;
+    let position: Vec<Vector3<f64>> = a.particles.iter().map(|p| p.position).collect();
+    let radius: Vec<f64> = a.particles.iter().map(|p| p.radius).collect();
+    let pairs =
+        geometric::overlapping_pairs_within(&position, &radius, &a.cell, width, |_, _, _, _| 0.0);
+    let between = pairs
+        .into_iter()
+        .filter(|c| c.gap < width && !listed.contains(&key(c.p, c.q, c.shift)))
+        .map(|c| (c.p, c.q, c.shift));
+    // The search leaves out a particle and its own image (no contact of the model); a gap to it still
+    // closes under strain, in a cell less than 2R + search·R̄ wide.
+    let own_images = (0..n).flat_map(|i| {
+        let (position, radius) = (&position, &radius);
+        (0..27)
+            .map(|t| [t % 3 - 1, (t / 3) % 3 - 1, t / 9 - 1])
+            .filter(|s| *s != [0, 0, 0])
+            .filter(move |&s| {
+                branch_vector(&position[i], &position[i], &a.cell, s).norm() - 2.0 * radius[i]
+                    < width
+            })
+            .map(move |s| (i, i, s))
     });
-    let bins: [usize; 3] = widths.map(|w| ((w / cutoff).floor() as usize).max(1));
-    let frac: Vec<Vector3<f64>> = a
-        .particles
-        .iter()
-        .map(|p| (inv * p.position).map(|x| x - x.floor()))
-        .collect();
-    let bin_of = |f: &Vector3<f64>| -> [usize; 3] {
-        std::array::from_fn(|i| ((f[i] * bins[i] as f64) as usize).min(bins[i] - 1))
-    };
-    let mut grid: HashMap<[usize; 3], Vec<usize>> = HashMap::new();
-    for (i, f) in frac.iter().enumerate() {
-        grid.entry(bin_of(f)).or_default().push(i);
-    }
-    // With fewer than 3 bins along an axis, neighbouring bins repeat: every image shift is visited
-    // below instead (duplicates removed by `seen`).
-    let mut best: Option<(f64, [i64; 2])> = None;
-    for (i, fi) in frac.iter().enumerate() {
-        let b = bin_of(fi);
-        let mut seen = HashSet::new();
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let d = [dx, dy, dz];
-                    let mut nb = [0usize; 3];
-                    let mut wrap = [0i32; 3];
-                    for k in 0..3 {
-                        let raw = b[k] as i64 + d[k];
-                        let m = bins[k] as i64;
-                        nb[k] = raw.rem_euclid(m) as usize;
-                        wrap[k] = raw.div_euclid(m) as i32;
-                    }
-                    let Some(members) = grid.get(&nb) else {
-                        continue;
-                    };
-                    for &j in members {
-                        // The image of j across `wrap` cells, and when bins < 3 its neighbours too.
-                        let extra: Vec<[i32; 3]> = if bins.iter().all(|&m| m >= 3) {
-                            vec![[0, 0, 0]]
-                        } else {
-                            (0..27)
-                                .map(|t| [t % 3 - 1, (t / 3) % 3 - 1, t / 9 - 1])
-                                .collect()
-                        };
-                        for e in extra {
-                            let s = [wrap[0] + e[0], wrap[1] + e[1], wrap[2] + e[2]];
-                            if j == i && s == [0, 0, 0] {
-                                continue;
-                            }
-                            // Each unordered pair and image once.
-                            let k = key(i, j, s);
-                            if k.0 != i || !seen.insert((j, s)) || listed.contains(&k) {
-                                continue;
-                            }
-                            let sv = Vector3::new(s[0] as f64, s[1] as f64, s[2] as f64);
-                            let l = a.particles[j].position + h * sv - a.particles[i].position;
-                            let r = l.norm();
-                            let g = r - a.particles[i].radius - a.particles[j].radius;
-                            if g >= search * rbar {
-                                continue;
-                            }
-                            let ratio = g.max(0.0) / r;
-                            if best.is_none_or(|(m, _)| ratio < m) {
-                                best = Some((ratio, [a.particles[i].id, a.particles[j].id]));
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-    best
+    between
+        .chain(own_images)
+        .map(|(p, q, s)| {
+            let r = branch_vector(&position[p], &position[q], &a.cell, s).norm();
+            let g = r - radius[p] - radius[q];
+            (g.max(0.0) / r, (p, q))
+        })
+        .min_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)))
+        .map(|(ratio, (p, q))| (ratio, [a.particles[p].id, a.particles[q].id]))
 }
 
 /// The first strain to try under `rule` for an engine whose probe is bound by `binding`.
@@ -361,5 +314,89 @@ mod tests {
         let m = margins(&a);
         assert_eq!(m.gap.unwrap().0, 0.0);
         assert!(choose(&AutoStrain::default(), &m, Binding::OverlapAndGap).is_err());
+    }
+
+    /// Every unlisted pair and image within `search · R̄`, the smallest first in index order: the
+    /// all-pairs definition `min_gap` must reproduce with its cell list.
+    fn all_pairs_min_gap(a: &Assembly, search: f64) -> Option<(f64, [i64; 2])> {
+        let listed: HashSet<_> = a.contacts.iter().map(|c| key(c.p, c.q, c.shift)).collect();
+        let n = a.particles.len();
+        let rbar = a.particles.iter().map(|p| p.radius).sum::<f64>() / n as f64;
+        let inv = a.cell.try_inverse().unwrap();
+        let mut best: Option<(f64, [i64; 2])> = None;
+        for i in 0..n {
+            for j in i..n {
+                let (pi, pj) = (&a.particles[i], &a.particles[j]);
+                // The nearest image and its 26 neighbours (the cells here are > 2 cutoffs wide).
+                let f = inv * (pj.position - pi.position);
+                let base = [0, 1, 2].map(|k| -f[k].round() as i32);
+                for t in 0..27 {
+                    let d = [t % 3 - 1, (t / 3) % 3 - 1, t / 9 - 1];
+                    let s = [base[0] + d[0], base[1] + d[1], base[2] + d[2]];
+                    if (i == j && s == [0, 0, 0]) || listed.contains(&key(i, j, s)) {
+                        continue;
+                    }
+                    let r = branch_vector(&pi.position, &pj.position, &a.cell, s).norm();
+                    let g = r - pi.radius - pj.radius;
+                    if g < search * rbar && best.is_none_or(|(m, _)| g.max(0.0) / r < m) {
+                        best = Some((g.max(0.0) / r, [pi.id, pj.id]));
+                    }
+                }
+            }
+        }
+        best
+    }
+
+    /// The cell-list search gives the all-pairs margins on every bundled fixture (the pair's ids
+    /// exactly; the ratio to rounding, since the two sum the branch vector in different orders).
+    #[test]
+    fn margins_on_the_fixtures_are_the_all_pairs_ones() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        let mut checked = 0;
+        for name in [
+            "yade-p7e-3-500",
+            "jammed-z4.5-500",
+            "jammed-z6-500",
+            "sc-3",
+            "fcc-perturbed-3",
+        ] {
+            let a = Assembly::read(&root.join(name)).unwrap();
+            let m = margins(&a);
+            let want = all_pairs_min_gap(&a, m.search);
+            match (m.gap, want) {
+                (Some((g, ids)), Some((w, wids))) => {
+                    assert_eq!(ids, wids, "{name}");
+                    assert!((g - w).abs() <= 1e-12 * w.max(1e-300), "{name}: {g} vs {w}");
+                    checked += 1;
+                }
+                (got, want) => {
+                    assert_eq!(got.is_none(), want.is_none(), "{name}: {got:?} vs {want:?}")
+                }
+            }
+        }
+        assert!(
+            checked >= 3,
+            "only {checked} fixtures have a gap to compare"
+        );
+    }
+
+    /// A particle and its own image in a narrow cell: the gap between them counts.
+    #[test]
+    fn a_gap_to_its_own_image_counts() {
+        let a = Assembly {
+            particles: vec![Particle {
+                id: 4,
+                position: Vector3::new(1.0, 1.0, 1.0),
+                radius: 1.0,
+            }],
+            contacts: Vec::new(),
+            cell: Matrix3::from_diagonal(&Vector3::new(2.2, 10.0, 10.0)),
+            meta: Default::default(),
+            particle_extra: ExtraColumns::default(),
+            contact_extra: ExtraColumns::default(),
+        };
+        let (g, ids) = margins(&a).gap.unwrap();
+        assert!((g - 0.2 / 2.2).abs() < 1e-14, "{g}");
+        assert_eq!(ids, [4, 4]);
     }
 }

@@ -221,8 +221,11 @@ fn live_request(scene: &Scene, truth: Truth, kt_kn: f64) -> ProbeRequest {
     let mut request = ProbeRequest::defaults(engine, kt_kn, strain);
     request.tolerance = tolerance;
     if yade {
-        request.options.avoid_granular_ratcheting = Some(truth != Truth::YadeNoAgr);
-        if truth == Truth::YadePrestressed {
+        request.options.avoid_granular_ratcheting = Some(!matches!(
+            truth,
+            Truth::YadeNoAgr | Truth::YadePrestressedNoAgr
+        ));
+        if matches!(truth, Truth::YadePrestressed | Truth::YadePrestressedNoAgr) {
             request.options.mode = Some(ProbeMode::Prestress);
         }
     }
@@ -236,7 +239,8 @@ fn measures(r: &ProbeResult, truth: Truth, kt_kn: f64) -> bool {
     let kind = match (r.engine, r.prestress, agr) {
         (EngineKind::Yade, false, true) => Truth::YadeFrozen,
         (EngineKind::Yade, false, false) => Truth::YadeNoAgr,
-        (EngineKind::Yade, true, _) => Truth::YadePrestressed,
+        (EngineKind::Yade, true, true) => Truth::YadePrestressed,
+        (EngineKind::Yade, true, false) => Truth::YadePrestressedNoAgr,
         (EngineKind::Liggghts, _, _) => Truth::Liggghts,
     };
     kind == truth && r.request.kt_kn == kt_kn && r.request.paths == Paths::KG

@@ -47,6 +47,8 @@ pub enum Truth {
     YadeNoAgr,
     /// A YADE probe from the prestressed state.
     YadePrestressed,
+    /// A YADE probe from the prestressed state without `avoidGranularRatcheting`.
+    YadePrestressedNoAgr,
     /// A LIGGGHTS probe (always prestressed, on its own relaxed reference network).
     Liggghts,
 }
@@ -59,6 +61,7 @@ impl Truth {
             Truth::YadeFrozen => "yade-frozen",
             Truth::YadeNoAgr => "yade-no-agr",
             Truth::YadePrestressed => "yade-prestressed",
+            Truth::YadePrestressedNoAgr => "yade-prestressed-no-agr",
             Truth::Liggghts => "liggghts",
         }
     }
@@ -68,7 +71,10 @@ impl Truth {
         use crate::dem::EngineKind;
         match self {
             Truth::Exact => None,
-            Truth::YadeFrozen | Truth::YadeNoAgr | Truth::YadePrestressed => Some(EngineKind::Yade),
+            Truth::YadeFrozen
+            | Truth::YadeNoAgr
+            | Truth::YadePrestressed
+            | Truth::YadePrestressedNoAgr => Some(EngineKind::Yade),
             Truth::Liggghts => Some(EngineKind::Liggghts),
         }
     }

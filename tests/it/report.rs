@@ -165,10 +165,9 @@ fn truth_agreement_snapshot_beside_the_physics() {
         let [_, _, _, model, _, k, mk, dk, g, mg, dg, verdict] = row[..] else {
             panic!("{row:?}");
         };
-        if model == "-" {
-            assert!(verdict.contains("**no model"), "{row:?}");
-            continue;
-        }
+        // Every DEM truth of the default scene is recorded with its engine's model (the LIGGGHTS ones
+        // since issue 16 re-ran them on their own reference networks).
+        assert!(model != "-" && !verdict.contains("no model"), "{row:?}");
         let num = |x: &str| x.parse::<f64>().unwrap();
         // The printed moduli have 8 decimals (≥ 7 significant digits at R/kn ~ 0.05..0.2): the recomputed
         // difference matches the printed one to 2e-7 absolute, plus its own rounding to 2 digits.
