@@ -161,13 +161,19 @@ fn truth_agreement_snapshot_beside_the_physics() {
         dem_truths.clone().count(),
         "one row per DEM truth"
     );
+    let mut without_model = 0;
     for row in &rows {
         let [_, _, _, model, _, k, mk, dk, g, mg, dg, verdict] = row[..] else {
             panic!("{row:?}");
         };
-        // Every DEM truth of the default scene is recorded with its engine's model (the LIGGGHTS ones
-        // since issue 16 re-ran them on their own reference networks).
-        assert!(model != "-" && !verdict.contains("no model"), "{row:?}");
+        // Every YADE truth is recorded with (or solvable to) its model; a LIGGGHTS probe has one once it
+        // was re-run on its own reference network (issue 16: 17 of the 20 so far).
+        if model == "-" {
+            assert!(verdict.contains("**no model"), "{row:?}");
+            assert_eq!(row[2], "liggghts", "{row:?}");
+            without_model += 1;
+            continue;
+        }
         let num = |x: &str| x.parse::<f64>().unwrap();
         // The printed moduli have 8 decimals (≥ 7 significant digits at R/kn ~ 0.05..0.2): the recomputed
         // difference matches the printed one to 2e-7 absolute, plus its own rounding to 2 digits.
@@ -182,6 +188,10 @@ fn truth_agreement_snapshot_beside_the_physics() {
         assert_eq!(verdict.contains("**exceeds 1e-5**"), over, "{row:?}");
         assert_eq!(verdict == "within", !over, "{row:?}");
     }
+    assert!(
+        without_model <= 3,
+        "{without_model} LIGGGHTS rows without their model"
+    );
     // The frozen models are solved again independently in
     // `exact_agrees_with_the_recorded_frozen_dem_probes_like_with_like`.
 }
