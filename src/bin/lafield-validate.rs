@@ -80,6 +80,10 @@ enum Command {
         /// motions of aggregates; same `--solver`), measured after the block-Jacobi row in the same run.
         #[arg(long)]
         two_level: bool,
+        /// Also the exact solution with each of these CG preconditioners (comma-separated: block-jacobi,
+        /// two-level, smoothed, v-cycle; same `--solver`), one row each after the `--solver` one.
+        #[arg(long, value_enum, value_delimiter = ',')]
+        preconditioner: Vec<PreconditionerKind>,
         /// Also run a live YADE frozen probe of the same network and the exact solution under YADE's
         /// convention, and print their cost ratio.
         #[arg(long)]
@@ -133,8 +137,13 @@ enum Command {
     },
 }
 
-/// The exact solves of `bench`: none, the `--solver` one, and the two-level CG after it.
-fn exact_runs(no_exact: bool, solver: Solver, two_level: bool) -> Vec<ExactOptions> {
+/// The exact solves of `bench`: none, or the `--solver` one and then one per extra preconditioner.
+fn exact_runs(
+    no_exact: bool,
+    solver: Solver,
+    two_level: bool,
+    preconditioners: &[PreconditionerKind],
+) -> Vec<ExactOptions> {
     let base = ExactOptions {
         solver,
         ..ExactOptions::default()
@@ -142,9 +151,10 @@ fn exact_runs(no_exact: bool, solver: Solver, two_level: bool) -> Vec<ExactOptio
     let mut runs = Vec::new();
     if !no_exact {
         runs.push(base);
-        if two_level {
+        let extra = two_level.then_some(PreconditionerKind::TwoLevel);
+        for &preconditioner in extra.iter().chain(preconditioners) {
             runs.push(ExactOptions {
-                preconditioner: PreconditionerKind::TwoLevel,
+                preconditioner,
                 ..base
             });
         }
@@ -445,6 +455,7 @@ fn run(cli: Cli) -> Result<()> {
             no_exact,
             solver,
             two_level,
+            preconditioner,
             yade,
             json,
             force,
@@ -465,7 +476,7 @@ fn run(cli: Cli) -> Result<()> {
                 &net,
                 kt_kn,
                 &shells,
-                &exact_runs(no_exact, solver, two_level),
+                &exact_runs(no_exact, solver, two_level, &preconditioner),
                 progress(!json).as_ref(),
             )?;
             if yade {

@@ -96,52 +96,198 @@ pub(crate) fn aggregate(
     }
 }
 
-impl Aggregates {
-    /// `A_c = Pᵀ K P` as diagonal blocks and couplings `(a, b, A_ab, A_ba)` between aggregates, from the
-    /// fine diagonal blocks and the contacts' blocks (solver order).
+/// A block-sparse prolongation `P` from the aggregates' rigid motions to the particles: row `i` (a
+/// particle, solver order) holds blocks `P(i, a)` for a few aggregates `a`. The tentative `P₀` has one
+/// block per row, the particle's rigid-motion map `P_i`; the smoothed one (smoothed aggregation, Vaněk,
+/// Mandel & Brezina 1996) is `P = (I − ω D⁺ K) P₀`, whose columns have lower energy than the
+/// aggregates' sharp-edged rigid motions, so that the coarse correction removes the long waves without
+/// leaving high energy at the aggregates' borders.
+pub(crate) struct Prolongation {
+    /// Row `i` is `cols[start[i]..start[i + 1]]`, `blocks[..]` alike.
+    start: Vec<usize>,
+    cols: Vec<usize>,
+    blocks: Vec<Matrix6<f64>>,
+    /// The transpose, for a parallel restriction: per aggregate, its `(row, entry)` pairs.
+    t_start: Vec<usize>,
+    t_entries: Vec<(usize, usize)>,
+    /// Number of aggregates (columns, in 6×6 blocks).
+    pub count: usize,
+}
+
+/// Per row, `(aggregate, block)` pairs, several for one aggregate adding up.
+type Rows = Vec<Vec<(usize, Matrix6<f64>)>>;
+
+/// Adds `block` at column `a` of a row kept short (a handful of aggregates).
+fn add_to_row(row: &mut Vec<(usize, Matrix6<f64>)>, a: usize, block: Matrix6<f64>) {
+    match row.iter_mut().find(|(b, _)| *b == a) {
+        Some((_, m)) => *m += block,
+        None => row.push((a, block)),
+    }
+}
+
+/// `K Y` for a block-sparse `Y` given by rows: `(K Y)(i, ·) = D_i Y(i, ·) + Σ_c K_ij Y(j, ·)`.
+fn times_k(
+    rows: &Rows,
+    diag: &[Matrix6<f64>],
+    elements: &[ContactElement],
+    rank: &[usize],
+) -> Rows {
+    let mut out: Rows = rows
+        .iter()
+        .zip(diag)
+        .map(|(row, d)| row.iter().map(|(a, m)| (*a, d * m)).collect())
+        .collect();
+    for e in elements {
+        let [_, kpq, kqp, _] = e.blocks();
+        let (p, q) = (rank[e.p], rank[e.q]);
+        for &(a, m) in &rows[q] {
+            add_to_row(&mut out[p], a, kpq * m);
+        }
+        for &(a, m) in &rows[p] {
+            add_to_row(&mut out[q], a, kqp * m);
+        }
+    }
+    out
+}
+
+/// The rows of `P₀`.
+fn tentative_rows(aggregates: &Aggregates) -> Rows {
+    (0..aggregates.of.len())
+        .map(|i| vec![(aggregates.of[i], aggregates.prolongation[i])])
+        .collect()
+}
+
+impl Prolongation {
+    fn from_rows(rows: Rows, count: usize) -> Self {
+        let mut start = vec![0];
+        let (mut cols, mut blocks) = (Vec::new(), Vec::new());
+        for row in rows {
+            for (a, m) in row {
+                cols.push(a);
+                blocks.push(m);
+            }
+            start.push(cols.len());
+        }
+        let mut t_start = vec![0; count + 1];
+        for &a in &cols {
+            t_start[a + 1] += 1;
+        }
+        for a in 0..count {
+            t_start[a + 1] += t_start[a];
+        }
+        let mut fill = t_start.clone();
+        let mut t_entries = vec![(0, 0); cols.len()];
+        for i in 0..start.len() - 1 {
+            for k in start[i]..start[i + 1] {
+                t_entries[fill[cols[k]]] = (i, k);
+                fill[cols[k]] += 1;
+            }
+        }
+        Self {
+            start,
+            cols,
+            blocks,
+            t_start,
+            t_entries,
+            count,
+        }
+    }
+
+    /// The tentative `P₀`: each particle's rigid-motion map of its own aggregate.
+    pub fn tentative(aggregates: &Aggregates) -> Self {
+        Self::from_rows(tentative_rows(aggregates), aggregates.count)
+    }
+
+    /// `P = (I − ω D⁺ K) P₀`, with `D⁺` the block-Jacobi pseudo-inverse and `K` from its diagonal blocks
+    /// and the contacts (solver order).
+    pub fn smoothed(
+        aggregates: &Aggregates,
+        diag: &[Matrix6<f64>],
+        jacobi: &[Matrix6<f64>],
+        elements: &[ContactElement],
+        rank: &[usize],
+        omega: f64,
+    ) -> Self {
+        let tentative = tentative_rows(aggregates);
+        let kp = times_k(&tentative, diag, elements, rank);
+        let rows = kp
+            .into_iter()
+            .zip(tentative)
+            .zip(jacobi)
+            .map(|((row, own), dinv)| {
+                let mut out: Vec<_> = row
+                    .into_iter()
+                    .map(|(a, m)| (a, -omega * dinv * m))
+                    .collect();
+                for (a, m) in own {
+                    add_to_row(&mut out, a, m);
+                }
+                out
+            })
+            .collect();
+        Self::from_rows(rows, aggregates.count)
+    }
+
+    fn rows(&self) -> Rows {
+        (0..self.start.len() - 1)
+            .map(|i| {
+                (self.start[i]..self.start[i + 1])
+                    .map(|k| (self.cols[k], self.blocks[k]))
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// `A_c = Pᵀ K P` as diagonal blocks and couplings `(a, b, A_ab, A_ba)` with `a < b`, symmetrised
+    /// (its two triangles differ by rounding only).
     pub fn coarse_operator(
         &self,
         diag: &[Matrix6<f64>],
         elements: &[ContactElement],
         rank: &[usize],
     ) -> (Vec<Matrix6<f64>>, Vec<CoarseCoupling>) {
-        let p = &self.prolongation;
-        let mut coarse = vec![Matrix6::zeros(); self.count];
-        for (i, d) in diag.iter().enumerate() {
-            coarse[self.of[i]] += p[i].transpose() * d * p[i];
-        }
-        let mut couplings = std::collections::BTreeMap::new();
-        for e in elements {
-            let [_, kpq, _, _] = e.blocks();
-            let (i, j) = (rank[e.p], rank[e.q]);
-            let (a, b) = (self.of[i], self.of[j]);
-            let apq = p[i].transpose() * kpq * p[j];
-            if a == b {
-                coarse[a] += apq + apq.transpose();
-            } else {
-                // One entry per pair of aggregates, keyed with the smaller first.
-                let (key, block) = if a < b {
-                    ((a, b), apq)
-                } else {
-                    ((b, a), apq.transpose())
-                };
-                *couplings.entry(key).or_insert_with(Matrix6::zeros) += block;
+        let rows = self.rows();
+        let kp = times_k(&rows, diag, elements, rank);
+        let mut full: std::collections::HashMap<(usize, usize), Matrix6<f64>> =
+            std::collections::HashMap::new();
+        for (row, krow) in rows.iter().zip(&kp) {
+            for (a, pa) in row {
+                let pat = pa.transpose();
+                for (b, kb) in krow {
+                    *full.entry((*a, *b)).or_insert_with(Matrix6::zeros) += pat * kb;
+                }
             }
         }
-        let couplings = couplings
-            .into_iter()
-            .map(|((a, b), m)| (a, b, m, m.transpose()))
-            .collect();
+        let mut coarse = vec![Matrix6::zeros(); self.count];
+        let mut couplings = Vec::new();
+        for (&(a, b), m) in &full {
+            if a == b {
+                coarse[a] = (m + m.transpose()) * 0.5;
+            } else if a < b {
+                let mba = full.get(&(b, a)).copied().unwrap_or_else(Matrix6::zeros);
+                let upper = (m + mba.transpose()) * 0.5;
+                couplings.push((a, b, upper, upper.transpose()));
+            }
+        }
+        // A fixed order, so that the factorisation (and every solve after it) is reproducible.
+        couplings.sort_by_key(|&(a, b, _, _)| (a, b));
         (coarse, couplings)
     }
 
-    /// `Pᵀ r`: the residual's resultant force and moment on each aggregate, per probe.
+    /// `Pᵀ r`, per aggregate in parallel.
     pub fn restrict(&self, r: &[Matrix6<f64>]) -> Vec<Matrix6<f64>> {
-        let mut rc = vec![Matrix6::zeros(); self.count];
-        for (i, ri) in r.iter().enumerate() {
-            rc[self.of[i]] += self.prolongation[i].transpose() * ri;
-        }
-        rc
+        use rayon::prelude::*;
+        (0..self.count)
+            .into_par_iter()
+            .with_min_len(64)
+            .map(|a| {
+                self.t_entries[self.t_start[a]..self.t_start[a + 1]]
+                    .iter()
+                    .fold(Matrix6::zeros(), |s, &(i, k)| {
+                        s + self.blocks[k].transpose() * r[i]
+                    })
+            })
+            .collect()
     }
 
     /// `z += P zc`.
@@ -150,7 +296,11 @@ impl Aggregates {
         z.par_iter_mut()
             .enumerate()
             .with_min_len(1024)
-            .for_each(|(i, zi)| *zi += self.prolongation[i] * zc[self.of[i]]);
+            .for_each(|(i, zi)| {
+                for k in self.start[i]..self.start[i + 1] {
+                    *zi += self.blocks[k] * zc[self.cols[k]];
+                }
+            });
     }
 }
 

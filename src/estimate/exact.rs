@@ -11,7 +11,7 @@ use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector6};
 use rayon::prelude::*;
 
 use crate::estimate::PredictError;
-use crate::estimate::aggregation::{self, Aggregates};
+use crate::estimate::aggregation::{self, Prolongation};
 use crate::model::contact::ContactElement;
 use crate::model::field::Field;
 use crate::model::network::{Network, incidence_lists};
@@ -109,6 +109,12 @@ pub enum PreconditionerKind {
     /// Block-Jacobi plus a coarse correction on the six rigid motions of aggregates of ~40 particles
     /// (additive two-level Schwarz with unsmoothed aggregation).
     TwoLevel,
+    /// Block-Jacobi plus the coarse correction on the smoothed rigid motions `(I − ω D⁺ K) P₀` of the
+    /// same aggregates, added (additive two-level with smoothed aggregation).
+    Smoothed,
+    /// A symmetric two-grid cycle: a damped block-Jacobi sweep, the coarse correction on the smoothed
+    /// rigid motions, and the same sweep again (multiplicative, two extra products with `K` per step).
+    VCycle,
 }
 
 /// The exact field and how it was reached.
@@ -463,8 +469,10 @@ pub fn solve(
         return system.direct(elements, &jacobi, options);
     }
     let two_level = match options.preconditioner {
-        PreconditionerKind::TwoLevel => Some(TwoLevel::new(&system, network, elements, options)?),
         PreconditionerKind::BlockJacobi => None,
+        kind => Some(TwoLevel::new(
+            &system, &jacobi.0, network, elements, kind, options,
+        )?),
     };
     let precond = match &two_level {
         Some(two) => Preconditioner::TwoLevel(&jacobi.0, two),
@@ -657,16 +665,27 @@ impl SymmetricOperator {
 enum Preconditioner<'a> {
     /// Per particle, the pseudo-inverse of its diagonal block.
     BlockJacobi(&'a [Matrix6<f64>]),
-    /// Block-Jacobi plus the coarse correction on the aggregates' rigid motions, added:
-    /// `M = D⁺ + P A_c⁻¹ Pᵀ`.
+    /// Block-Jacobi and the coarse correction on the aggregates' (smoothed or tentative) rigid motions:
+    /// added, `M = D⁺ + P A_c⁻¹ Pᵀ`, or as a symmetric two-grid cycle.
     TwoLevel(&'a [Matrix6<f64>], &'a TwoLevel),
 }
 
-/// The coarse level of [`Preconditioner::TwoLevel`]: the aggregates and the factorised `A_c = Pᵀ K P`.
+/// The coarse level of [`Preconditioner::TwoLevel`]: the prolongation and the factorised `A_c = Pᵀ K P`.
 struct TwoLevel {
-    aggregates: Aggregates,
+    prolongation: Prolongation,
     coarse: ShiftedCholesky,
+    /// The two-grid cycle (else additive).
+    multiplicative: bool,
+    /// The cycle's two work vectors.
+    work: std::cell::RefCell<(Field, Field)>,
 }
+
+/// The damping `ω` of the prolongation smoother `I − ω D⁺ K` and of the two-grid cycle's sweeps:
+/// `K = Σ_c K_c` with every contact element `[[A, B], [Bᵀ, C]] ⪰ 0`, hence also `[[A, −B], [−Bᵀ, C]] ⪰ 0`
+/// and `K_c ⪯ 2 diag(A, C)`: `ρ(D⁺ K) ≤ 2`, and `ω = 4 / (3 ρ)`, the usual choice of smoothed
+/// aggregation, is 2/3 with that bound (the sweep `I − ω D⁺ K` then contracts: its spectrum is in
+/// [−1/3, 1]).
+const SMOOTHING_OMEGA: f64 = 2.0 / 3.0;
 
 /// Aggregates of the two-level preconditioner reach this many contacts from their seed (~40 particles
 /// at Z ≈ 6, so the coarse problem is ~1/7 of the particles' count in unknowns and cheap to factorise).
@@ -675,8 +694,10 @@ const AGGREGATE_RADIUS: usize = 2;
 impl TwoLevel {
     fn new(
         system: &SymmetricSystem,
+        jacobi: &[Matrix6<f64>],
         network: &Network,
         elements: &[ContactElement],
+        kind: PreconditionerKind,
         options: &ExactOptions,
     ) -> Result<Self, PredictError> {
         let radii: Vec<f64> = system.order.iter().map(|&i| network.radius[i]).collect();
@@ -687,9 +708,34 @@ impl TwoLevel {
             &radii,
             AGGREGATE_RADIUS,
         );
-        let (diag, couplings) = aggregates.coarse_operator(&system.diag, elements, &system.rank);
+        let prolongation = match kind {
+            PreconditionerKind::TwoLevel => Prolongation::tentative(&aggregates),
+            _ => Prolongation::smoothed(
+                &aggregates,
+                &system.diag,
+                jacobi,
+                elements,
+                &system.rank,
+                SMOOTHING_OMEGA,
+            ),
+        };
+        let (diag, couplings) = prolongation.coarse_operator(&system.diag, elements, &system.rank);
         let coarse = ShiftedCholesky::new(diag, couplings.into_iter(), options)?;
-        Ok(Self { aggregates, coarse })
+        let n = system.b.len();
+        Ok(Self {
+            prolongation,
+            coarse,
+            multiplicative: kind == PreconditionerKind::VCycle,
+            work: std::cell::RefCell::new((vec![Matrix6::zeros(); n], vec![Matrix6::zeros(); n])),
+        })
+    }
+
+    /// `z += P A_c⁻¹ Pᵀ r`.
+    fn correct(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
+        let rc = self.prolongation.restrict(r);
+        let mut zc = vec![Matrix6::zeros(); rc.len()];
+        self.coarse.apply(&rc, &mut zc);
+        self.prolongation.prolong_add(&zc, z);
     }
 }
 
@@ -801,7 +847,7 @@ impl SymmetricSystem {
         let mut x = vec![Matrix6::zeros(); n];
         let mut r: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
         let mut z = vec![Matrix6::zeros(); n];
-        precond.apply(&r, &mut z);
+        precond.apply(&r, &mut z, &mut self.op);
         let mut p = z.clone();
         let mut kp = vec![Matrix6::zeros(); n];
         let mut rz = column_dots(&r, &z);
@@ -836,7 +882,16 @@ impl SymmetricSystem {
                     0.0
                 }
             });
-            let (rz_new, rr_new) = step(&mut x, &mut r, &mut z, &p, &kp, &alpha, precond);
+            let (rz_new, rr_new) = step(
+                &mut x,
+                &mut r,
+                &mut z,
+                &p,
+                &kp,
+                &alpha,
+                precond,
+                &mut self.op,
+            );
             let beta = Vector6::from_fn(|a, _| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
             if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
                 alphas.push(alpha[w]);
@@ -966,6 +1021,7 @@ impl SymmetricSystem {
 
 /// One CG update: `x += p α`, `r −= K p α`, `z = M r`, and the column dots `rᵀz`, `rᵀr` the next step
 /// needs. Block-Jacobi does it in one pass over memory.
+#[allow(clippy::too_many_arguments)]
 fn step(
     x: &mut [Matrix6<f64>],
     r: &mut [Matrix6<f64>],
@@ -974,6 +1030,7 @@ fn step(
     kp: &[Matrix6<f64>],
     alpha: &Vector6<f64>,
     precond: &Preconditioner,
+    op: &mut SymmetricOperator,
 ) -> (Vector6<f64>, Vector6<f64>) {
     let da = Matrix6::from_diagonal(alpha);
     match precond {
@@ -1006,26 +1063,48 @@ fn step(
                     *xi += pi * da;
                     *ri -= kpi * da;
                 });
-            precond.apply(r, z);
+            precond.apply(r, z, op);
             (column_dots(r, z), column_dots(r, r))
         }
     }
 }
 
 impl Preconditioner<'_> {
-    /// `z = M r`.
-    fn apply(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
+    /// `z = M r` (the two-grid cycle applies `K` through `op`).
+    fn apply(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>], op: &mut SymmetricOperator) {
         match self {
             Preconditioner::BlockJacobi(blocks) => z
                 .par_iter_mut()
                 .zip(r.par_iter().zip(blocks.par_iter()))
                 .for_each(|(zi, (ri, mi))| *zi = mi * ri),
+            Preconditioner::TwoLevel(blocks, two) if !two.multiplicative => {
+                Preconditioner::BlockJacobi(blocks).apply(r, z, op);
+                two.correct(r, z);
+            }
             Preconditioner::TwoLevel(blocks, two) => {
-                Preconditioner::BlockJacobi(blocks).apply(r, z);
-                let rc = two.aggregates.restrict(r);
-                let mut zc = vec![Matrix6::zeros(); rc.len()];
-                two.coarse.apply(&rc, &mut zc);
-                two.aggregates.prolong_add(&zc, z);
+                // z = ω D⁺ r; z += P A_c⁻¹ Pᵀ (r − K z); z += ω D⁺ (r − K z): symmetric because the two
+                // sweeps are the same symmetric operator.
+                let omega = SMOOTHING_OMEGA;
+                let mut work = two.work.borrow_mut();
+                let (kz, res) = &mut *work;
+                z.par_iter_mut()
+                    .zip(r.par_iter().zip(blocks.par_iter()))
+                    .for_each(|(zi, (ri, mi))| *zi = (mi * ri) * omega);
+                let residual = |op: &mut SymmetricOperator,
+                                z: &[Matrix6<f64>],
+                                kz: &mut Field,
+                                res: &mut Field| {
+                    op.apply(z, kz);
+                    res.par_iter_mut()
+                        .zip(r.par_iter().zip(kz.par_iter()))
+                        .for_each(|(si, (ri, ki))| *si = ri - ki);
+                };
+                residual(op, z, kz, res);
+                two.correct(res, z);
+                residual(op, z, kz, res);
+                z.par_iter_mut()
+                    .zip(res.par_iter().zip(blocks.par_iter()))
+                    .for_each(|(zi, (si, mi))| *zi += (mi * si) * omega);
             }
         }
     }
@@ -1316,6 +1395,53 @@ mod tests {
                 "{name}"
             );
             assert_eq!(auto, cs, "{name}");
+        }
+    }
+
+    /// Every preconditioner of CG solves the same problem: at a residual of 1e-12 the moduli equal
+    /// block-Jacobi's to 1e-9 of the uniform scale (as CG against the direct solve, above), on lattices
+    /// (unloaded probes, aggregates wrapping the tiny periodic cell), frictionless jammed, thinned
+    /// near-floppy, polydisperse and YADE frictional fixtures, at kt/kn = 0.8 and at kt = 0 (the rotations'
+    /// zero blocks dropped by `D⁺` and pinned in the coarse factor).
+    #[test]
+    fn every_preconditioner_agrees_with_block_jacobi() {
+        for (name, kt) in [
+            ("sc-3", 0.8),
+            ("fcc-perturbed-3", 0.8),
+            ("jammed-z6-500", 0.8),
+            ("jammed-z6-500", 0.0),
+            ("jammed-z4.5-500", 0.8),
+            ("jammed-poly10-600", 0.8),
+            ("yade-p7e-3-500", 0.8),
+            ("yade-p0.9e-3-2000", 0.8),
+        ] {
+            let net = fixture(name);
+            let law = ContactLaw::with_ratio(kt);
+            let elements = contact::elements(&net, &law);
+            let run = |preconditioner| {
+                let options = ExactOptions {
+                    tolerance: 1e-12,
+                    solver: Solver::Cg,
+                    preconditioner,
+                    ..ExactOptions::default()
+                };
+                let s = solve(&net, &elements, &options).expect("solved");
+                assert!(s.residual <= 1e-11, "{name}: {}", s.residual);
+                let pair = field::evaluate(&elements, Some(&s.field), net.volume);
+                (pair.stress, pair.energy)
+            };
+            let (js, je) = run(PreconditionerKind::BlockJacobi);
+            for kind in [
+                PreconditionerKind::TwoLevel,
+                PreconditionerKind::Smoothed,
+                PreconditionerKind::VCycle,
+            ] {
+                let (s, e) = run(kind);
+                for (a, b) in [(js, s), (je, e)] {
+                    let g = gap(&a, &b, &net, kt);
+                    assert!(g < 1e-9, "{name} kt/kn {kt} {kind:?}: {g:e}");
+                }
+            }
         }
     }
 

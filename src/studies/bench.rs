@@ -174,6 +174,8 @@ pub fn run(
                 (Solver::Direct, _) => format!("{iterations} chol it."),
                 (_, PreconditionerKind::BlockJacobi) => format!("{iterations} CG it."),
                 (_, PreconditionerKind::TwoLevel) => format!("{iterations} 2L it."),
+                (_, PreconditionerKind::Smoothed) => format!("{iterations} SA it."),
+                (_, PreconditionerKind::VCycle) => format!("{iterations} MG it."),
             },
             residual: Some(residual),
             k: x.k,
