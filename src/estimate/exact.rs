@@ -720,7 +720,7 @@ impl TwoLevel {
             ),
         };
         let (diag, couplings) = prolongation.coarse_operator(&system.diag, elements, &system.rank);
-        let coarse = ShiftedCholesky::new(diag, couplings.into_iter(), options)?;
+        let coarse = ShiftedCholesky::new(diag, couplings.into_iter(), &COARSE_SHIFTS, options)?;
         let n = system.b.len();
         Ok(Self {
             prolongation,
@@ -730,9 +730,12 @@ impl TwoLevel {
         })
     }
 
-    /// `z += P A_c⁻¹ Pᵀ r`.
+    /// `z += P A_c⁻¹ Pᵀ r`. The coarse translations (every aggregate moving alike) are an exact zero mode
+    /// of `A_c`, and `Pᵀ r`'s share in them is rounding of the order of 1e-16 ‖b‖ that the shifted factor
+    /// would amplify by 1/ε: removed first, as the fine solves remove the mean translation.
     fn correct(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
-        let rc = self.prolongation.restrict(r);
+        let mut rc = self.prolongation.restrict(r);
+        remove_mean_translation(&mut rc);
         let mut zc = vec![Matrix6::zeros(); rc.len()];
         self.coarse.apply(&rc, &mut zc);
         self.prolongation.prolong_add(&zc, z);
@@ -1120,6 +1123,12 @@ const DIRECT_ITERATION_LIMIT: usize = 200;
 /// factorisation that meets a non-positive pivot by rounding.
 const SHIFTS: [f64; 3] = [1e-12, 1e-9, 1e-6];
 
+/// The shifts of the two-level preconditioners' coarse factor: a preconditioner needs no 1e-12, and
+/// zero modes of `A_c` other than the translations (a small aggregate spinning at kt = 0) would bring
+/// rounding of ~1e-16 ‖b‖ amplified by 1/ε into `rᵀz`: with 1e-6 that stays ~1e-26 ‖b‖², below the
+/// ~1e-24 ‖b‖² of a residual at the tolerance 1e-12.
+const COARSE_SHIFTS: [f64; 2] = [1e-6, 1e-3];
+
 /// `K + ε diag(K)` by sparse Cholesky (faer, supernodal with an AMD ordering), over the solver's order;
 /// dofs without stiffness (rotations at kt = 0, whose rows of `K` are zero) get a unit diagonal.
 struct ShiftedCholesky {
@@ -1138,7 +1147,7 @@ impl ShiftedCholesky {
             let [_, kpq, kqp, _] = e.blocks();
             (rank[e.p], rank[e.q], kpq, kqp)
         });
-        Self::new(diag.to_vec(), couplings, options)
+        Self::new(diag.to_vec(), couplings, &SHIFTS, options)
     }
 
     /// Of the block-sparse symmetric matrix with diagonal blocks `diagonal` and couplings
@@ -1146,6 +1155,7 @@ impl ShiftedCholesky {
     fn new(
         mut diagonal: Vec<Matrix6<f64>>,
         couplings: impl Iterator<Item = (usize, usize, Matrix6<f64>, Matrix6<f64>)>,
+        shifts: &[f64],
         options: &ExactOptions,
     ) -> Result<Self, PredictError> {
         use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
@@ -1182,7 +1192,7 @@ impl ShiftedCholesky {
                 (0..6).map(move |k| d[(k, k)] <= 1e-12 * largest)
             })
             .collect();
-        for shift in SHIFTS {
+        for &shift in shifts {
             let mut triplets: Vec<_> = off
                 .iter()
                 .filter(|t| !pinned[t.row] && !pinned[t.col])
@@ -1425,7 +1435,8 @@ mod tests {
                     preconditioner,
                     ..ExactOptions::default()
                 };
-                let s = solve(&net, &elements, &options).expect("solved");
+                let s = solve(&net, &elements, &options)
+                    .unwrap_or_else(|e| panic!("{name} kt/kn {kt} {preconditioner:?}: {e}"));
                 assert!(s.residual <= 1e-11, "{name}: {}", s.residual);
                 let pair = field::evaluate(&elements, Some(&s.field), net.volume);
                 (pair.stress, pair.energy)
