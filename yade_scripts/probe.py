@@ -74,6 +74,12 @@ and meta.json the "kn" the forces were computed with (generate.py writes both). 
   and "tension_contacts" (contacts in tension at the end of the path), "opened_contacts" (in compression
   after the reference relaxation and in tension at the end).
 
+Two dimensions (meta.json "dimension": 2; frozen mode only): the disks are YADE spheres at z = Z_PERIOD/2 in a
+periodic cell of z period Z_PERIOD_DIAMETERS largest diameters, with blockedDOFs 'zXY' while they relax (as
+generate.py compresses them), so only u_x, u_y and the spin about z move; the paths must be in-plane
+(e33 = e23 = e13 = 0), and "stress" is the 2D stress (1/A) sum_c f (x) l (force per length; its z row and
+column are zero), A the cell's area. The output has "dimension": 2.
+
 On any failure the script writes "probe.py: error: ..." on stderr and exits with status 1 (2 for bad
 parameters).
 """
@@ -95,6 +101,7 @@ OPTIONAL = {"avoid_granular_ratcheting": True, "damping": 0.5, "auto_safety": 0.
 HUGE = 1e100  # cohesion large enough that no contact ever breaks or slides (its square stays finite)
 CHUNK = 50    # steps between residual evaluations
 MODES = ("frozen", "prestress")
+Z_PERIOD_DIAMETERS = 3.0  # 2D: z period of the cell in largest diameters (as generate.py)
 
 
 class ProbeError(Exception):
@@ -150,14 +157,26 @@ def read_assembly(d, with_forces=False):
         with open(os.path.join(d, "meta.json")) as fh:
             meta = json.load(fh)
         H = np.array(meta["cell"], dtype=float)
+        planar = meta.get("dimension", 3) == 2
         with open(os.path.join(d, "particles.csv")) as fh:
             rows = list(csv.DictReader(fh))
         ids = [int(r["id"]) for r in rows]
-        X = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
         R = np.array([float(r["radius"]) for r in rows])
         with open(os.path.join(d, "contacts.csv")) as fh:
             crows = list(csv.DictReader(fh))
-        contacts = [(int(r["p"]), int(r["q"]), (int(r["sx"]), int(r["sy"]), int(r["sz"]))) for r in crows]
+        if planar:
+            if with_forces:
+                raise ProbeError("assembly %r is 2D: prestress mode is 3D only" % d)
+            if H.shape != (2, 2):
+                raise ProbeError("meta.json: a 2D cell must be a 2x2 matrix")
+            # The plane z = lz/2 of a cell whose z period keeps the collider legal.
+            lz = Z_PERIOD_DIAMETERS * 2.0 * float(np.max(R)) if len(R) else 1.0
+            H = np.array([[H[0, 0], H[0, 1], 0.0], [H[1, 0], H[1, 1], 0.0], [0.0, 0.0, lz]])
+            X = np.array([[float(r["x"]), float(r["y"]), 0.5 * lz] for r in rows])
+            contacts = [(int(r["p"]), int(r["q"]), (int(r["sx"]), int(r["sy"]), 0)) for r in crows]
+        else:
+            X = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
+            contacts = [(int(r["p"]), int(r["q"]), (int(r["sx"]), int(r["sy"]), int(r["sz"]))) for r in crows]
         if with_forces:
             missing = [k for k in ("fx", "fy", "fz", "overlap") if k not in (crows[0] if crows else {})]
             if missing or "kn" not in meta:
@@ -195,6 +214,14 @@ def read_assembly(d, with_forces=False):
     if not kn_assembly > 0:
         raise ProbeError("meta.json: kn must be > 0")
     return ids, H, X, R, out, (F, overlaps, kn_assembly)
+
+
+def assembly_dimension(d):
+    try:
+        with open(os.path.join(d, "meta.json")) as fh:
+            return int(json.load(fh).get("dimension", 3))
+    except (OSError, ValueError, TypeError) as exc:
+        raise ProbeError("cannot read assembly %r: %s" % (d, exc))
 
 
 def mat3(a):
@@ -276,7 +303,7 @@ def build_scene(p, H, X, R, contacts, prestress=None):
         O.run(1, True)
         check_prestress(inters, expected)
     for b in O.bodies:
-        b.state.blockedDOFs = ""
+        b.state.blockedDOFs = p.get("free_dofs_blocked", "")
     return inters
 
 
@@ -334,7 +361,8 @@ def residuals(inters, R, ref=None):
     return max(F.mean(), T.mean()) / fc, max(F.max(), T.max()) / fc
 
 
-def stress(inters):
+def stress(inters, planar=False):
+    """Per volume; planar, per area of the cell's x-y face (V = A lz): the 2D stress."""
     H = np3(O.cell.hSize)
     sig = np.zeros((3, 3))
     for I, _ in inters:  # f (x) l is the same whichever way the pair is stored
@@ -342,6 +370,8 @@ def stress(inters):
         l = (np.array(O.bodies[I.id2].state.pos) + H.dot(np.array(I.cellDist, dtype=float))
              - np.array(O.bodies[I.id1].state.pos))
         sig += np.outer(f, l)
+    if planar:
+        return sig / abs(H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0])
     return sig / abs(np.linalg.det(H))
 
 
@@ -468,7 +498,12 @@ def probe_path(p, direction, H, X, R, contacts):
     applied = np3(O.cell.hSize).dot(np.linalg.inv(H0)) - np.eye(3)
     if np.max(np.abs(applied - eps)) > 1e-6 * p["strain"]:
         raise ProbeError("cell strain %r differs from the imposed %r" % (applied.tolist(), eps.tolist()))
-    sig = stress(inters)
+    planar = p.get("free_dofs_blocked") == "zXY"
+    if planar:
+        dz = max(abs(b.state.pos[2] - X[0][2]) for b in O.bodies)
+        if dz > 1e-12 * H[2, 2]:
+            raise ProbeError("a disk left its plane by %r" % dz)
+    sig = stress(inters, planar)
     return {"direction": list(direction), "strain": [float(x) for x in e],
             "applied_strain": applied.tolist(), "stress": sig.tolist(),
             "residual": float(res), "residual_max": float(res_max), "steps": steps,
@@ -511,6 +546,11 @@ def main():
         extra = {"assembly_kn": kn_assembly, "force_scale": scale, "listed_normal_mismatch": mismatch}
     else:
         ids, H, X, R, contacts = read_assembly(p["assembly"])
+    planar = assembly_dimension(p["assembly"]) == 2
+    if planar:
+        if any(abs(x) > 0 for path in p["paths"] for x in path[2:5]):
+            raise ProbeError("a 2D assembly takes in-plane paths only (e33 = e23 = e13 = 0)")
+        p["free_dofs_blocked"] = "zXY"  # u_z, R omega_x, R omega_y stay zero: the planar problem
     results = []
     for direction in p["paths"]:
         if p["mode"] == "prestress":
@@ -522,8 +562,9 @@ def main():
         results.append(r)
         e0 = p["strain"]
         # human-readable self-check; the moduli proper are computed by the Rust side
-        print("PATH %s steps=%d residual=%.3g tr(sigma)/(9 e0 kn)=%r (s11-s22)/(4 e0 kn)=%r %.2fs"
-              % (direction, r["steps"], r["residual"], np.trace(sig) / (9 * e0 * p["kn"]),
+        print("PATH %s steps=%d residual=%.3g tr(sigma)/(%d e0 kn)=%r (s11-s22)/(4 e0 kn)=%r %.2fs"
+              % (direction, r["steps"], r["residual"], 4 if planar else 9,
+                 np.trace(sig) / ((4 if planar else 9) * e0 * p["kn"]),
                  (sig[0, 0] - sig[1, 1]) / (4 * e0 * p["kn"]), r["seconds"]))
         sys.stdout.flush()
     out = {"engine": "yade", "engine_version": yade.config.version, "mode": p["mode"],
@@ -531,6 +572,8 @@ def main():
            "e0": p["strain"], "tol": p["tol"], "damping": p["damping"], "dt": O.dt,
            "assembly": os.path.abspath(p["assembly"]), "paths": results,
            "contacts": len(contacts), "particles": len(ids), "seconds": time.time() - t0}
+    if planar:
+        out["dimension"] = 2
     out.update(extra)
     if "reference_state" in p:
         out["reference_state"] = p["reference_state"]

@@ -279,6 +279,9 @@ struct GenerateArgs {
     /// Wall-time budget of the DEM run.
     #[arg(long, default_value_t = 3600.0)]
     max_seconds: f64,
+    /// 3 (spheres) or 2 (bidisperse disks, size ratio 1.4, held in the plane; --pressure is then p/kn).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u8).range(2..=3))]
+    dimension: u8,
     /// Directory the assembly is written to.
     #[arg(long)]
     out: PathBuf,
@@ -997,6 +1000,11 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
         seed: args.seed,
         kn: args.kn,
         max_seconds: args.max_seconds,
+        dimension: if args.dimension == 2 {
+            lafield::io::assembly::Dimension::Two
+        } else {
+            lafield::io::assembly::Dimension::Three
+        },
     };
     let start = std::time::Instant::now();
     let assembly = Yade::default()
@@ -1123,8 +1131,12 @@ fn run_probe(args: &ProbeArgs) -> Result<()> {
         for note in &result.notes {
             println!("  note: {note}");
         }
+        // 2D moduli are dimensionless by 1/kn alone (docs/METHOD.md, Two dimensions).
+        let planar = Assembly::read_with(&args.assembly, read)
+            .is_ok_and(|a| a.dimension() == lafield::io::assembly::Dimension::Two);
+        let units = if planar { "/kn" } else { " R/kn" };
         println!(
-            "  DEM:   K R/kn = {:.7}  G R/kn = {:.7}  (residual {:.1e}, {} steps, {:.1} s)",
+            "  DEM:   K{units} = {:.7}  G{units} = {:.7}  (residual {:.1e}, {} steps, {:.1} s)",
             result.k, result.g, result.residual, result.steps, result.seconds
         );
         if let (Some(k), Some(g)) = (result.k_iso, result.g_iso) {

@@ -17,7 +17,7 @@ use std::process::{Command, Stdio};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::io::assembly::{Assembly, Contact, ExtraColumns, Particle, ReadOptions};
+use crate::io::assembly::{Assembly, Contact, Dimension, ExtraColumns, Particle, ReadOptions};
 use crate::model::mandel::{self, Moduli};
 use crate::model::network::Network;
 
@@ -88,6 +88,12 @@ pub enum Paths {
 impl Paths {
     /// The strain tensors of the paths, amplitude `e`, as `[e11, e22, e33, e23, e13, e12]`.
     pub fn strains(self, e: f64) -> Vec<[f64; 6]> {
+        self.strains_in(e, Dimension::Three)
+    }
+
+    /// The paths in `dimension`: in 2D the in-plane probes only (K: `e1e1 + e2e2`, G: `e1e1 − e2e2`;
+    /// full: the three in-plane Mandel unit strains `IN_PLANE`), docs/METHOD.md, *Two dimensions*.
+    pub fn strains_in(self, e: f64, dimension: Dimension) -> Vec<[f64; 6]> {
         let tensor = |m: nalgebra::Matrix3<f64>| {
             [
                 m[(0, 0)],
@@ -99,12 +105,20 @@ impl Paths {
             ]
             .map(|x| x * e)
         };
-        match self {
-            Paths::KG => vec![
-                tensor(mandel::from_mandel(&mandel::isotropic_probe())),
+        let isotropic = match dimension {
+            Dimension::Two => mandel::planar_isotropic_probe(),
+            Dimension::Three => mandel::isotropic_probe(),
+        };
+        match (self, dimension) {
+            (Paths::KG, _) => vec![
+                tensor(mandel::from_mandel(&isotropic)),
                 tensor(mandel::from_mandel(&mandel::shear_probe())),
             ],
-            Paths::Full => (0..6).map(|a| tensor(mandel::basis(a))).collect(),
+            (Paths::Full, Dimension::Three) => (0..6).map(|a| tensor(mandel::basis(a))).collect(),
+            (Paths::Full, Dimension::Two) => mandel::IN_PLANE
+                .iter()
+                .map(|&a| tensor(mandel::basis(a)))
+                .collect(),
         }
     }
 }
@@ -302,19 +316,25 @@ pub fn network_assembly(assembly: &Assembly) -> Assembly {
     }
 }
 
-/// Moduli from path stresses: `M` column by column for the full tensor, else the two probes.
+/// Moduli from path stresses (the paths of `Paths::strains_in(dimension)`): `M` column by column for
+/// the full tensor, else the two probes (3D `K = tr σ / 9e` under `e I`, 2D `K = tr σ / 4e` under
+/// `e (e1e1 + e2e2)`; `G = (σ11 − σ22) / 4e` in both).
 pub fn moduli_from_paths(
     paths: &[PathResult],
     kind: Paths,
     e: f64,
     factor: f64,
+    dimension: Dimension,
 ) -> (Moduli, Option<[[f64; 6]; 6]>) {
     let sigma = |p: &PathResult| nalgebra::Matrix3::from_fn(|i, j| p.stress[i][j]);
     match kind {
         Paths::KG => {
             let iso = sigma(&paths[0]);
             let shear = sigma(&paths[1]);
-            let k = iso.trace() / (9.0 * e) * factor;
+            let k = match dimension {
+                Dimension::Two => iso.trace() / (4.0 * e) * factor,
+                Dimension::Three => iso.trace() / (9.0 * e) * factor,
+            };
             let g = (shear[(0, 0)] - shear[(1, 1)]) / (4.0 * e) * factor;
             (
                 Moduli {
@@ -328,10 +348,14 @@ pub fn moduli_from_paths(
         }
         Paths::Full => {
             let mut m = nalgebra::Matrix6::zeros();
-            for (a, p) in paths.iter().enumerate() {
+            let columns: Vec<usize> = match dimension {
+                Dimension::Two => mandel::IN_PLANE.to_vec(),
+                Dimension::Three => (0..6).collect(),
+            };
+            for (&a, p) in columns.iter().zip(paths) {
                 m.set_column(a, &(mandel::to_mandel(&sigma(p)) / e * factor));
             }
-            let moduli = Moduli::from_stiffness(&m);
+            let moduli = Moduli::from_stiffness_in(&m, dimension);
             (
                 moduli,
                 Some(std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))),
@@ -490,17 +514,13 @@ pub fn probe_with(
     // A missing or different program is found before any work, not after the first relaxation.
     engine.version()?;
     let assembly = Assembly::read_with(dir, *read)?;
-    if assembly.dimension() == crate::io::assembly::Dimension::Two {
-        return Err(DemError::BadRequest(
-            "the DEM probes are 3D only for now: this assembly is 2D (\"dimension\": 2 in meta.json)"
-                .into(),
-        ));
-    }
+    let dimension = assembly.dimension();
+    planar_supported(engine.kind(), request, dimension)?;
     let reduced = network_assembly(&assembly);
     let net = Network::from_assembly(&reduced);
     let work = crate::io::workdir::WorkDir::new().map_err(io_error(&std::env::temp_dir()))?;
     let start = std::time::Instant::now();
-    let unit = request.paths.strains(1.0);
+    let unit = request.paths.strains_in(1.0, dimension);
     let directions: Vec<[f64; 6]> = if request.central {
         unit.iter().flat_map(|d| [*d, d.map(|x| -x)]).collect()
     } else {
@@ -535,14 +555,14 @@ pub fn probe_with(
         raw
     };
     let seconds = start.elapsed().as_secs_f64();
-    // Dimensionless with the R̄ of the network the engine actually probed.
-    let rbar = match &output.reference {
-        Some(r) => Network::from_assembly(r).mean_radius(),
-        None => net.mean_radius(),
+    // Dimensionless (kn = 1) with the R̄ of the network the engine actually probed; in 2D by 1/kn.
+    let factor = match &output.reference {
+        Some(r) => Network::from_assembly(r).dimensionless(1.0),
+        None => net.dimensionless(1.0),
     };
     // The strain the engine used (under `--strain auto` its own choice, after any retries).
     let e = output.strain;
-    let (moduli, stiffness) = moduli_from_paths(&paths, request.paths, e, rbar);
+    let (moduli, stiffness) = moduli_from_paths(&paths, request.paths, e, factor, dimension);
     let reference = match &output.reference {
         Some(r) => {
             r.write_atomic(&path.with_file_name(&reference_name))?;
@@ -584,6 +604,31 @@ pub fn probe_with(
     }
     write_cache(&path, &sha, &result)?;
     Ok((result, false))
+}
+
+/// What a DEM probe can do with a 2D assembly: a frozen YADE probe (disks as spheres with blocked
+/// out-of-plane dofs, yade_scripts/probe.py). The prestressed probes and LIGGGHTS are 3D only here, and
+/// refused by name rather than answered with the 3D formulas.
+pub fn planar_supported(
+    engine: EngineKind,
+    request: &ProbeRequest,
+    dimension: Dimension,
+) -> Result<(), DemError> {
+    if dimension == Dimension::Three {
+        return Ok(());
+    }
+    if engine != EngineKind::Yade {
+        return Err(DemError::BadRequest(format!(
+            "this assembly is 2D (\"dimension\": 2 in meta.json): only YADE probes disks (frozen); {} is 3D only here",
+            engine.name()
+        )));
+    }
+    if request.options.prestress() {
+        return Err(DemError::BadRequest(
+            "this assembly is 2D (\"dimension\": 2 in meta.json): the prestressed probe is 3D only; probe it frozen (without --prestress)".into(),
+        ));
+    }
+    Ok(())
 }
 
 /// A program that could not be started: not installed (naming the package), or another I/O error.
@@ -921,4 +966,45 @@ pub fn compare_with_exact_with(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The stresses of an isotropic 2D medium `σ = K tr(ε) I₂ + 2G dev(ε)` (dev in the plane) along the
+    /// paths of `strains_in(Two)` give back K and G, from the two probes and from the full tensor.
+    #[test]
+    fn planar_paths_give_back_the_2d_moduli() {
+        let (k, g, e) = (0.41, 0.29, 1e-6);
+        for kind in [Paths::KG, Paths::Full] {
+            let paths: Vec<PathResult> = kind
+                .strains_in(e, Dimension::Two)
+                .iter()
+                .map(|s| {
+                    let eps = nalgebra::Matrix2::new(s[0], s[5], s[5], s[1]);
+                    let dev = eps - nalgebra::Matrix2::identity() * (eps.trace() / 2.0);
+                    let sig = nalgebra::Matrix2::identity() * (k * eps.trace()) + dev * (2.0 * g);
+                    assert_eq!((s[2], s[3], s[4]), (0.0, 0.0, 0.0), "out-of-plane strain");
+                    PathResult {
+                        strain: *s,
+                        stress: std::array::from_fn(|i| {
+                            std::array::from_fn(|j| if i < 2 && j < 2 { sig[(i, j)] } else { 0.0 })
+                        }),
+                        residual: 0.0,
+                        steps: 0,
+                        seconds: 0.0,
+                    }
+                })
+                .collect();
+            assert_eq!(paths.len(), if kind == Paths::KG { 2 } else { 3 });
+            let (m, _) = moduli_from_paths(&paths, kind, e, 1.0, Dimension::Two);
+            // linear in e: only rounding separates the result from K and G
+            assert!((m.k / k - 1.0).abs() < 1e-12, "{kind:?} K {}", m.k);
+            assert!((m.g / g - 1.0).abs() < 1e-12, "{kind:?} G {}", m.g);
+            if kind == Paths::Full {
+                assert!((m.g_iso / g - 1.0).abs() < 1e-12, "G_iso {}", m.g_iso);
+            }
+        }
+    }
 }

@@ -12,7 +12,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::{DemError, Engine, EngineOutput, PathResult, ProbeRequest, io_error, run_logged};
-use crate::io::assembly::Assembly;
+use crate::io::assembly::{Assembly, Dimension};
 use crate::model::contact::Convention;
 
 const GENERATE_PY: &str = include_str!("../../yade_scripts/generate.py");
@@ -43,6 +43,8 @@ pub struct GenerateParams {
     pub seed: u64,
     pub kn: f64,
     pub max_seconds: f64,
+    /// Spheres, or disks (YADE spheres held in the plane: yade_scripts/generate.py, *Two dimensions*).
+    pub dimension: Dimension,
 }
 
 #[derive(Deserialize)]
@@ -146,8 +148,12 @@ impl Yade {
             )));
         }
         if !(params.pressure > 0.0 && params.pressure < 0.1) {
+            let what = match params.dimension {
+                Dimension::Two => "p/kn (2D)",
+                Dimension::Three => "p R̄/kn",
+            };
             return Err(DemError::BadRequest(format!(
-                "--pressure {}: p R̄/kn must be in (0, 0.1)",
+                "--pressure {}: {what} must be in (0, 0.1)",
                 params.pressure
             )));
         }
@@ -162,11 +168,15 @@ impl Yade {
         fs::write(&script, GENERATE_PY).map_err(io_error(&script))?;
         let raw = work.path().join("assembly");
         let json_path = work.path().join("params.json");
-        let p = json!({
+        let mut p = json!({
             "n": params.particles, "pressure": params.pressure, "friction": params.friction,
             "kt_kn": params.kt_kn, "seed": params.seed, "kn": params.kn,
             "out": raw, "max_seconds": params.max_seconds,
         });
+        // Only in 2D: a 3D run keeps the parameter file (and the provenance) it always had.
+        if params.dimension == Dimension::Two {
+            p["dimension"] = json!(2);
+        }
         fs::write(&json_path, p.to_string()).map_err(io_error(&json_path))?;
         progress.start("yade", 0);
         let target = params.pressure;

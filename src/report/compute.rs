@@ -508,6 +508,7 @@ fn generate_missing(scene: &Scene, progress: &dyn Progress) -> Result<(), Report
             seed: g.seed,
             kn: g.kn,
             max_seconds: g.max_seconds,
+            dimension: crate::io::assembly::Dimension::Three,
         };
         Yade::default()
             .generate(&params, &spec.path, progress)

@@ -121,14 +121,13 @@ pub fn run(
     exact: &[ExactOptions],
     progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<BenchRow>, crate::estimate::PredictError> {
-    if network.dimension == crate::io::assembly::Dimension::Two {
-        return Err(crate::estimate::PredictError::PlanarUnsupported("bench"));
-    }
     let law = ContactLaw::with_ratio(kt_kn);
-    let factor = network.mean_radius() / law.kn;
+    // R̄/kn in 3D, 1/kn in 2D; the moduli of the network's dimension (docs/METHOD.md, Two dimensions).
+    let factor = network.dimensionless(law.kn);
     let n = network.len();
     let mut rows = Vec::new();
-    let moduli = |m: &nalgebra::Matrix6<f64>| Moduli::from_stiffness(&(m * factor));
+    let moduli =
+        |m: &nalgebra::Matrix6<f64>| Moduli::from_stiffness_in(&(m * factor), network.dimension);
 
     let (pair, wall, cpu, rss) = measure(|| {
         let elements = contact::elements(network, &law);
@@ -281,7 +280,7 @@ pub fn against_yade(
     let yade = crate::dem::yade::Yade::default();
     let request = ProbeRequest::defaults(dem::EngineKind::Yade, kt_kn, 1e-6);
     let law = ContactLaw::with_ratio(kt_kn);
-    let factor = network.mean_radius() / law.kn;
+    let factor = network.dimensionless(law.kn);
     let ((solution, pair), wall, cpu, rss) = measure(|| {
         let elements = contact::elements_with(&network, &law, yade.convention(&request));
         let s = exact::solve(&network, &elements, &ExactOptions::default());
@@ -292,7 +291,7 @@ pub fn against_yade(
         (s, pair)
     });
     let solution = solution?;
-    let x = Moduli::from_stiffness(&(pair.expect("solved").stress * factor));
+    let x = Moduli::from_stiffness_in(&(pair.expect("solved").stress * factor), network.dimension);
     let mut rows = vec![BenchRow {
         estimator: BenchEstimator::Dem(DemRow::ExactYade),
         particles: network.len(),

@@ -410,30 +410,50 @@ fn bad_2d_input_is_refused_clearly() {
     assert!(duplicate.contains("duplicate contact"), "{duplicate}");
 }
 
-/// The parts not yet made dimension-aware refuse a 2D assembly by name instead of answering with the 3D
-/// formulas: `bench` and the prestressed solve.
+/// `bench` runs in 2D with the 2D moduli (the hexagonal closed forms of the header, every estimator);
+/// the prestressed solve and the DEM probes other than YADE's frozen one refuse a 2D assembly by name
+/// instead of answering with the 3D formulas.
 #[test]
-fn three_d_only_parts_refuse_a_planar_assembly() {
+fn bench_runs_in_2d_and_three_d_only_parts_refuse_a_planar_assembly() {
     let a = planar_lattice(PlanarLattice::Hexagonal, 4, 1.0).unwrap();
     let net = Network::from_assembly(&a);
-    let bench = lafield::studies::bench::run(
+    let rows = lafield::studies::bench::run(
         &net,
         0.75,
-        &[1],
+        &[1, 2],
         &[lafield::estimate::exact::ExactOptions::default()],
         &lafield::progress::Silent,
-    );
-    assert!(
-        matches!(
-            bench,
-            Err(lafield::estimate::PredictError::PlanarUnsupported("bench"))
-        ),
-        "{:?}",
-        bench.map(|r| r.len())
-    );
+    )
+    .expect("bench in 2D");
+    assert_eq!(rows.len(), 4, "uniform, exact, LAF m = 1, 2");
+    let (k, g) = (3f64.sqrt() / 2.0, 3f64.sqrt() / 4.0 * 1.75);
+    for r in &rows {
+        // the lattice's fields are exactly uniform: CG stops at its tolerance, the rest is rounding
+        assert!(close(r.k, k, 1e-9) && close(r.g, g, 1e-9), "{r:?}");
+    }
     let mut options = PredictOptions::new(0.75, vec![]);
     let forces = vec![nalgebra::Vector3::zeros(); net.contacts.len()];
     options.prestress = Some((forces, lafield::estimate::prestress::LeverArm::Radius));
     let err = predict(&net, &options).unwrap_err().to_string();
     assert!(err.contains("--prestress") && err.contains("2D"), "{err}");
+    use lafield::dem::{self, EngineKind, ProbeRequest};
+    let frozen = ProbeRequest::defaults(EngineKind::Yade, 0.75, 1e-6);
+    assert!(dem::planar_supported(EngineKind::Yade, &frozen, Dimension::Two).is_ok());
+    let liggghts = ProbeRequest::defaults(EngineKind::Liggghts, 0.75, 1e-6);
+    let err = dem::planar_supported(EngineKind::Liggghts, &liggghts, Dimension::Two)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("2D") && err.contains("liggghts"), "{err}");
+    let mut prestressed = frozen.clone();
+    prestressed.options.mode = Some(dem::ProbeMode::Prestress);
+    let err = dem::planar_supported(EngineKind::Yade, &prestressed, Dimension::Two)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("2D") && err.contains("prestress"), "{err}");
+    for (engine, request) in [
+        (EngineKind::Liggghts, &liggghts),
+        (EngineKind::Yade, &prestressed),
+    ] {
+        assert!(dem::planar_supported(engine, request, Dimension::Three).is_ok());
+    }
 }

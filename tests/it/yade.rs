@@ -8,7 +8,7 @@ use std::path::Path;
 use lafield::dem::yade::{GenerateParams, Yade};
 use lafield::dem::{self, DemError, Engine, Paths, ProbeRequest};
 use lafield::estimate::method::{Basis, Method};
-use lafield::io::assembly::Assembly;
+use lafield::io::assembly::{Assembly, Dimension};
 use lafield::model::contact::Convention;
 use lafield::model::network;
 
@@ -23,6 +23,7 @@ fn generate(dir: &Path, pressure: f64, seed: u64) -> Assembly {
         seed,
         kn: 1e5,
         max_seconds: 600.0,
+        dimension: Dimension::Three,
     };
     Yade::default()
         .generate(&params, dir, &lafield::progress::Silent)
@@ -228,4 +229,92 @@ fn a_live_scene_runs_yade_now_and_leaves_the_recorded_probes_alone() {
     let e = p.get(Method::Exact, None, Basis::Stress).unwrap();
     assert!((t.k / e.k - 1.0).abs() < 1e-4 && (t.g / e.g - 1.0).abs() < 1e-4);
     assert_eq!(fixtures.join("yade-p7e-3-500/probes").exists(), before);
+}
+
+/// 2D end to end: YADE compresses frictional bidisperse disks (spheres held in the plane by blockedDOFs
+/// 'zXY'), writes the 2D format, and its frozen probe of them (the same blocked dofs) answers the 2D exact
+/// solution under YADE's convention: both solve one linear problem, so they agree to the relaxation's
+/// precision (residual 1e-8, central differences): the 1e-5.
+#[test]
+fn planar_packings_are_generated_and_probed_against_the_2d_exact_solution() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("disks");
+    let pressure = 2e-2;
+    let params = GenerateParams {
+        particles: 300,
+        pressure,
+        friction: 0.3,
+        kt_kn: 0.75,
+        seed: 5,
+        kn: 1e5,
+        max_seconds: 900.0,
+        dimension: Dimension::Two,
+    };
+    let a = Yade::default()
+        .generate(&params, &dir, &lafield::progress::Silent)
+        .expect("YADE 2D generation");
+    assert_eq!(a.dimension(), Dimension::Two);
+    let text = std::fs::read_to_string(dir.join("particles.csv")).unwrap();
+    assert!(text.starts_with("id,x,y,radius\n"), "{}", &text[..40]);
+    let contacts = std::fs::read_to_string(dir.join("contacts.csv")).unwrap();
+    assert!(contacts.starts_with("p,q,sx,sy,fx,fy,overlap\n"));
+    // the script checks its own pressure to 10 × its tolerance 1e-3; a 2D stress read as 3D would be
+    // off by the z period (≈ 7)
+    let measured = a.meta["provenance"]["pressure_measured"].as_f64().unwrap();
+    assert!((measured / pressure - 1.0).abs() < 1e-2, "{measured}");
+    let radii: std::collections::BTreeSet<u64> =
+        a.particles.iter().map(|p| p.radius.to_bits()).collect();
+    assert_eq!(radii.len(), 2, "bidisperse");
+    let s = network::statistics(&a);
+    // frictional disks at p/kn = 2e-2: between isostatic (3) and the frictionless 4; 500-disk runs at
+    // 1e-2 and 3e-2 gave 3.85 and 4.16
+    assert!(s.z > 3.5 && s.z < 4.5, "Z {}", s.z);
+    assert!(
+        s.rattlers < a.particles.len() / 5,
+        "{} rattlers",
+        s.rattlers
+    );
+
+    let engine = Yade::default();
+    let req = request(0.75, 1e-6, true);
+    let (result, cached) = dem::probe(&engine, &dir, &req).expect("2D probe");
+    assert!(!cached);
+    let exact = dem::compare_with_exact(&dir, &result, engine.convention(&req)).unwrap();
+    let matched = exact.last().unwrap();
+    assert_eq!(matched.convention, Convention::Yade);
+    let (dk, dg) = (result.k / matched.k - 1.0, result.g / matched.g - 1.0);
+    assert!(
+        dk.abs() < 1e-5 && dg.abs() < 1e-5,
+        "YADE 2D vs exact {dk:e}, {dg:e}"
+    );
+    // Without AGR YADE's frozen kinematics are the mid-overlap convention's, in 2D too.
+    let no_agr = request(0.75, 1e-6, false);
+    let (plain, _) = dem::probe(&engine, &dir, &no_agr).expect("2D probe without AGR");
+    let exact = dem::compare_with_exact(&dir, &plain, engine.convention(&no_agr)).unwrap();
+    let mid = exact.last().unwrap();
+    assert_eq!(mid.convention, Convention::MidOverlap);
+    let (dk, dg) = (plain.k / mid.k - 1.0, plain.g / mid.g - 1.0);
+    assert!(dk.abs() < 1e-5 && dg.abs() < 1e-5, "no AGR: {dk:e}, {dg:e}");
+    let model = result
+        .model
+        .as_ref()
+        .expect("the engine's model is solved with the probe");
+    assert!((model.k / result.k - 1.0).abs() < 1e-5 && (model.g / result.g - 1.0).abs() < 1e-5);
+    // Dimensionless by 1/kn (not R̄/kn): the 2D uniform bound K/kn = φZ/2π holds above the truth.
+    let p = lafield::estimate::predict::predict(
+        &network::Network::from_assembly(&a),
+        &lafield::estimate::predict::PredictOptions::new(0.75, vec![]),
+    )
+    .unwrap();
+    let uniform = p.get(Method::Uniform, None, Basis::Stress).unwrap();
+    assert!(
+        uniform.k > result.k && uniform.g > result.g,
+        "uniform above DEM"
+    );
+    assert!(
+        result.k > 0.5 * uniform.k,
+        "same scale: {} vs {}",
+        result.k,
+        uniform.k
+    );
 }
