@@ -838,6 +838,9 @@ fn three_d_faster(b: &Evidence) -> Claim {
         "6.4",
         "The 3D field converges faster in m than the 2D one (G: 29, 12, 4 % in 3D against 23, 16, 11 % in 2D).",
     );
+    if let Some(c) = three_d_faster_computed(b, section, claim) {
+        return c;
+    }
     let two_d = PAPER_G_2D[2] / PAPER_G_2D[0];
     let rule = format!(
         "our 3D stress-based G deviation ratio m = 3 / m = 1 on the packing nearest Z = {PAPER_Z} is below the 2D ratio \
@@ -863,6 +866,52 @@ fn three_d_faster(b: &Evidence) -> Claim {
         ),
         verdict: Verdict::of(ours < two_d),
     }
+}
+
+/// The claim on our own 2D packing (section 6's pair: the 2D packing nearest Z = 4.08 at kt/kn 0.75, the
+/// 3D one nearest its RI at 0.8), when the results have both.
+fn three_d_faster_computed(
+    b: &Evidence,
+    section: &'static str,
+    claim: &'static str,
+) -> Option<Claim> {
+    use super::two_d;
+    let pair = two_d::pair(b.results)?;
+    let three = pair.three?;
+    let d2 = two_d::g_deviations(b.results, pair.two)?;
+    let d3 = two_d::g_deviations(b.results, three)?;
+    let rule = format!(
+        "at equal redundancy index (RI = Z/3 in 2D, Z/4 in 3D), the stress-based G deviation ratio |m = 3| / |m = 1| \
+         of our 3D packing nearest the RI of our 2D packing nearest Z = {} (kt/kn 0.8 and 0.75, each against its \
+         YADE frozen probe where recorded, else the exact solution) is below the 2D one",
+        two_d::PAPER_Z_2D
+    );
+    let ratio = |d: [f64; 3]| d[2].abs() / d[0].abs();
+    let (r2, r3) = (ratio(d2), ratio(d3));
+    let line = |a: usize, d: [f64; 3], r: f64| {
+        let s = &b.results.assemblies[a].statistics;
+        format!(
+            "{} (RI {:.3}): {:.2}, {:.2}, {:.2} %, ratio {r:.2}",
+            b.name(a),
+            two_d::redundancy_index(s.dimension, s.z),
+            d[0],
+            d[1],
+            d[2]
+        )
+    };
+    Some(Claim {
+        section,
+        claim,
+        rule,
+        measured: format!(
+            "2D {}; 3D {} (the paper's ratios: 2D {:.2}, 3D {:.2})",
+            line(pair.two, d2, r2),
+            line(three, d3, r3),
+            PAPER_G_2D[2] / PAPER_G_2D[0],
+            PAPER_G_3D[2] / PAPER_G_3D[0]
+        ),
+        verdict: Verdict::of(r3 < r2),
+    })
 }
 
 fn three_d_as_effective(b: &Evidence) -> Claim {
@@ -899,23 +948,24 @@ fn pressure_densifies(b: &Evidence) -> Claim {
     let rule = "among the generated packings of one size, sorted by their measured pressure, Z and both solid \
                 fractions strictly increase"
         .to_string();
-    let mut sizes: Vec<usize> = b
+    // One series per dimension and size: 2D pressures (p/kn) and solid fractions are other quantities.
+    let mut sizes: Vec<(crate::io::assembly::Dimension, usize)> = b
         .results
         .assemblies
         .iter()
         .filter(|a| a.pressure.is_some())
-        .map(|a| a.statistics.particles)
+        .map(|a| (a.statistics.dimension, a.statistics.particles))
         .collect();
-    sizes.sort_unstable();
+    sizes.sort_unstable_by_key(|&(d, n)| (d == crate::io::assembly::Dimension::Two, n));
     sizes.dedup();
     let mut held = true;
     let mut parts = Vec::new();
-    for n in sizes {
+    for (dimension, n) in sizes {
         let mut v: Vec<_> = b
             .results
             .assemblies
             .iter()
-            .filter(|a| a.statistics.particles == n)
+            .filter(|a| a.statistics.particles == n && a.statistics.dimension == dimension)
             .filter_map(|a| a.pressure.map(|p| (p, &a.statistics)))
             .collect();
         if v.len() < 2 {
@@ -926,8 +976,12 @@ fn pressure_densifies(b: &Evidence) -> Claim {
             v.windows(2).all(|w| f(w[1].1) > f(w[0].1))
         };
         held &= up(&|s| s.z) && up(&|s| s.solid_fraction_all) && up(&|s| s.solid_fraction_network);
+        let (p_name, dim) = match dimension {
+            crate::io::assembly::Dimension::Two => ("p/kn", " (2D)"),
+            crate::io::assembly::Dimension::Three => ("p R̄/kn", ""),
+        };
         parts.push(format!(
-            "N = {n}: p R̄/kn {} → Z {}",
+            "N = {n}{dim}: {p_name} {} → Z {}",
             v.iter()
                 .map(|x| format!("{:.1e}", x.0))
                 .collect::<Vec<_>>()

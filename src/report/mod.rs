@@ -25,6 +25,7 @@ pub mod reference;
 pub mod scene;
 pub mod sections;
 pub mod summary;
+pub mod two_d;
 
 pub use compute::{Results, RunOptions};
 

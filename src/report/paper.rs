@@ -118,8 +118,12 @@ pub fn candidates(scene: &Scene, results: &Results) -> Vec<usize> {
         Some((_, _, c)) if !c.is_empty() => c.clone(),
         _ => (0..results.assemblies.len()).collect(),
     };
+    // The paper's numbers are 3D: a 2D packing is compared in section 6 (`two_d`).
     let mut v: Vec<usize> = declared
         .into_iter()
+        .filter(|&a| {
+            results.assemblies[a].statistics.dimension == crate::io::assembly::Dimension::Three
+        })
         .filter(|&a| laf_deviation(results, a, PAPER_KT_KN, 3, Basis::Stress, true).is_some())
         .collect();
     v.sort_by(|&x, &y| z_of(results, x).total_cmp(&z_of(results, y)));

@@ -576,6 +576,7 @@ impl Parser<'_> {
                         }
                     }
                     for &t in &run.truths {
+                        self.check_planar_truth(&assemblies[a], t, &name.span())?;
                         truths.insert((a, key, t));
                         if t == Truth::Exact {
                             jobs.insert((a, key, JobKind::Exact));
@@ -602,6 +603,34 @@ impl Parser<'_> {
             })
             .collect();
         Ok((jobs, truths))
+    }
+
+    /// A 2D assembly's truths are the exact solution and YADE's frozen probes: the prestressed probe and
+    /// LIGGGHTS are 3D only (`dem::planar_supported`), refused here rather than after hours of other jobs.
+    fn check_planar_truth(
+        &self,
+        assembly: &SceneAssembly,
+        truth: Truth,
+        span: &Range<usize>,
+    ) -> Result<(), SceneError> {
+        if !matches!(truth, Truth::YadePrestressed | Truth::Liggghts) {
+            return Ok(());
+        }
+        let meta = std::fs::read_to_string(assembly.path.join("meta.json")).ok();
+        let dimension = meta
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v.get("dimension").and_then(serde_json::Value::as_u64));
+        if dimension != Some(2) {
+            return Ok(());
+        }
+        Err(self.err(
+            Some(span.clone()),
+            format!(
+                "assembly `{}` is 2D (\"dimension\": 2): truth `{}` is 3D only (2D truths: exact, yade-frozen, yade-no-agr)",
+                assembly.name,
+                truth.name()
+            ),
+        ))
     }
 
     /// One run's own checks (assemblies, kt/kn, shells against the estimators); its shell orders.
@@ -848,6 +877,30 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("shells"), "{e}");
+    }
+
+    /// A 2D assembly takes the exact and YADE frozen truths; the 3D-only truths are refused at parse with
+    /// the line of the assembly's name in the run.
+    #[test]
+    fn a_planar_assembly_refuses_the_3d_only_truths() {
+        let dir = tempfile::tempdir().unwrap();
+        let lattice =
+            crate::model::synth::planar_lattice(crate::model::synth::PlanarLattice::Square, 3, 1.0)
+                .unwrap();
+        lattice.write(&dir.path().join("sq")).unwrap();
+        let scene = |truths: &str| {
+            let text = format!(
+                "[[assembly]]\nname = \"sq\"\npath = \"sq\"\n[[run]]\nassemblies = [\"sq\"]\nkt_kn = [0.75]\nestimators = [\"exact\"]\ntruths = [{truths}]\n"
+            );
+            Scene::parse(&text, Path::new("t.toml"), dir.path())
+        };
+        assert!(scene("\"exact\", \"yade-frozen\", \"yade-no-agr\"").is_ok());
+        for truth in ["yade-prestressed", "liggghts"] {
+            let e = scene(&format!("\"exact\", \"{truth}\"")).unwrap_err();
+            assert_eq!(e.line, 5, "{e}");
+            let text = e.to_string();
+            assert!(text.contains("2D") && text.contains(truth), "{text}");
+        }
     }
 
     #[test]

@@ -183,7 +183,12 @@ pub fn deviation_table(results: &Results, a: usize, kt_kn: f64) -> String {
     let truths = truths_of(results, a, kt_kn);
     let scale = uniform_scale(results, &info.name, kt_kn);
     let mut out = String::new();
-    let _ = write!(out, "| estimator | m | basis | K R/kn | G R/kn |");
+    // 2D moduli and kn are both forces per length (docs/METHOD.md, Two dimensions).
+    let units = match info.statistics.dimension {
+        crate::io::assembly::Dimension::Two => "/kn",
+        crate::io::assembly::Dimension::Three => " R/kn",
+    };
+    let _ = write!(out, "| estimator | m | basis | K{units} | G{units} |");
     for t in &truths {
         let _ = write!(out, " dK vs {0} | dG vs {0} |", t.truth.name());
     }
@@ -540,7 +545,13 @@ fn paper_section(scene: &Scene, results: &Results) -> String {
     out
 }
 
-fn two_d_section(scene: &Scene, results: &Results) -> String {
+/// Section 6: computed in 2D when the scene has 2D packings (`two_d`), else the paper's quoted 2D column
+/// beside our 3D.
+fn two_d_section(scene: &Scene, results: &Results, figure: Option<&str>) -> String {
+    super::two_d::section(results, figure, quoted_two_d_section(scene, results))
+}
+
+fn quoted_two_d_section(scene: &Scene, results: &Results) -> String {
     let Some((a, kt)) = reference(scene, results) else {
         return String::new();
     };
@@ -882,12 +893,21 @@ fn reproduce_section(scene: &Scene, results: &Results, command: &str) -> String 
 /// The whole Markdown report.
 pub fn markdown(scene: &Scene, results: &Results, figures: &[&str], command: &str) -> String {
     let fig = |prefix: &str| figures.iter().copied().find(|f| f.starts_with(prefix));
+    let planar = results
+        .assemblies
+        .iter()
+        .any(|a| a.statistics.dimension == crate::io::assembly::Dimension::Two);
     let mut out = format!(
         "# {}\n\nModuli are dimensionless, K R̄/kn and G R̄/kn (R̄ the mean radius of the network's particles, kn \
-         the normal contact stiffness); K and G are the two-probe moduli of docs/METHOD.md. Deviations are (estimate − \
+         the normal contact stiffness{}); K and G are the two-probe moduli of docs/METHOD.md. Deviations are (estimate − \
          truth)/truth in %. LAF = local adjustment field with shells of order m (Kruyt 2014); stress-based and \
          energy-based estimates (Eq. 4 and Eq. 15); the energy-based one bounds the exact modulus from above.\n\n",
-        scene.title
+        scene.title,
+        if planar {
+            "; for the 2D packings K/kn and G/kn, both forces per length, and RI = Z/3"
+        } else {
+            ""
+        }
     );
     out.push_str(&super::summary::section(scene, results));
     out.push_str(&assemblies_section(results));
@@ -895,7 +915,7 @@ pub fn markdown(scene: &Scene, results: &Results, figures: &[&str], command: &st
     out.push_str(&coordination_section(scene, results, fig("fig4")));
     out.push_str(&stiffness_section(scene, results, fig("fig5")));
     out.push_str(&deviations_section(scene, results));
-    out.push_str(&two_d_section(scene, results));
+    out.push_str(&two_d_section(scene, results, fig("fig6")));
     out.push_str(&speed_section(scene, results, fig("speed")));
     out.push_str(&truth_section(scene, results));
     out.push_str(&reproduce_section(scene, results, command));

@@ -286,15 +286,54 @@ fn claims_table_snapshot_beside_verdicts_recomputed_from_the_deviations() {
         of(d4 < 0.0 && d4 > -claims::SLIGHTLY_PERCENT)
     );
 
-    // 3D against 2D: ratio m = 3 / m = 1 of G (stress) against the quoted 2D 11/23.
-    let (d1, d3) = (
-        laf(eq, 0.8, 1, "stress").unwrap().2.abs(),
-        laf(eq, 0.8, 3, "stress").unwrap().2.abs(),
-    );
-    assert_eq!(
-        verdict("The 3D field converges faster"),
-        of(d3 / d1 < 11.0 / 23.0)
-    );
+    // 3D against 2D at equal redundancy index, recomputed from the results' rows and truths: the 2D
+    // packing nearest Z = 4.08 (kt/kn 0.75), the 3D one with LAF at 0.8 nearest its RI = Z/3 (Z/4 in 3D),
+    // each against its YADE frozen probe; ratio |m = 3| / |m = 1| of G, stress-based.
+    {
+        use lafield::estimate::method::{Basis, Method};
+        use lafield::io::assembly::Dimension;
+        use lafield::report::scene::Truth;
+        let results = &default_report().results;
+        let of_dim = |d: Dimension, kt: f64| -> Vec<usize> {
+            (0..results.assemblies.len())
+                .filter(|&a| results.assemblies[a].statistics.dimension == d)
+                .filter(|&a| {
+                    let n = &results.assemblies[a].name;
+                    results
+                        .row(n, kt, Method::Laf, Some(3), Basis::Stress)
+                        .is_some()
+                        && results.truth(a, kt, Truth::YadeFrozen).is_some()
+                })
+                .collect()
+        };
+        let z = |a: usize| results.assemblies[a].statistics.z;
+        let nearest = |pool: Vec<usize>, f: &dyn Fn(usize) -> f64| {
+            pool.into_iter()
+                .min_by(|&x, &y| f(x).abs().total_cmp(&f(y).abs()))
+                .unwrap()
+        };
+        let two = nearest(of_dim(Dimension::Two, 0.75), &|a| z(a) - 4.08);
+        let three = nearest(of_dim(Dimension::Three, 0.8), &|a| {
+            z(a) / 4.0 - z(two) / 3.0
+        });
+        let ratio = |a: usize, kt: f64| {
+            let t = results.truth(a, kt, Truth::YadeFrozen).unwrap();
+            let n = &results.assemblies[a].name;
+            let d = |m| {
+                results
+                    .row(n, kt, Method::Laf, Some(m), Basis::Stress)
+                    .unwrap()
+                    .g
+                    / t.g
+                    - 1.0
+            };
+            d(3).abs() / d(1).abs()
+        };
+        assert_eq!(
+            verdict("The 3D field converges faster"),
+            of(ratio(three, 0.8) < ratio(two, 0.75))
+        );
+    }
 
     // Every verdict is printed as computed, and the count in the heading's paragraph and the summary agree.
     let (h, c, n) = claims::counts(&all);

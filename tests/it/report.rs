@@ -357,8 +357,17 @@ fn fluctuations_snapshot_beside_the_physics() {
         "default_scene_fluctuations",
         section(md, fluctuations::HEADING, "\n## ")
     );
-    // One record per assembly at the coordination figure's kt/kn, every order of the scene's LAF jobs.
-    assert_eq!(results.fluctuations.len(), results.assemblies.len());
+    // One record per assembly at the coordination figure's kt/kn (the 2D packings have none there: they
+    // run at the paper's 2D kt/kn), every order of the scene's LAF jobs.
+    assert_eq!(
+        results.fluctuations.len(),
+        fluctuations::targets(&scene).len()
+    );
+    assert_eq!(
+        fluctuations::targets(&scene).len(),
+        results.assemblies.len() - 4,
+        "every 3D assembly, no 2D one"
+    );
     for r in &results.fluctuations {
         let lattice = r.assembly == "sc-3" || r.assembly == "fcc-2";
         for p in &r.probes {
@@ -456,4 +465,93 @@ fn fluctuations_snapshot_beside_the_physics() {
             assert!(near(x.rotation.unwrap(), y.rotation.unwrap()));
         }
     }
+}
+
+/// Section 6, two and three dimensions: a snapshot of its tables beside the physics. The 2D packings are
+/// frictional YADE disks: their truths agree with the 2D exact solution (checked in
+/// `exact_agrees_with_the_recorded_frozen_dem_probes_like_with_like`), LAF improves with every m on them,
+/// the pair is the 2D packing nearest Z = 4.08 and the 3D one nearest its RI (recomputed here from the
+/// statistics), and the claim's verdict is the comparison of the printed ratios.
+#[test]
+fn two_and_three_dimensions_snapshot_beside_the_physics() {
+    use lafield::io::assembly::Dimension;
+    use lafield::report::two_d;
+    let DefaultReport { results, md, .. } = default_report();
+    let text = section(md, "## 6. Two and three dimensions", "## 7.");
+    insta::assert_snapshot!("default_scene_two_and_three_dimensions", text);
+    let planar: Vec<usize> = (0..results.assemblies.len())
+        .filter(|&a| results.assemblies[a].statistics.dimension == Dimension::Two)
+        .collect();
+    assert_eq!(planar.len(), 4);
+    for &a in &planar {
+        let info = &results.assemblies[a];
+        let t = results
+            .truth(a, 0.75, Truth::YadeFrozen)
+            .expect("every 2D fixture has its recorded frozen probe");
+        // LAF converges monotonically in m on these packings, stress and energy, K and G, m = 1..4.
+        for basis in Basis::BOTH {
+            let d = |m: usize, g: bool| {
+                let r = results
+                    .row(&info.name, 0.75, Method::Laf, Some(m), basis)
+                    .unwrap();
+                if g { r.g / t.g - 1.0 } else { r.k / t.k - 1.0 }
+            };
+            for g in [false, true] {
+                for m in 1..4 {
+                    assert!(
+                        d(m + 1, g).abs() < d(m, g).abs(),
+                        "{} {basis} {}: m {} not better than m {m}",
+                        info.name,
+                        if g { "G" } else { "K" },
+                        m + 1
+                    );
+                }
+            }
+        }
+    }
+    // The pair: 2D nearest 4.08, 3D nearest its RI = Z/3 (RI₃D = Z/4).
+    let z = |a: usize| results.assemblies[a].statistics.z;
+    let two = *planar
+        .iter()
+        .min_by(|&&x, &&y| (z(x) - 4.08).abs().total_cmp(&(z(y) - 4.08).abs()))
+        .unwrap();
+    let pair = two_d::pair(results).unwrap();
+    assert_eq!(pair.two, two);
+    assert_eq!(results.assemblies[two].name, "yade2d-p2.4e-2-2000");
+    let three = pair.three.unwrap();
+    assert_eq!(
+        results.assemblies[three].statistics.dimension,
+        Dimension::Three
+    );
+    let ri = z(two) / 3.0;
+    for a in 0..results.assemblies.len() {
+        if results.assemblies[a].statistics.dimension == Dimension::Three
+            && results
+                .row(
+                    &results.assemblies[a].name,
+                    0.8,
+                    Method::Laf,
+                    Some(3),
+                    Basis::Stress,
+                )
+                .is_some()
+            && results.truth(a, 0.8, Truth::Exact).is_some()
+        {
+            assert!((z(three) / 4.0 - ri).abs() <= (z(a) / 4.0 - ri).abs() + 1e-12);
+        }
+    }
+    // The claim's verdict is the comparison of the two ratios |m = 3| / |m = 1| of G, stress-based.
+    let ratio = |a: usize| {
+        let d = two_d::g_deviations(results, a).unwrap();
+        d[2].abs() / d[0].abs()
+    };
+    let faster = ratio(three) < ratio(two);
+    let claim = md
+        .lines()
+        .find(|l| l.contains("The 3D field converges faster in m"))
+        .expect("the claim's row");
+    assert!(claim.contains("at equal redundancy index"), "{claim}");
+    assert_eq!(claim.ends_with("| **held** |"), faster, "{claim}");
+    // The figure against RI is drawn from both dimensions.
+    assert!(text.contains("fig6-dimensions.svg"), "{text}");
 }
