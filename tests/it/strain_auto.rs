@@ -22,6 +22,7 @@ fn loose(dir: &Path) {
         seed: 1,
         kn: 1e5,
         max_seconds: 900.0,
+        dimension: lafield::io::assembly::Dimension::Three,
     };
     let full = dir.with_extension("full");
     let mut a = Yade::default()

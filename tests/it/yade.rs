@@ -136,6 +136,7 @@ fn failures_are_clear_and_leave_nothing_behind() {
         seed: 1,
         kn: 1e5,
         max_seconds: 0.5,
+        dimension: Dimension::Three,
     };
     let err = Yade::default()
         .generate(&params, &out, &lafield::progress::Silent)
