@@ -584,7 +584,12 @@ mod tests {
         let scene = Scene::bundled_default(root).unwrap();
         let t = targets(&scene);
         assert!(t.iter().all(|t| t.kt_kn == 0.8));
-        assert_eq!(t.len(), scene.assemblies.len());
+        // Every assembly with jobs at 0.8: all but the 2D packings (run at the paper's 2D 0.75).
+        let at_08 = (0..scene.assemblies.len())
+            .filter(|&a| scene.ratios(a).contains(&0.8))
+            .count();
+        assert_eq!(t.len(), at_08);
+        assert_eq!(at_08, scene.assemblies.len() - 4);
         let p51 = scene
             .assemblies
             .iter()
