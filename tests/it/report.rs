@@ -152,7 +152,7 @@ fn truth_agreement_snapshot_beside_the_physics() {
 
     let rows: Vec<Vec<&str>> = table
         .lines()
-        .filter(|l| l.starts_with("| yade-"))
+        .filter(|l| l.starts_with("| yade-") || l.starts_with("| yade2d-"))
         .map(|l| l.trim_matches('|').split('|').map(str::trim).collect())
         .collect();
     let dem_truths = results.truths.iter().filter(|t| t.truth.engine().is_some());
@@ -488,8 +488,9 @@ fn two_and_three_dimensions_snapshot_beside_the_physics() {
         let t = results
             .truth(a, 0.75, Truth::YadeFrozen)
             .expect("every 2D fixture has its recorded frozen probe");
-        // LAF converges monotonically in m on these packings, stress and energy, K and G, m = 1..4.
-        for basis in Basis::BOTH {
+        // The energy-based LAF converges monotonically in m on these packings, K and G, m = 1..4 (the
+        // stress-based one may cross the truth: K stress on yade2d-p6e-2-1000 does at m = 3).
+        for basis in [Basis::Energy] {
             let d = |m: usize, g: bool| {
                 let r = results
                     .row(&info.name, 0.75, Method::Laf, Some(m), basis)
