@@ -20,6 +20,10 @@ pub const PAPER_KT_KN_2D: f64 = 0.75;
 pub const PAPER_KT_KN_3D: f64 = 0.8;
 /// Shell orders of the figure (the issue's m = 1..4).
 const FIGURE_ORDERS: [usize; 4] = [1, 2, 3, 4];
+/// The uniform strain's G must miss the truth by at least this fraction for a packing to enter the
+/// comparison: on a lattice the affine field is (nearly) exact, every LAF deviation is ~0 and the
+/// convergence ratio m = 3 / m = 1 is 0/0; 1 % is far below any disordered packing's (≥ 10 % here).
+const MIN_UNIFORM_G_DEVIATION: f64 = 0.01;
 
 /// The redundancy index of a network of coordination `z`: 2 force components per contact against 3
 /// equations per disk, 3 per contact against 6 per sphere.
@@ -76,29 +80,30 @@ fn laf_dev(
     }
 }
 
-/// The assemblies of a dimension with LAF m = 1..3 at its paper kt/kn and a truth there.
+/// The disordered assemblies of a dimension (see [`MIN_UNIFORM_G_DEVIATION`]) with LAF m = 1..3 at its
+/// paper kt/kn and a truth there.
 fn candidates(results: &Results, dimension: Dimension) -> Vec<usize> {
     let kt = paper_kt_kn(dimension);
     (0..results.assemblies.len())
         .filter(|&a| dimension_of(results, a) == dimension)
         .filter(|&a| {
             let name = &results.assemblies[a].name;
-            (1..=3).all(|m| {
+            let has_laf = (1..=3).all(|m| {
                 results
                     .row(name, kt, Method::Laf, Some(m), Basis::Stress)
                     .is_some()
-            }) && truth_of(results, a, kt).is_some()
+            });
+            let fluctuates = truth_of(results, a, kt).is_some_and(|t| {
+                results
+                    .row(name, kt, Method::Uniform, None, Basis::Stress)
+                    .is_some_and(|u| (u.g / t.g - 1.0).abs() >= MIN_UNIFORM_G_DEVIATION)
+            });
+            has_laf && fluctuates
         })
         .collect()
 }
 
-fn nearest(
-    results: &Results,
-    pool: &[usize],
-    target: f64,
-    of: impl Fn(usize) -> f64,
-) -> Option<usize> {
-    let _ = results;
+fn nearest(pool: &[usize], target: f64, of: impl Fn(usize) -> f64) -> Option<usize> {
     pool.iter()
         .copied()
         .min_by(|&x, &y| (of(x) - target).abs().total_cmp(&(of(y) - target).abs()))
@@ -114,14 +119,9 @@ pub struct Pair {
 /// The pair of the section, if the results hold a 2D packing with LAF m = 1..3 at kt/kn = 0.75.
 pub fn pair(results: &Results) -> Option<Pair> {
     let z_of = |a: usize| results.assemblies[a].statistics.z;
-    let two = nearest(
-        results,
-        &candidates(results, Dimension::Two),
-        PAPER_Z_2D,
-        z_of,
-    )?;
+    let two = nearest(&candidates(results, Dimension::Two), PAPER_Z_2D, z_of)?;
     let ri = ri_of(results, two);
-    let three = nearest(results, &candidates(results, Dimension::Three), ri, |a| {
+    let three = nearest(&candidates(results, Dimension::Three), ri, |a| {
         ri_of(results, a)
     });
     Some(Pair { two, three })
@@ -199,7 +199,8 @@ pub fn section(results: &Results, figure: Option<&str>, fallback: String) -> Str
         );
     }
     out.push_str(
-        "\nEvery packing with LAF m = 1..3 at its dimension's kt/kn (2D 0.75, 3D 0.8), by RI: stress-based G deviation \
+        "\nEvery disordered packing (the uniform strain's G off its truth by ≥ 1 %: lattices, where the ratio is 0/0, \
+         are left out) with LAF m = 1..3 at its dimension's kt/kn (2D 0.75, 3D 0.8), by RI: stress-based G deviation \
          (%) from its truth (YADE frozen where recorded, else exact) and the ratio m = 3 / m = 1, the paper's measure of \
          convergence in m (smaller: faster).\n\n| dimension | assembly | Z | RI | truth | m = 1 | m = 2 | m = 3 | m = 3 / m = 1 |\n\
          |---|---|---|---|---|---|---|---|---|\n",

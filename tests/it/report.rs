@@ -161,19 +161,16 @@ fn truth_agreement_snapshot_beside_the_physics() {
         dem_truths.clone().count(),
         "one row per DEM truth"
     );
-    let mut without_model = 0;
     for row in &rows {
         let [_, _, _, model, _, k, mk, dk, g, mg, dg, verdict] = row[..] else {
             panic!("{row:?}");
         };
-        // Every YADE truth is recorded with (or solvable to) its model; a LIGGGHTS probe has one once it
-        // was re-run on its own reference network (issue 16: 17 of the 20 so far).
-        if model == "-" {
-            assert!(verdict.contains("**no model"), "{row:?}");
-            assert_eq!(row[2], "liggghts", "{row:?}");
-            without_model += 1;
-            continue;
-        }
+        // Every DEM truth of the bundled fixtures is recorded with (or solvable to) its engine's model
+        // (issue 16: the LIGGGHTS probes were re-run on their own reference networks).
+        assert!(
+            model != "-" && !verdict.contains("**no model"),
+            "{row:?} has no model"
+        );
         let num = |x: &str| x.parse::<f64>().unwrap();
         // The printed moduli have 8 decimals (≥ 7 significant digits at R/kn ~ 0.05..0.2): the recomputed
         // difference matches the printed one to 2e-7 absolute, plus its own rounding to 2 digits.
@@ -187,11 +184,9 @@ fn truth_agreement_snapshot_beside_the_physics() {
         let over = num(dk).abs() > 1e-5 || num(dg).abs() > 1e-5;
         assert_eq!(verdict.contains("**exceeds 1e-5**"), over, "{row:?}");
         assert_eq!(verdict == "within", !over, "{row:?}");
+        // Issue 16's target: each engine's linear model reproduces its probe to 1e-5 relative.
+        assert!(!over, "{row:?} exceeds the 1e-5 model agreement");
     }
-    assert!(
-        without_model <= 3,
-        "{without_model} LIGGGHTS rows without their model"
-    );
     // The frozen models are solved again independently in
     // `exact_agrees_with_the_recorded_frozen_dem_probes_like_with_like`.
 }
@@ -374,7 +369,11 @@ fn fluctuations_snapshot_beside_the_physics() {
     );
     assert_eq!(
         fluctuations::targets(&scene).len(),
-        results.assemblies.len() - 4,
+        results
+            .assemblies
+            .iter()
+            .filter(|a| a.statistics.dimension == lafield::io::assembly::Dimension::Three)
+            .count(),
         "every 3D assembly, no 2D one"
     );
     for r in &results.fluctuations {
@@ -491,32 +490,47 @@ fn two_and_three_dimensions_snapshot_beside_the_physics() {
     let planar: Vec<usize> = (0..results.assemblies.len())
         .filter(|&a| results.assemblies[a].statistics.dimension == Dimension::Two)
         .collect();
-    assert_eq!(planar.len(), 4);
+    assert_eq!(planar.len(), 5);
     for &a in &planar {
         let info = &results.assemblies[a];
-        let t = results
+        results
             .truth(a, 0.75, Truth::YadeFrozen)
             .expect("every 2D fixture has its recorded frozen probe");
-        // The energy-based LAF converges monotonically in m on these packings, K and G, m = 1..4 (the
-        // stress-based one may cross the truth: K stress on yade2d-p6e-2-1000 does at m = 3).
-        for basis in [Basis::Energy] {
-            let d = |m: usize, g: bool| {
-                let r = results
-                    .row(&info.name, 0.75, Method::Laf, Some(m), basis)
-                    .unwrap();
-                if g { r.g / t.g - 1.0 } else { r.k / t.k - 1.0 }
+        let exact = results
+            .truth(a, 0.75, Truth::Exact)
+            .expect("every 2D fixture has its exact solution");
+        let modulus = |r: &lafield::report::compute::Row, g: bool| if g { r.g } else { r.k };
+        // The energy-based LAF field is kinematically admissible: its K and G are at or above the exact
+        // solution's at every m (relative slack 1e-9: the CG residual is 1e-10).
+        // It need not improve with m: on the loosest packing (Z = 3.34, near 2D isostaticity) energy K
+        // goes +17.9, +19.4, +23.3, +19.8 % and energy G +154, +199, +173, +168 % at m = 1..4, while the
+        // stress-based estimate converges (K +16.0 → +2.4 %, G +142 → +25 %). So the convergence asserted
+        // is the stress-based one's: m = 4 closer to the exact solution than m = 1.
+        for g in [false, true] {
+            let lo = if g { exact.g } else { exact.k };
+            let at = |m: usize, basis: Basis| {
+                modulus(
+                    results
+                        .row(&info.name, 0.75, Method::Laf, Some(m), basis)
+                        .unwrap(),
+                    g,
+                )
             };
-            for g in [false, true] {
-                for m in 1..4 {
-                    assert!(
-                        d(m + 1, g).abs() < d(m, g).abs(),
-                        "{} {basis} {}: m {} not better than m {m}",
-                        info.name,
-                        if g { "G" } else { "K" },
-                        m + 1
-                    );
-                }
+            for m in 1..=4 {
+                let x = at(m, Basis::Energy);
+                assert!(
+                    x >= lo * (1.0 - 1e-9),
+                    "{} m {m} {}: {x} below the exact {lo}",
+                    info.name,
+                    if g { "G" } else { "K" }
+                );
             }
+            assert!(
+                (at(4, Basis::Stress) - lo).abs() < (at(1, Basis::Stress) - lo).abs(),
+                "{} {}: stress-based m = 4 not closer than m = 1",
+                info.name,
+                if g { "G" } else { "K" }
+            );
         }
     }
     // The pair: 2D nearest 4.08, 3D nearest its RI = Z/3 (RI₃D = Z/4).
