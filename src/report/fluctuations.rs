@@ -589,7 +589,11 @@ mod tests {
             .filter(|&a| scene.ratios(a).contains(&0.8))
             .count();
         assert_eq!(t.len(), at_08);
-        assert_eq!(at_08, scene.assemblies.len() - 5, "all but the five 2D packings");
+        assert_eq!(
+            at_08,
+            scene.assemblies.len() - 5,
+            "all but the five 2D packings"
+        );
         let p51 = scene
             .assemblies
             .iter()
