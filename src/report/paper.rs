@@ -13,7 +13,7 @@ use std::fmt::Write as _;
 use crate::estimate::method::{Basis, Method};
 use crate::report::scene::{Scene, Truth};
 
-use super::compute::Results;
+use super::compute::{Results, TruthRecord};
 use super::reference::{PAPER_G_3D, PAPER_G_M3, PAPER_K_M3, PAPER_Z, deviation};
 
 /// How far a packing's network Z may be from the paper's to count as "at the paper's Z" (issue 19:
@@ -97,18 +97,32 @@ pub fn signed_deviation(
     basis: Basis,
     g: bool,
 ) -> Option<f64> {
-    let name = &results.assemblies[a].name;
     let t = results.truth(a, kt, Truth::Exact)?;
+    deviation_from(results, a, kt, method, m, basis, g, t).map(|d| 100.0 * d)
+}
+
+/// Signed deviation (fraction) of an estimator's K or G (`g`) from `truth`, on the uniform strain's scale.
+#[allow(clippy::too_many_arguments)]
+pub fn deviation_from(
+    results: &Results,
+    a: usize,
+    kt: f64,
+    method: Method,
+    m: Option<usize>,
+    basis: Basis,
+    g: bool,
+    truth: &TruthRecord,
+) -> Option<f64> {
+    let name = &results.assemblies[a].name;
     let r = results.row(name, kt, method, m, basis)?;
     let scale = results
         .row(name, kt, Method::Uniform, None, Basis::Stress)
         .map_or((1.0, 1.0), |u| (u.k, u.g));
-    let d = if g {
-        deviation(r.g, t.g, scale.1)
+    if g {
+        deviation(r.g, truth.g, scale.1)
     } else {
-        deviation(r.k, t.k, scale.0)
-    }?;
-    Some(100.0 * d)
+        deviation(r.k, truth.k, scale.0)
+    }
 }
 
 /// The paper-like packings: the coordination figure's assemblies where declared, else all; each must have

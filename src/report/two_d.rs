@@ -10,7 +10,8 @@ use crate::report::figures::{self, FigureError, Legend, Panel, Series, Style};
 use crate::report::scene::Truth;
 
 use super::compute::{Results, TruthRecord};
-use super::reference::{PAPER_G_2D, PAPER_G_3D, deviation};
+use super::paper;
+use super::reference::{PAPER_G_2D, PAPER_G_3D};
 
 /// Kruyt et al. (2010)'s 2D assembly, as the paper quotes it: Z = 4.08 at kt/kn = 0.75.
 pub const PAPER_Z_2D: f64 = 4.08;
@@ -69,15 +70,7 @@ fn laf_dev(
     g: bool,
     truth: &TruthRecord,
 ) -> Option<f64> {
-    let name = &results.assemblies[a].name;
-    let r = results.row(name, kt, Method::Laf, Some(m), basis)?;
-    let u = results.row(name, kt, Method::Uniform, None, Basis::Stress);
-    let scale = u.map_or(1.0, |u| if g { u.g } else { u.k });
-    if g {
-        deviation(r.g, truth.g, scale)
-    } else {
-        deviation(r.k, truth.k, scale)
-    }
+    paper::deviation_from(results, a, kt, Method::Laf, Some(m), basis, g, truth)
 }
 
 /// The disordered assemblies of a dimension (see [`MIN_UNIFORM_G_DEVIATION`]) with LAF m = 1..3 at its
