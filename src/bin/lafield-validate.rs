@@ -76,12 +76,15 @@ enum Command {
         /// Solver of the exact solution: auto, cg or direct (as for predict).
         #[arg(long, value_enum, default_value = "auto")]
         solver: Solver,
+        /// CG's iteration limit (reaching it is an error; auto stops at 5,000 whatever this says).
+        #[arg(long, default_value_t = ExactOptions::default().max_iterations)]
+        max_iterations: usize,
         /// Also the exact solution with the two-level preconditioner in CG (block-Jacobi plus the rigid
         /// motions of aggregates; same `--solver`), measured after the block-Jacobi row in the same run.
         #[arg(long)]
         two_level: bool,
         /// Also the exact solution with each of these CG preconditioners (comma-separated: block-jacobi,
-        /// two-level, smoothed, v-cycle; same `--solver`), one row each after the `--solver` one.
+        /// two-level, smoothed, v-cycle, ssor; same `--solver`), one row each after the `--solver` one.
         #[arg(long, value_enum, value_delimiter = ',')]
         preconditioner: Vec<PreconditionerKind>,
         /// Also run a live YADE frozen probe of the same network and the exact solution under YADE's
@@ -141,11 +144,13 @@ enum Command {
 fn exact_runs(
     no_exact: bool,
     solver: Solver,
+    max_iterations: usize,
     two_level: bool,
     preconditioners: &[PreconditionerKind],
 ) -> Vec<ExactOptions> {
     let base = ExactOptions {
         solver,
+        max_iterations,
         ..ExactOptions::default()
     };
     let mut runs = Vec::new();
@@ -187,6 +192,9 @@ struct PredictArgs {
     /// it slow), cg (block-Jacobi CG only) or direct (sparse Cholesky, any conditioning).
     #[arg(long, value_enum, default_value = "auto")]
     solver: Solver,
+    /// CG's iteration limit (reaching it is an error; auto stops at 5,000 whatever this says).
+    #[arg(long, default_value_t = ExactOptions::default().max_iterations)]
+    max_iterations: usize,
     /// Contact kinematics of the exact solution: paper, mid-overlap (R − δ/2 arms) or yade (AGR).
     #[arg(long, value_enum, default_value = "paper")]
     convention: Convention,
@@ -457,6 +465,7 @@ fn run(cli: Cli) -> Result<()> {
             replicate,
             no_exact,
             solver,
+            max_iterations,
             two_level,
             preconditioner,
             yade,
@@ -479,7 +488,7 @@ fn run(cli: Cli) -> Result<()> {
                 &net,
                 kt_kn,
                 &shells,
-                &exact_runs(no_exact, solver, two_level, &preconditioner),
+                &exact_runs(no_exact, solver, max_iterations, two_level, &preconditioner),
                 progress(!json).as_ref(),
             )?;
             if yade {
@@ -816,6 +825,7 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         options.exact = !args.no_exact;
         options.exact_options.tolerance = args.tolerance;
         options.exact_options.solver = args.solver;
+        options.exact_options.max_iterations = args.max_iterations;
         options.convention = convention;
         options.prestress = prestress.clone();
         options.prestress_kinematics = Kinematics::of(args.spring, convention);

@@ -1,5 +1,6 @@
 //! The exact estimator: global equilibrium of the periodic fluctuations (Eq. 22), solved by block-Jacobi
-//! preconditioned conjugate gradients for the six Mandel probes at once.
+//! preconditioned conjugate gradients for the six Mandel probes at once (or, as bench options, other
+//! preconditioners: two-level, block SSOR), or by a sparse Cholesky direct solve.
 //!
 //! `K` is positive semi-definite: three rigid translations always, every rotation when `kt = 0`, and floppy
 //! clusters in loose networks. The right-hand side is always in the range of `K`, and CG started from zero
@@ -12,6 +13,7 @@ use rayon::prelude::*;
 
 use crate::estimate::PredictError;
 use crate::estimate::aggregation::{self, Prolongation};
+use crate::estimate::gauss_seidel::BlockSsor;
 use crate::model::contact::ContactElement;
 use crate::model::field::Field;
 use crate::model::network::{Network, incidence_lists};
@@ -33,7 +35,8 @@ use crate::model::network::{Network, incidence_lists};
 pub enum Solver {
     /// Block-Jacobi CG, abandoned for the direct solve when the Lanczos estimate from its first iterations
     /// predicts more than [`AUTO_PREDICTED_LIMIT`] iterations (small kt on a network below Z = 6), or when
-    /// it reaches [`AUTO_ITERATION_LIMIT`].
+    /// it reaches [`AUTO_ITERATION_LIMIT`]; beyond [`AUTO_DIRECT_PARTICLES`] the abandoned run is an
+    /// error naming `--solver` and `--max-iterations` instead.
     #[default]
     Auto,
     /// Block-Jacobi CG only; reaching the iteration limit is an error.
@@ -86,6 +89,9 @@ pub struct ExactOptions {
     pub solver: Solver,
     /// CG's preconditioner (the direct solve has its own).
     pub preconditioner: PreconditionerKind,
+    /// [`Solver::Auto`] uses the direct solve only up to this many particles
+    /// ([`AUTO_DIRECT_PARTICLES`]); beyond, a CG run it predicts slow is an error.
+    pub auto_direct_particles: usize,
 }
 
 impl Default for ExactOptions {
@@ -95,6 +101,7 @@ impl Default for ExactOptions {
             max_iterations: 50_000,
             solver: Solver::Auto,
             preconditioner: PreconditionerKind::BlockJacobi,
+            auto_direct_particles: AUTO_DIRECT_PARTICLES,
         }
     }
 }
@@ -115,7 +122,19 @@ pub enum PreconditionerKind {
     /// A symmetric two-grid cycle: a damped block-Jacobi sweep, the coarse correction on the smoothed
     /// rigid motions, and the same sweep again (multiplicative, two extra products with `K` per step).
     VCycle,
+    /// Symmetric block Gauss–Seidel over a multicolouring of the particles (block SSOR with
+    /// [`SSOR_OMEGA`]), CG run on Eisenstat's transformed system: the two sweeps per step replace the
+    /// product with `K`.
+    Ssor,
 }
+
+/// The relaxation of [`PreconditionerKind::Ssor`]: 1 is symmetric block Gauss–Seidel (on the Z = 4.95
+/// fixture of 1,859 particles: 105 iterations at ω = 1, 108 at 1.2, 121 at 1.4, 145 at 1.6).
+pub const SSOR_OMEGA: f64 = 1.0;
+
+/// CG with SSOR checks its true residual this often once near the target (each check costs a sweep and
+/// a product with `K`, about one step).
+const EISENSTAT_CHECK_EVERY: usize = 4;
 
 /// The exact field and how it was reached.
 #[derive(Clone, Debug)]
@@ -465,15 +484,28 @@ pub fn solve(
     let mut system = SymmetricSystem::new(network, elements);
     let jacobi = system.block_jacobi();
     let auto = options.solver == Solver::Auto;
-    if options.solver == Solver::Direct || (auto && ill_conditioned(network, elements)) {
+    let direct_allowed = network.len() <= options.auto_direct_particles;
+    if options.solver == Solver::Direct
+        || (auto && direct_allowed && ill_conditioned(network, elements))
+    {
         return system.direct(elements, &jacobi, options);
     }
     let two_level = match options.preconditioner {
-        PreconditionerKind::BlockJacobi => None,
+        PreconditionerKind::BlockJacobi | PreconditionerKind::Ssor => None,
         kind => Some(TwoLevel::new(
             &system, &jacobi.0, network, elements, kind, options,
         )?),
     };
+    let ssor = (options.preconditioner == PreconditionerKind::Ssor).then(|| {
+        BlockSsor::new(
+            system.diag.clone(),
+            elements.iter().map(|e| {
+                let [_, kpq, kqp, _] = e.blocks();
+                (system.rank[e.p], system.rank[e.q], kpq, kqp)
+            }),
+            SSOR_OMEGA,
+        )
+    });
     let precond = match &two_level {
         Some(two) => Preconditioner::TwoLevel(&jacobi.0, two),
         None => Preconditioner::BlockJacobi(&jacobi.0),
@@ -489,11 +521,36 @@ pub fn solve(
         })
     };
     let monitor: Option<&mut CgMonitor> = if auto { Some(&mut too_slow) } else { None };
-    let run = system.cg(&precond, limit, options.tolerance, monitor);
+    let run = match &ssor {
+        Some(ssor) => system.cg_eisenstat(ssor, limit, options.tolerance, monitor),
+        None => system.cg(&precond, limit, options.tolerance, monitor),
+    };
     if run.stop == Stop::Converged || !auto {
         system.finish(run, jacobi.1, Solver::Cg, options)
-    } else {
+    } else if direct_allowed {
         system.direct(elements, &jacobi, options)
+    } else {
+        // Beyond the direct solve's size the slow CG run is an error at once (at the first checkpoint
+        // that predicts it slow), never a fallback that outgrows memory or a run of hours.
+        let predicted = lanczos_condition(&run.alphas, &run.betas).map_or(f64::INFINITY, |kappa| {
+            predicted_iterations(kappa, options.tolerance)
+        });
+        match system.finish(run, jacobi.1, Solver::Cg, options) {
+            Err(PredictError::IterationLimit {
+                residual,
+                iterations,
+                target,
+                ..
+            }) => Err(PredictError::AutoGaveUp {
+                residual,
+                iterations,
+                target,
+                predicted,
+                particles: network.len(),
+                limit: options.auto_direct_particles,
+            }),
+            other => other,
+        }
     }
 }
 
@@ -501,26 +558,28 @@ pub fn solve(
 /// isostatic Z = 6 has mechanisms that only the tangential springs resist, so κ ∝ kn/kt (measured on the
 /// Z = 4.95 YADE fixture: 215 CG iterations at kt/kn = 0.8, 1,133 at 1e-3, > 5,000 at 1e-6), while the
 /// direct solve's cost does not depend on kt. At kt = 0 exactly the mechanisms are zero modes, which CG
-/// on the consistent system never enters (136 iterations on the same fixture): CG stays. Up to
-/// [`AUTO_DIRECT_PARTICLES`], where the factor fits in memory; beyond, CG and its Lanczos checkpoints
-/// decide.
+/// on the consistent system never enters (136 iterations on the same fixture): CG stays. Asked only up to
+/// [`ExactOptions::auto_direct_particles`], where the factor fits in a few GB; beyond, CG and its
+/// Lanczos checkpoints decide, and a run they predict slow is an error.
 fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
     let kt_kn = stiffness_ratio(elements);
     // kt/kn read back from S carries rounding of ~1e-16 (tr S at kt = 0); 1e-12 is far above it and far
     // below any kt a user sets.
-    network.len() <= AUTO_DIRECT_PARTICLES
-        && network.coordination() < 6.0
-        && kt_kn > 1e-12
-        && kt_kn < AUTO_DIRECT_KT
+    network.coordination() < 6.0 && kt_kn > 1e-12 && kt_kn < AUTO_DIRECT_KT
 }
 
 /// [`Solver::Auto`] solves a network below Z = 6 directly when kt/kn is below this: there CG needs more
 /// than ~5× its iterations at kt/kn = 0.8 (1,133 against 215 at 1e-3 on the Z = 4.95 fixture).
 pub const AUTO_DIRECT_KT: f64 = 1e-2;
 
-/// [`Solver::Auto`] decides for the direct solve before trying CG only up to this many particles (the
-/// sparse factor of a 3-D network grows as N^(4/3) in memory).
-pub const AUTO_DIRECT_PARTICLES: usize = 50_000;
+/// [`Solver::Auto`] uses the direct solve (at once, or when CG is predicted slow) only up to this many
+/// particles; beyond, a CG run predicted slow is [`PredictError::AutoGaveUp`]. Measured on the loosest
+/// YADE packing (Z = 4.95–4.99) at kt/kn = 1e-6 (reports/bench/README.md): the factorisation takes
+/// 0.8 / 2.3 / 8.3 / 52 / 274 CPU s and 0.09 / 0.18 / 0.51 / 1.7 / 5.0 GB at 1,859 / 3,718 / 7,436 /
+/// 14,872 / 28,047 particles (∝ N^1.9 in time, N^1.5 in memory), against 14,049 CG iterations (22 CPU s,
+/// 28× the direct solve) at 1,859: direct stays the cheaper way at small kt, and the bound is where its
+/// factor passes ~3 GB.
+pub const AUTO_DIRECT_PARTICLES: usize = 20_000;
 
 /// The largest `kt/kn` over the contacts, read from `S = kn n nᵀ + kt (I − n nᵀ)`:
 /// `kn = nᵀ S n`, `kt = (tr S − kn) / 2`.
@@ -907,6 +966,113 @@ impl SymmetricSystem {
             rz = rz_new;
             rr = rr_new;
         };
+        CgRun {
+            x,
+            iterations,
+            alphas,
+            betas,
+            stop,
+        }
+    }
+
+    /// CG preconditioned by block SSOR, run as CG on `Â = L̂⁻¹ K L̂⁻ᵀ` preconditioned by `D/ω`
+    /// (Eisenstat's trick, [`BlockSsor::transformed_apply`]): the iterates and coefficients of SSOR-PCG
+    /// at the cost of the two sweeps per step. CG's residual is then `r̂ = L̂⁻¹ r`, not `r`: the stop
+    /// is decided on the true residual `b − K x`, `x = L̂⁻ᵀ x̂`, checked (one sweep and one product)
+    /// once `r̂ᵀ(D/ω)r̂ = rᵀMr` has fallen to `(10 tol)²` of its start, and every
+    /// [`EISENSTAT_CHECK_EVERY`] steps from there.
+    fn cg_eisenstat(
+        &mut self,
+        ssor: &BlockSsor,
+        limit: usize,
+        tolerance: f64,
+        mut too_slow: Option<&mut CgMonitor>,
+    ) -> CgRun {
+        let n = self.b.len();
+        let active = self.active;
+        let mask = Matrix6::from_fn(|_, a| if active[a] { 1.0 } else { 0.0 });
+        let b: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
+        let zeros = || vec![Matrix6::<f64>::zeros(); n];
+        let mut xh = zeros();
+        let mut r = zeros();
+        ssor.lower_solve(&b, &mut r);
+        let mut z: Field = (0..n).map(|i| ssor.scaled_diagonal(i) * r[i]).collect();
+        let mut p = z.clone();
+        let (mut ap, mut t, mut u) = (zeros(), zeros(), zeros());
+        let mut rz = column_dots(&r, &z);
+        let rz0 = rz;
+        let mut iterations = 0;
+        let watched = active.iter().position(|&a| a);
+        let (mut alphas, mut betas) = (Vec::new(), Vec::new());
+        let reference = self.reference;
+        let mut last_check: Option<usize> = None;
+        let stop = loop {
+            let near = (0..6).all(|a| !active[a] || rz[a] <= (10.0 * tolerance).powi(2) * rz0[a]);
+            let due = match last_check {
+                None => near,
+                Some(k) => iterations >= k + EISENSTAT_CHECK_EVERY,
+            };
+            if due {
+                last_check = Some(iterations);
+                let mut x = zeros();
+                ssor.upper_solve(&xh, &mut x);
+                let mut kx = zeros();
+                self.op.apply(&x, &mut kx);
+                let res: Field = b.iter().zip(&kx).map(|(bi, ki)| bi - ki).collect();
+                let rr = column_dots(&res, &res);
+                if (0..6).all(|a| !active[a] || rr[a].sqrt() <= tolerance * reference[a]) {
+                    break Stop::Converged;
+                }
+            }
+            if iterations >= limit {
+                break Stop::Limit;
+            }
+            if let Some(f) = too_slow.as_mut()
+                && AUTO_CHECKPOINTS.contains(&iterations)
+                && f(&alphas, &betas)
+            {
+                break Stop::Abandoned;
+            }
+            iterations += 1;
+            ssor.transformed_apply(&p, &mut ap, &mut t, &mut u);
+            let pap = column_dots(&p, &ap);
+            let alpha = Vector6::from_fn(|a, _| {
+                if pap[a] > 0.0 && rz[a] > 0.0 {
+                    rz[a] / pap[a]
+                } else {
+                    0.0
+                }
+            });
+            let da = Matrix6::from_diagonal(&alpha);
+            let rz_new = xh
+                .par_iter_mut()
+                .zip(r.par_iter_mut())
+                .zip(z.par_iter_mut())
+                .zip(p.par_iter().zip(ap.par_iter()))
+                .enumerate()
+                .with_min_len(1024)
+                .map(|(i, (((xi, ri), zi), (pi, api)))| {
+                    *xi += pi * da;
+                    *ri -= api * da;
+                    *zi = ssor.scaled_diagonal(i) * *ri;
+                    ri.component_mul(zi).row_sum().transpose()
+                })
+                .collect::<Vec<_>>()
+                .into_iter()
+                .fold(Vector6::zeros(), |s, v| s + v);
+            let beta = Vector6::from_fn(|a, _| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
+            if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
+                alphas.push(alpha[w]);
+                betas.push(beta[w]);
+            }
+            let db = Matrix6::from_diagonal(&beta);
+            p.par_iter_mut()
+                .zip(z.par_iter())
+                .for_each(|(pi, zi)| *pi = zi + *pi * db);
+            rz = rz_new;
+        };
+        let mut x = zeros();
+        ssor.upper_solve(&xh, &mut x);
         CgRun {
             x,
             iterations,
@@ -1446,6 +1612,7 @@ mod tests {
                 PreconditionerKind::TwoLevel,
                 PreconditionerKind::Smoothed,
                 PreconditionerKind::VCycle,
+                PreconditionerKind::Ssor,
             ] {
                 let (s, e) = run(kind);
                 for (a, b) in [(js, s), (je, e)] {
@@ -1454,6 +1621,82 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Block SSOR (CG on Eisenstat's transformed system, stopped on the true residual) solves the same
+    /// problem as block-Jacobi CG at the extremes of the stability table's stiffness sweep (kt/kn from 0
+    /// to 10, the network rigid even frictionless) and at kt = 0 on a floppy network (Z = 4.5, the
+    /// rotations' blocks singular): moduli within 1e-9 of the uniform scale
+    /// at a residual of 1e-12 (as CG against the direct solve), in fewer iterations (about half on the
+    /// YADE fixture: 105 against 215 at kt/kn = 0.8, tolerance 1e-10).
+    #[test]
+    fn ssor_agrees_with_block_jacobi_at_the_extremes() {
+        let cases = crate::studies::stability::STIFFNESS_RATIOS
+            .iter()
+            .map(|&kt| ("jammed-z6-500", kt))
+            .chain([("jammed-z4.5-500", 0.0)]);
+        for (name, kt) in cases {
+            let net = fixture(name);
+            let elements = contact::elements(&net, &ContactLaw::with_ratio(kt));
+            let run = |preconditioner| {
+                let options = ExactOptions {
+                    tolerance: 1e-12,
+                    solver: Solver::Cg,
+                    preconditioner,
+                    ..ExactOptions::default()
+                };
+                let s = solve(&net, &elements, &options)
+                    .unwrap_or_else(|e| panic!("{name} kt/kn {kt} {preconditioner:?}: {e}"));
+                assert!(s.residual <= 1e-11, "{name} kt/kn {kt}: {}", s.residual);
+                let pair = field::evaluate(&elements, Some(&s.field), net.volume);
+                (pair.stress, pair.energy, s.iterations)
+            };
+            let (js, je, ji) = run(PreconditionerKind::BlockJacobi);
+            let (ss, se, si) = run(PreconditionerKind::Ssor);
+            for (a, b) in [(js, ss), (je, se)] {
+                let g = gap(&a, &b, &net, kt);
+                assert!(g < 1e-9, "{name} kt/kn {kt}: {g:e}");
+            }
+            assert!(si < ji, "{name} kt/kn {kt}: SSOR {si}, block-Jacobi {ji}");
+        }
+    }
+
+    /// Beyond the particles up to which auto may factorise, a CG run its Lanczos estimate predicts slow is
+    /// an error at the checkpoint, naming the two ways on, never a fallback to the direct solve (whose
+    /// factor outgrows memory there) nor a run of hours: the floppy fixture at kt/kn = 1e-6 with the
+    /// bound set below its 500 particles.
+    #[test]
+    fn auto_beyond_its_direct_bound_stops_naming_the_options() {
+        let net = fixture("jammed-z4.5-500");
+        let elements = contact::elements(&net, &ContactLaw::with_ratio(1e-6));
+        let options = ExactOptions {
+            auto_direct_particles: 100,
+            ..ExactOptions::default()
+        };
+        let err = solve(&net, &elements, &options).unwrap_err();
+        let PredictError::AutoGaveUp {
+            iterations,
+            predicted,
+            ..
+        } = &err
+        else {
+            panic!("{err}")
+        };
+        assert!(AUTO_CHECKPOINTS.contains(iterations), "{iterations}");
+        assert!(*predicted > AUTO_PREDICTED_LIMIT, "{predicted}");
+        let text = err.to_string();
+        for option in ["--solver cg --max-iterations", "--solver direct"] {
+            assert!(text.contains(option), "{text}");
+        }
+        // Within the bound the same run falls back to the direct solve and succeeds.
+        let within = ExactOptions {
+            auto_direct_particles: net.len(),
+            ..options
+        };
+        assert_eq!(
+            solve(&net, &elements, &within).unwrap().solver,
+            Solver::Direct
+        );
     }
 
     /// The extremes of the stability table's stiffness sweep (kt/kn from 0 to 10) on the network rigid even

@@ -9,6 +9,7 @@ pub mod budget;
 mod dense;
 pub mod exact;
 pub mod field_export;
+mod gauss_seidel;
 pub mod laf;
 pub mod method;
 pub mod partition;
@@ -51,12 +52,23 @@ pub enum PredictError {
         target: f64,
     },
     #[error(
-        "the exact solve ({solver}) reached its iteration limit: relative residual {residual:.3e} after {iterations} iterations (target {target:.1e}); the network is too ill-conditioned for CG: use --solver direct (in a scene, solver = \"direct\"), which does not depend on the conditioning"
+        "the exact solve ({solver}) reached its iteration limit: relative residual {residual:.3e} after {iterations} iterations (target {target:.1e}); the network is too ill-conditioned for CG: use --solver direct (in a scene, solver = \"direct\"), which does not depend on the conditioning, or raise --max-iterations"
     )]
     IterationLimit {
         solver: crate::estimate::exact::Solver,
         residual: f64,
         iterations: usize,
         target: f64,
+    },
+    #[error(
+        "the exact solve (auto) stopped CG after {iterations} iterations at relative residual {residual:.3e} (target {target:.1e}): its Lanczos estimate predicts ~{predicted:.0} iterations, and above {limit} particles ({particles} here) auto does not fall back to the direct solve, whose sparse factor outgrows memory there; use --solver cg --max-iterations N to run CG on, or --solver direct to factorise anyway"
+    )]
+    AutoGaveUp {
+        residual: f64,
+        iterations: usize,
+        target: f64,
+        predicted: f64,
+        particles: usize,
+        limit: usize,
     },
 }

@@ -175,6 +175,7 @@ pub fn run(
                 (_, PreconditionerKind::TwoLevel) => format!("{iterations} 2L it."),
                 (_, PreconditionerKind::Smoothed) => format!("{iterations} SA it."),
                 (_, PreconditionerKind::VCycle) => format!("{iterations} MG it."),
+                (_, PreconditionerKind::Ssor) => format!("{iterations} SSOR it."),
             },
             residual: Some(residual),
             k: x.k,
