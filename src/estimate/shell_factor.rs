@@ -701,10 +701,139 @@ impl BlockFactor {
         self.factor_forward(kernel)
     }
 
-    /// Right-looking block Cholesky with the forward substitution alongside, then the centre's block of
-    /// the back substitution (the centre is last, so that block needs nothing else).
+    /// Block Cholesky with the forward substitution alongside, then the centre's block of the back
+    /// substitution (the centre is last, so that block needs nothing else).
+    ///
+    /// The columns are taken a supernode at a time: a run `f..=l` of columns in which each column's rows
+    /// are the next column and that column's rows. Inside it the elimination is left-looking (a block
+    /// gathers the updates of the run's earlier columns), and the run's updates of the rest of the matrix
+    /// are applied together, so a target block is read and written once per run instead of once per
+    /// column; at m = 6 that is 3.4 times fewer (15 against 50 thousand per shell on `yade-p7e-3-2000`),
+    /// and the last run alone (≈ 45 columns, a dense clique) carries ≈ 40 % of the products. Every target
+    /// entry still receives the same fused multiply-adds in the same order (column by column, ascending,
+    /// as in `factor_forward_by_columns`), so the results are the same bit for bit.
     #[inline(always)]
     fn factor_forward<K: Kernel>(&mut self, kernel: K) -> Option<(Matrix6<f64>, f64)> {
+        let n = self.diag.len();
+        let max_diag = self
+            .diag
+            .iter()
+            .flat_map(|d| (0..6).map(move |r| d[(r, r)]))
+            .fold(0.0, f64::max);
+        let tolerance = PIVOT_TOLERANCE * max_diag;
+        // With C_k the Cholesky factor of the unreduced block A_kk (`scale` holds its diagonal), C⁻¹ L is
+        // the Cholesky factor of the block-Jacobi-scaled matrix C⁻¹ A C⁻ᵀ, so its pivots are
+        // (L_kk[r, r] / C_k[r, r])².
+        let mut min_scaled_pivot = f64::INFINITY;
+        let mut f = 0;
+        while f < n {
+            let mut l = f;
+            while l + 1 < n && self.continues(l) {
+                l += 1;
+            }
+            for i in f..=l {
+                self.gather(f, i, kernel);
+                let pivot = self.eliminate(i, tolerance, kernel)?;
+                min_scaled_pivot = min_scaled_pivot.min(pivot);
+            }
+            self.scatter(f, l, kernel);
+            f = l + 1;
+        }
+        let c = n - 1;
+        let x = self.diag[c]
+            .transpose()
+            .solve_upper_triangular(&self.rhs[c])?;
+        Some((x, 1.0 / min_scaled_pivot))
+    }
+
+    /// Whether column `k + 1` joins column `k`'s supernode: `k`'s rows are `k + 1` and `k + 1`'s rows.
+    #[inline(always)]
+    fn continues(&self, k: usize) -> bool {
+        let a = &self.rows[self.ptr[k]..self.ptr[k + 1]];
+        let b = &self.rows[self.ptr[k + 1]..self.ptr[k + 2]];
+        a.len() == b.len() + 1 && a[0] == k + 1 && a[1..] == *b
+    }
+
+    /// Applies to column `i` (its diagonal block, right-hand side and blocks) the updates of the columns
+    /// `f..i` of its supernode. In column `s` of the supernode, row `i` is at index `i − s − 1` and the
+    /// `q`-th row of column `i` at `i − s + q` (column `s`'s rows are `s + 1..=i` and then column `i`'s).
+    #[inline(always)]
+    fn gather<K: Kernel>(&mut self, f: usize, i: usize, kernel: K) {
+        if i == f {
+            return;
+        }
+        let ptr = &self.ptr;
+        let (done, rest) = self.lower.split_at_mut(ptr[i]);
+        let at = |s: usize, index: usize| &done[ptr[s] + index];
+        let row_i = |s: usize| at(s, i - s - 1);
+        kernel.block_fma_sum::<true, true>(&mut self.diag[i], (f..i).map(|s| (row_i(s), row_i(s))));
+        let (y, rhs) = self.rhs.split_at_mut(i);
+        kernel.block_fma_sum::<true, false>(&mut rhs[0], (f..i).map(|s| (row_i(s), &y[s])));
+        for (q, target) in rest[..ptr[i + 1] - ptr[i]].iter_mut().enumerate() {
+            kernel
+                .block_fma_sum::<true, true>(target, (f..i).map(|s| (at(s, i - s + q), row_i(s))));
+        }
+    }
+
+    /// Factors column `i` once all its updates are in: `L_ii`, `y_i = L_ii⁻¹ b_i` and `L_ri = A_ri L_ii⁻ᵀ`.
+    /// Returns the column's smallest scaled pivot, or `None` below the pivot tolerance.
+    #[inline(always)]
+    fn eliminate<K: Kernel>(&mut self, i: usize, tolerance: f64, kernel: K) -> Option<f64> {
+        let l = cholesky6(&self.diag[i])?;
+        if (0..6).any(|r| l[(r, r)].powi(2) <= tolerance) {
+            return None;
+        }
+        let pivot = (0..6)
+            .map(|r| (l[(r, r)] / self.scale[i][r]).powi(2))
+            .fold(f64::INFINITY, f64::min);
+        let l_inv = inverse_lower6(&l);
+        let l_inv_t = l_inv.transpose();
+        self.diag[i] = l;
+        let mut y = Matrix6::zeros();
+        kernel.block_fma::<false, false>(&mut y, &l_inv, &self.rhs[i]);
+        self.rhs[i] = y;
+        for l_ri in &mut self.lower[self.ptr[i]..self.ptr[i + 1]] {
+            let a = *l_ri;
+            *l_ri = Matrix6::zeros();
+            kernel.block_fma::<false, false>(l_ri, &a, &l_inv_t);
+        }
+        Some(pivot)
+    }
+
+    /// Applies the updates of the factored supernode `f..=l` to the rows below it (the rows `R` of column
+    /// `l`, which every column `s` of the supernode holds from index `l − s` on), each target block once.
+    #[inline(always)]
+    fn scatter<K: Kernel>(&mut self, f: usize, l: usize, kernel: K) {
+        let ptr = &self.ptr;
+        let end = ptr[l + 1];
+        let below = &self.rows[ptr[l]..end];
+        // Every source is in a column ≤ l, every target in a later one.
+        let (head, tail) = self.lower.split_at_mut(end);
+        let at = |s: usize, a: usize| &head[ptr[s] + (l - s) + a];
+        let (y, rhs) = self.rhs.split_at_mut(l + 1);
+        for (a, &i) in below.iter().enumerate() {
+            let i_rhs = &mut rhs[i - l - 1];
+            kernel.block_fma_sum::<true, false>(i_rhs, (f..=l).map(|s| (at(s, a), &y[s])));
+            kernel.block_fma_sum::<true, true>(
+                &mut self.diag[i],
+                (f..=l).map(|s| (at(s, a), at(s, a))),
+            );
+            // Rows below i in column l are rows of column i too (the fill property): walk both.
+            let mut t = ptr[i];
+            for (b, &r) in below.iter().enumerate().skip(a + 1) {
+                while self.rows[t] != r {
+                    t += 1;
+                }
+                let target = &mut tail[t - end];
+                kernel.block_fma_sum::<true, true>(target, (f..=l).map(|s| (at(s, b), at(s, a))));
+            }
+        }
+    }
+
+    /// The column-by-column right-looking elimination that `factor_forward` regroups: the reference its
+    /// results are compared with bit for bit.
+    #[cfg(test)]
+    fn factor_forward_by_columns<K: Kernel>(&mut self, kernel: K) -> Option<(Matrix6<f64>, f64)> {
         let n = self.diag.len();
         let max_diag = self
             .diag
@@ -811,6 +940,19 @@ pub(crate) trait Kernel: Copy {
         a: &Matrix6<f64>,
         b: &Matrix6<f64>,
     );
+
+    /// `c ∓= Σ a_t op(b_t)` over the `terms` in order: `block_fma` term after term, which a kernel may do
+    /// with `c` held in registers throughout (the same operations, so the same bits).
+    #[inline(always)]
+    fn block_fma_sum<'a, const NEGATE: bool, const TRANSPOSE: bool>(
+        self,
+        c: &mut Matrix6<f64>,
+        terms: impl Iterator<Item = (&'a Matrix6<f64>, &'a Matrix6<f64>)>,
+    ) {
+        for (a, b) in terms {
+            self.block_fma::<NEGATE, TRANSPOSE>(c, a, b);
+        }
+    }
 }
 
 /// The portable kernel (whatever the compiler makes of the loop for the target).
@@ -839,7 +981,17 @@ impl Kernel for Avx2Fma {
         b: &Matrix6<f64>,
     ) {
         // SAFETY: `block_fma_avx2` needs AVX2 and FMA; `self` exists only where detection found both.
-        unsafe { block_fma_avx2::<NEGATE, TRANSPOSE>(c, a, b) };
+        unsafe { block_fma_avx2::<NEGATE, TRANSPOSE>(c, std::iter::once((a, b))) };
+    }
+
+    #[inline(always)]
+    fn block_fma_sum<'a, const NEGATE: bool, const TRANSPOSE: bool>(
+        self,
+        c: &mut Matrix6<f64>,
+        terms: impl Iterator<Item = (&'a Matrix6<f64>, &'a Matrix6<f64>)>,
+    ) {
+        // SAFETY: as in `block_fma`.
+        unsafe { block_fma_avx2::<NEGATE, TRANSPOSE>(c, terms) };
     }
 }
 
@@ -862,7 +1014,8 @@ fn block_fma_plain<const NEGATE: bool, const TRANSPOSE: bool>(
     }
 }
 
-/// `c ∓= a op(b)` for 6 × 6 blocks (`−` when `NEGATE`, `op(b) = bᵀ` when `TRANSPOSE`), scheduled by
+/// `c ∓= Σ a_t op(b_t)` for 6 × 6 blocks (`−` when `NEGATE`, `op(b) = bᵀ` when `TRANSPOSE`) over the
+/// terms in order, `c` kept in registers from the first term to the last, scheduled by
 /// hand: the compiler splits each 6-row column into 4 + 2 lanes and chains the products of a column;
 /// here the rows 4..6 of two columns share one 4-lane register and nine independent accumulators hide
 /// the multiply-add latency (measured gain: reports/bench/README.md, "Kernel numbers"). Each entry sees the same
@@ -871,17 +1024,16 @@ fn block_fma_plain<const NEGATE: bool, const TRANSPOSE: bool>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn block_fma_avx2<const NEGATE: bool, const TRANSPOSE: bool>(
+fn block_fma_avx2<'a, const NEGATE: bool, const TRANSPOSE: bool>(
     c: &mut Matrix6<f64>,
-    a: &Matrix6<f64>,
-    b: &Matrix6<f64>,
+    terms: impl Iterator<Item = (&'a Matrix6<f64>, &'a Matrix6<f64>)>,
 ) {
     use std::arch::x86_64::{
         __m256d, _mm_loadu_pd, _mm_storeu_pd, _mm256_blend_pd, _mm256_broadcast_sd,
         _mm256_castpd256_pd128, _mm256_extractf128_pd, _mm256_fmadd_pd, _mm256_fnmadd_pd,
         _mm256_loadu_pd, _mm256_set_m128d, _mm256_setzero_pd, _mm256_storeu_pd,
     };
-    let (c, a, b) = (&mut c.data.0, &a.data.0, &b.data.0);
+    let c = &mut c.data.0;
     // Columns are `[f64; 6]`: lanes 0..4 and 4..6 of each are in bounds.
     // SAFETY: lanes 0..4 of a `[f64; 6]` are in bounds; unaligned loads need no alignment.
     let load4 = |v: &[f64; 6]| -> __m256d { unsafe { _mm256_loadu_pd(v.as_ptr()) } };
@@ -894,24 +1046,27 @@ fn block_fma_avx2<const NEGATE: bool, const TRANSPOSE: bool>(
             _mm256_fmadd_pd(x, y, z)
         }
     };
-    // Entry (k, j) of op(b).
-    let op_b = |k: usize, j: usize| if TRANSPOSE { &b[k][j] } else { &b[j][k] };
     let mut low: [__m256d; 6] = [_mm256_setzero_pd(); 6];
     for (acc, column) in low.iter_mut().zip(c.iter()) {
         *acc = load4(column);
     }
     let mut high: [__m256d; 3] =
         std::array::from_fn(|p| _mm256_set_m128d(load2(&c[2 * p + 1]), load2(&c[2 * p])));
-    for (k, a_k) in a.iter().enumerate() {
-        let a_low = load4(a_k);
-        let a_high = _mm256_set_m128d(load2(a_k), load2(a_k));
-        for (p, pair) in high.iter_mut().enumerate() {
-            let (j0, j1) = (2 * p, 2 * p + 1);
-            let b0 = _mm256_broadcast_sd(op_b(k, j0));
-            let b1 = _mm256_broadcast_sd(op_b(k, j1));
-            low[j0] = fma(a_low, b0, low[j0]);
-            low[j1] = fma(a_low, b1, low[j1]);
-            *pair = fma(a_high, _mm256_blend_pd::<0b1100>(b0, b1), *pair);
+    for (a, b) in terms {
+        let (a, b) = (&a.data.0, &b.data.0);
+        // Entry (k, j) of op(b).
+        let op_b = |k: usize, j: usize| if TRANSPOSE { &b[k][j] } else { &b[j][k] };
+        for (k, a_k) in a.iter().enumerate() {
+            let a_low = load4(a_k);
+            let a_high = _mm256_set_m128d(load2(a_k), load2(a_k));
+            for (p, pair) in high.iter_mut().enumerate() {
+                let (j0, j1) = (2 * p, 2 * p + 1);
+                let b0 = _mm256_broadcast_sd(op_b(k, j0));
+                let b1 = _mm256_broadcast_sd(op_b(k, j1));
+                low[j0] = fma(a_low, b0, low[j0]);
+                low[j1] = fma(a_low, b1, low[j1]);
+                *pair = fma(a_high, _mm256_blend_pd::<0b1100>(b0, b1), *pair);
+            }
         }
     }
     for (column, acc) in c.iter_mut().zip(&low) {
@@ -1073,6 +1228,86 @@ mod tests {
         both::<true, false>(fast, c0, &a, &b);
         both::<false, false>(fast, c0, &a, &b);
         both::<false, true>(fast, c0, &a, &b);
+    }
+
+    /// The supernodal elimination gives the column-by-column one's results bit for bit, with either
+    /// kernel, in either ordering, at shell orders whose last supernode is a dense clique (m = 5, 6) and
+    /// at kt = 0 (3 unknowns per node, the rest decoupled).
+    #[test]
+    fn supernodes_equal_the_column_elimination_bit_for_bit() {
+        for (name, kt_kn) in [("yade-p7e-3-500", 0.8), ("jammed-poly10-600", 0.0)] {
+            let network = fixture(name);
+            let law = ContactLaw::with_ratio(kt_kn);
+            let contacts = crate::model::contact::elements(&network, &law);
+            let system = ShellSystem::new(
+                contacts.iter().map(CompactElement::new).collect(),
+                contacts.iter().map(|e| (e.p, e.q)),
+                network.len(),
+                law.active_dofs(network.dimension),
+            );
+            let graph = ShellGraph::new(&network);
+            let mut builder = ShellBuilder::new(graph.len());
+            let mut shell = Shell::default();
+            let mut factor = BlockFactor::default();
+            let mut widest = 0;
+            for centre in (0..network.len()).step_by(131) {
+                for m in [2, 4, 6] {
+                    builder.build_into(&graph, centre, m, &mut shell);
+                    // As `solve_centre` chooses: the bit sets hold up to `MIN_DEGREE_WORDS` · 64 nodes.
+                    let fits = shell.inner.div_ceil(64) <= MIN_DEGREE_WORDS;
+                    for min_degree in [fits, false] {
+                        if min_degree {
+                            factor.order_min_degree(&shell);
+                        } else {
+                            factor.order(&shell);
+                            factor.symbolic(&shell);
+                        }
+                        let n = shell.inner;
+                        let run = (0..n.saturating_sub(1))
+                            .filter(|&k| factor.continues(k))
+                            .count();
+                        widest = widest.max(run);
+                        for kernels in [Kernels::detect(), Kernels::plain()] {
+                            let mut by_columns = BlockFactor::default();
+                            factor.assemble(&shell, &system).expect("regular blocks");
+                            by_columns.ptr.clone_from(&factor.ptr);
+                            by_columns.rows.clone_from(&factor.rows);
+                            by_columns.diag.clone_from(&factor.diag);
+                            by_columns.lower.clone_from(&factor.lower);
+                            by_columns.rhs.clone_from(&factor.rhs);
+                            by_columns.scale.clone_from(&factor.scale);
+                            let (new, old) = match kernels.avx2 {
+                                #[cfg(target_arch = "x86_64")]
+                                Some(token) => (
+                                    factor.factor_forward(token),
+                                    by_columns.factor_forward_by_columns(token),
+                                ),
+                                _ => (
+                                    factor.factor_forward(Plain),
+                                    by_columns.factor_forward_by_columns(Plain),
+                                ),
+                            };
+                            let ((x, bound), (y, old_bound)) = (new.unwrap(), old.unwrap());
+                            let bits = |m: &Matrix6<f64>| {
+                                m.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+                            };
+                            assert_eq!(bits(&x), bits(&y), "{name}, centre {centre}, m = {m}");
+                            assert_eq!(bound.to_bits(), old_bound.to_bits());
+                            // The whole factor, not only the centre's block.
+                            assert!(
+                                factor
+                                    .lower
+                                    .iter()
+                                    .zip(&by_columns.lower)
+                                    .all(|(a, b)| bits(a) == bits(b))
+                            );
+                        }
+                    }
+                }
+            }
+            // Supernodes of more than one column were met (the test is not all width-1 runs).
+            assert!(widest > 20, "{name}: {widest}");
+        }
     }
 
     /// The bit-set minimum degree returns the structure of `L` for its own order; the elimination-tree
