@@ -369,6 +369,9 @@ enum Kind {
     Hexagonal,
     /// 2D: FIRE-relaxed soft-disk packing (`--phi` is the area fraction).
     JammedDisks,
+    /// Thins an assembly already made (`--from`) to `--thin-z`, positions unchanged: a network, not a
+    /// packing (the same as `--kind jammed --thin-z` without re-running the minimisation).
+    Thin,
 }
 
 #[derive(Args)]
@@ -407,9 +410,12 @@ struct SynthArgs {
     /// solid volume per factor of size).
     #[arg(long, default_value_t = 3.0)]
     size_exponent: f64,
-    /// Jammed: thin the contacts at random down to this coordination number.
+    /// Jammed, thin: thin the contacts at random down to this coordination number.
     #[arg(long)]
     thin_z: Option<f64>,
+    /// Thin: the assembly directory to thin.
+    #[arg(long)]
+    from: Option<PathBuf>,
     /// Seed of every random choice (perturbation, initial positions, thinning).
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -966,16 +972,25 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
                 force_tolerance: args.force_tolerance,
                 max_steps: args.max_steps,
             };
-            let (mut a, r) = if matches!(args.kind, Kind::JammedDisks) {
-                synth::jammed_planar(&params)?
-            } else {
-                synth::jammed(&params)?
+            let (a, r, details) = synth::jammed_thinned(
+                &params,
+                matches!(args.kind, Kind::JammedDisks),
+                args.thin_z,
+            )?;
+            eprintln!(
+                "FIRE: {} steps, largest force / mean overlap {:.3e} (tolerance {:.1e}), pair list built {} times",
+                r.steps, r.max_force_ratio, args.force_tolerance, r.pair_list_builds
+            );
+            (a, details)
+        }
+        Kind::Thin => {
+            let (Some(from), Some(z)) = (&args.from, args.thin_z) else {
+                return Err(Usage("--kind thin needs --from DIR and --thin-z Z".into()).into());
             };
-            let z_full = Network::from_assembly(&a).coordination();
-            if let Some(z) = args.thin_z {
-                a = synth::thin(&a, z, args.seed);
-            }
-            let details = synth::jammed_details(&params, &r, z_full, args.thin_z);
+            let source = read(from)?;
+            let z_full = Network::from_assembly(&source).coordination();
+            let a = synth::thin(&source, z, args.seed);
+            let details = synth::thinned_details(&source, z_full, z, args.seed, from);
             (a, details)
         }
     };

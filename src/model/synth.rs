@@ -8,6 +8,7 @@ use nalgebra::{Matrix3, Vector3};
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
 use crate::io::assembly::{Assembly, Contact, Dimension, ExtraColumns, Particle};
@@ -262,6 +263,213 @@ impl CellGrid {
     }
 }
 
+/// Verlet list of the FIRE force evaluation: every pair closer than `R_p + R_q + skin` when it was built,
+/// rebuilt once some particle has moved more than half the skin since (so no pair that overlaps now can
+/// be missing: each of its two particles moved at most skin/2).
+///
+/// The forces are gathered per particle, in parallel, each over its own neighbours in the order in which
+/// the former single-threaded loop scattered them (the lower-numbered neighbours ascending, then the
+/// higher-numbered ones in the order of a 27-bin stencil over the current positions): the rounding of
+/// every sum, hence the trajectory, is independent of the thread count and equal to that loop's.
+struct PairList {
+    /// The particle held in each slot (positions, radii and forces are stored by slot).
+    order: Vec<usize>,
+    /// The slot of each particle.
+    slot_of: Vec<usize>,
+    radii: Vec<f64>,
+    length: f64,
+    rmax: f64,
+    skin: f64,
+    /// Bins per side of the ordering stencil (the former loop's grid: reach `2.05 R_max`, 1 if < 3).
+    order_bins: usize,
+    /// Neighbour slots of slot `i`, in ascending particle number: `neighbours[start[i]..start[i + 1]]`,
+    /// those from `upper[i]` on numbered above `i`'s particle.
+    start: Vec<usize>,
+    upper: Vec<usize>,
+    neighbours: Vec<u32>,
+    /// Positions at the last build.
+    anchor: Vec<Vector3<f64>>,
+    /// One slot per higher-numbered neighbour: the overlaps of each particle's touching pairs, in order,
+    /// for the sequential sum of the mean overlap.
+    overlaps: Vec<f64>,
+    touching: Vec<usize>,
+    /// Builds so far (for the cost record).
+    builds: usize,
+}
+
+impl PairList {
+    fn new(radii: &[f64], length: f64, rmax: f64, order: Vec<usize>) -> Self {
+        let reach = 2.0 * rmax * 1.025;
+        let bins = (length / reach).floor() as usize;
+        let mut slot_of = vec![0; order.len()];
+        for (s, &i) in order.iter().enumerate() {
+            slot_of[i] = s;
+        }
+        Self {
+            order,
+            slot_of,
+            radii: radii.to_vec(),
+            length,
+            rmax,
+            // A fifth of a mean radius: measured on 30k–100k bidisperse packings, the list is rebuilt
+            // every ~20–50 FIRE steps and holds ~2× the touching pairs.
+            skin: 0.2 * rmax,
+            order_bins: if bins < 3 { 1 } else { bins },
+            start: Vec::new(),
+            upper: Vec::new(),
+            neighbours: Vec::new(),
+            anchor: Vec::new(),
+            overlaps: Vec::new(),
+            touching: Vec::new(),
+            builds: 0,
+        }
+    }
+
+    fn build(&mut self, x: &[Vector3<f64>]) {
+        let grid = CellGrid::new(x, self.length, 2.0 * self.rmax + self.skin);
+        let (radii, order) = (&self.radii, &self.order);
+        let skin = self.skin;
+        let lists: Vec<Vec<u32>> = (0..x.len())
+            .into_par_iter()
+            .map(|p| {
+                let mut near = Vec::new();
+                grid.for_each_neighbour(x, p, |q, d| {
+                    if d.norm() < radii[p] + radii[q] + skin {
+                        near.push(q as u32);
+                    }
+                });
+                near.sort_unstable_by_key(|&q| order[q as usize]);
+                near
+            })
+            .collect();
+        self.start.clear();
+        self.upper.clear();
+        self.neighbours.clear();
+        self.start.push(0);
+        for (p, near) in lists.iter().enumerate() {
+            let above = near.partition_point(|&q| self.order[q as usize] < self.order[p]);
+            self.upper.push(self.neighbours.len() + above);
+            self.neighbours.extend_from_slice(near);
+            self.start.push(self.neighbours.len());
+        }
+        self.anchor = x.to_vec();
+        self.overlaps = vec![0.0; self.neighbours.len()];
+        self.touching = vec![0; x.len()];
+        self.builds += 1;
+    }
+
+    /// Writes the net overlap force of every particle into `f` and returns the mean overlap of the
+    /// touching pairs; rebuilds the list first if it may be stale.
+    fn forces(&mut self, x: &[Vector3<f64>], f: &mut [Vector3<f64>]) -> f64 {
+        // Half the skin, less a relative 1e-9 so that a pair exactly at the list's edge is never lost
+        // to the rounding of the displacement.
+        let half_skin2 = (0.5 * (1.0 - 1e-9) * self.skin).powi(2);
+        let stale = self.anchor.len() != x.len()
+            || x.par_iter()
+                .zip(&self.anchor)
+                .any(|(xi, ai)| (xi - ai).norm_squared() > half_skin2);
+        if stale {
+            self.build(x);
+        }
+        let (length, b) = (self.length, self.order_bins);
+        let home: Vec<[usize; 3]> = x
+            .par_iter()
+            .map(|xi| [xi.x, xi.y, xi.z].map(|c| CellGrid::coord(c, length, b)))
+            .collect();
+        // The overlap slots, cut into each particle's higher-numbered part.
+        let mut slots: Vec<&mut [f64]> = Vec::with_capacity(x.len());
+        let mut rest: &mut [f64] = &mut self.overlaps;
+        let mut taken = 0;
+        for p in 0..x.len() {
+            let (_, tail) = rest.split_at_mut(self.upper[p] - taken);
+            let (mine, tail) = tail.split_at_mut(self.start[p + 1] - self.upper[p]);
+            slots.push(mine);
+            rest = tail;
+            taken = self.start[p + 1];
+        }
+        let (radii, start, upper, neighbours, order) = (
+            &self.radii,
+            &self.start,
+            &self.upper,
+            &self.neighbours,
+            &self.order,
+        );
+        let stencil = |p: usize, q: usize| -> usize {
+            if b == 1 {
+                return 0;
+            }
+            let mut key = 0;
+            for k in 0..3 {
+                let step = (home[q][k] + b - home[p][k]) % b;
+                // −1 → 0, 0 → 1, +1 → 2, as the former loop visited the bins.
+                let index = if step == 0 {
+                    1
+                } else if step == 1 {
+                    2
+                } else {
+                    debug_assert_eq!(step, b - 1);
+                    0
+                };
+                key = key * 3 + index;
+            }
+            key
+        };
+        f.par_iter_mut()
+            .zip(slots.into_par_iter())
+            .zip(self.touching.par_iter_mut())
+            .enumerate()
+            .for_each_init(Vec::new, |above, (p, ((fp, slot), touching))| {
+                let image = |q: usize| {
+                    let d = (x[q] - x[p]).map(|c| c - length * (c / length).round());
+                    let dist = d.norm();
+                    let overlap = radii[p] + radii[q] - dist;
+                    (overlap > 0.0 && dist > 0.0).then(|| (d / dist * overlap, overlap))
+                };
+                let mut sum = Vector3::zeros();
+                for &q in &neighbours[start[p]..upper[p]] {
+                    if let Some((push, _)) = image(q as usize) {
+                        sum -= push;
+                    }
+                }
+                above.clear();
+                for &q in &neighbours[upper[p]..start[p + 1]] {
+                    let q = q as usize;
+                    if let Some((push, overlap)) = image(q) {
+                        above.push((stencil(p, q), order[q], push, overlap));
+                    }
+                }
+                above.sort_unstable_by_key(|&(key, q, _, _)| (key, q));
+                for (k, &(_, _, push, overlap)) in above.iter().enumerate() {
+                    sum -= push;
+                    slot[k] = overlap;
+                }
+                *touching = above.len();
+                *fp = sum;
+            });
+        let mut total = 0.0;
+        let mut count = 0;
+        for &p in &self.slot_of {
+            for &o in &self.overlaps[self.upper[p]..self.upper[p] + self.touching[p]] {
+                total += o;
+            }
+            count += self.touching[p];
+        }
+        total / count.max(1) as f64
+    }
+}
+
+/// The particles in the order of the bins (side ≥ `reach`) that hold them, ties by number: slot → particle.
+fn spatial_order(x: &[Vector3<f64>], length: f64, reach: f64) -> Vec<usize> {
+    let bins = ((length / reach).floor() as usize).max(1);
+    let mut keyed: Vec<(usize, usize)> = x
+        .iter()
+        .enumerate()
+        .map(|(i, xi)| (CellGrid::bin_of(xi, length, bins), i))
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
 /// Radius distribution of a jammed packing.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Sizes {
@@ -325,6 +533,8 @@ pub struct JammedParams {
 pub struct JammedReport {
     pub steps: usize,
     pub max_force_ratio: f64,
+    /// How often the Verlet list was built (not part of the provenance: a cost figure).
+    pub pair_list_builds: usize,
 }
 
 /// A random packing of soft spheres (`params.sizes`: the paper's bidisperse radii, or log-uniform
@@ -379,7 +589,7 @@ fn jammed_in(
         });
     }
     let mut rng = StdRng::seed_from_u64(params.seed);
-    let mut x: Vec<Vector3<f64>> = (0..n)
+    let x: Vec<Vector3<f64>> = (0..n)
         .map(|_| {
             let (a, b) = (rng.random(), rng.random());
             // The 3D stream draws z third: 3D packings stay those of the same seed as before.
@@ -387,51 +597,52 @@ fn jammed_in(
             Vector3::new(a, b, c) * length
         })
         .collect();
+    // The minimisation runs on the particles stored in the order of their starting bins, so that a
+    // particle's neighbours lie near it in memory (at 100k particles in index order nearly every
+    // neighbour read missed the cache); `order[s]` is the particle held in slot s. Every sum still runs in
+    // particle order (PairList, and the reductions below), so the result is that of the index order.
+    let order = spatial_order(&x, length, 2.0 * rmax);
+    let mut slot_of = vec![0; n];
+    for (s, &i) in order.iter().enumerate() {
+        slot_of[i] = s;
+    }
+    let mut x: Vec<Vector3<f64>> = order.iter().map(|&i| x[i]).collect();
+    let slot_radii: Vec<f64> = order.iter().map(|&i| radii[i]).collect();
     let mut v = vec![Vector3::zeros(); n];
-    let forces = |x: &[Vector3<f64>]| -> (Vec<Vector3<f64>>, f64, usize) {
-        // Reach of the widest pair, with a margin so that the bins never miss a touching pair.
-        let grid = CellGrid::new(x, length, 2.0 * rmax * 1.025);
-        let mut f = vec![Vector3::zeros(); n];
-        let mut total = 0.0;
-        let mut count = 0;
-        for p in 0..n {
-            grid.for_each_neighbour(x, p, |q, d| {
-                let dist = d.norm();
-                let overlap = radii[p] + radii[q] - dist;
-                if q > p && overlap > 0.0 && dist > 0.0 {
-                    let push = d / dist * overlap;
-                    f[p] -= push;
-                    f[q] += push;
-                    total += overlap;
-                    count += 1;
-                }
-            });
-        }
-        (f, total / count.max(1) as f64, count)
-    };
+    let mut pairs = PairList::new(&slot_radii, length, rmax, order.clone());
     // FIRE with its published defaults; the time step is in units where stiffness and mass are 1.
     let (dt_max, n_min, f_inc, f_dec, alpha0, f_alpha): (f64, usize, f64, f64, f64, f64) =
         (0.2, 5, 1.1, 0.5, 0.1, 0.99);
     let mut dt: f64 = 0.02;
     let mut alpha = alpha0;
     let mut since_negative = 0;
-    let (mut f, mut mean_force, _) = forces(&x);
+    let mut f = vec![Vector3::zeros(); n];
+    let mut mean_force = pairs.forces(&x, &mut f);
     let mut steps = 0;
     let mut ratio = f64::INFINITY;
     while steps < params.max_steps {
-        let fmax = f.iter().map(|fi| fi.norm()).fold(0.0, f64::max);
+        // One sequential pass for the four reductions, each summed in particle order as before the
+        // parallel force evaluation (so the trajectory's rounding is unchanged).
+        // The sums start from −0, as `Iterator::sum` does.
+        let (mut fmax, mut power, mut v2, mut f2) = (0.0, -0.0, -0.0, -0.0);
+        for &slot in &slot_of {
+            let (fi, vi) = (&f[slot], &v[slot]);
+            fmax = f64::max(fmax, fi.norm());
+            power += fi.dot(vi);
+            v2 += vi.norm_squared();
+            f2 += fi.norm_squared();
+        }
         ratio = fmax / mean_force.max(f64::MIN_POSITIVE);
         if ratio < params.force_tolerance {
             break;
         }
         steps += 1;
-        let power: f64 = f.iter().zip(&v).map(|(fi, vi)| fi.dot(vi)).sum();
-        let vnorm = v.iter().map(|vi| vi.norm_squared()).sum::<f64>().sqrt();
-        let fnorm = f.iter().map(|fi| fi.norm_squared()).sum::<f64>().sqrt();
+        let (vnorm, fnorm): (f64, f64) = (v2.sqrt(), f2.sqrt());
         if power > 0.0 {
-            for (vi, fi) in v.iter_mut().zip(&f) {
-                *vi = *vi * (1.0 - alpha) + fi * (alpha * vnorm / fnorm.max(f64::MIN_POSITIVE));
-            }
+            let mix = alpha * vnorm / fnorm.max(f64::MIN_POSITIVE);
+            v.par_iter_mut()
+                .zip(&f)
+                .for_each(|(vi, fi)| *vi = *vi * (1.0 - alpha) + fi * mix);
             since_negative += 1;
             if since_negative > n_min {
                 dt = (dt * f_inc).min(dt_max);
@@ -444,12 +655,23 @@ fn jammed_in(
             v.iter_mut().for_each(|vi| *vi = Vector3::zeros());
         }
         // Semi-implicit Euler, as in the FIRE paper's MD integrator.
-        for ((xi, vi), fi) in x.iter_mut().zip(v.iter_mut()).zip(&f) {
-            *vi += fi * dt;
-            *xi += *vi * dt;
-        }
-        (f, mean_force, _) = forces(&x);
+        x.par_iter_mut()
+            .zip(v.par_iter_mut())
+            .zip(&f)
+            .for_each(|((xi, vi), fi)| {
+                *vi += fi * dt;
+                *xi += *vi * dt;
+            });
+        mean_force = pairs.forces(&x, &mut f);
     }
+    // Back to the particles' own order.
+    let mut x = {
+        let mut back = vec![Vector3::zeros(); n];
+        for (s, &i) in order.iter().enumerate() {
+            back[i] = x[s];
+        }
+        back
+    };
     // Wrap into the cell so the files hold coordinates in [0, L).
     for xi in &mut x {
         *xi = xi.map(|c| c.rem_euclid(length));
@@ -466,8 +688,29 @@ fn jammed_in(
         JammedReport {
             steps,
             max_force_ratio: ratio,
+            pair_list_builds: pairs.builds,
         },
     ))
+}
+
+/// A jammed packing (3D, or disks when `planar`), thinned to `thin_z` if given, with its provenance
+/// details (`jammed_details`): what `synth --kind jammed|jammed-disks [--thin-z]` writes.
+pub fn jammed_thinned(
+    params: &JammedParams,
+    planar: bool,
+    thin_z: Option<f64>,
+) -> Result<(Assembly, JammedReport, Value), SynthError> {
+    let (mut a, report) = if planar {
+        jammed_planar(params)?
+    } else {
+        jammed(params)?
+    };
+    let z_full = Network::from_assembly(&a).coordination();
+    if let Some(z) = thin_z {
+        a = thin(&a, z, params.seed);
+    }
+    let details = jammed_details(params, &report, z_full, thin_z);
+    Ok((a, report, details))
 }
 
 /// Removes contacts in a random order until the non-rattler network's Z falls to `target_z`; returns the
@@ -544,6 +787,29 @@ pub fn jammed_details(
            "particles": params.particles, "solid_fraction": params.solid_fraction, "seed": params.seed,
            "steps": report.steps, "max_force_over_mean_overlap": report.max_force_ratio,
            "z_before_thinning": z_before_thinning, "thinned_to_z": thinned_to_z})
+}
+
+/// The provenance details of an assembly thinned after it was made (`synth --kind thin`): the source's
+/// own details (if it recorded any), its directory and coordination, and the thinning target and seed.
+pub fn thinned_details(
+    source: &Assembly,
+    z_before_thinning: f64,
+    target_z: f64,
+    seed: u64,
+    from: &std::path::Path,
+) -> Value {
+    let mut details = source
+        .meta
+        .get("provenance")
+        .and_then(|p| p.get("details"))
+        .and_then(Value::as_object)
+        .cloned()
+        .unwrap_or_default();
+    details.insert("thinned_from".into(), json!(from.display().to_string()));
+    details.insert("z_before_thinning".into(), json!(z_before_thinning));
+    details.insert("thinned_to_z".into(), json!(target_z));
+    details.insert("thinning_seed".into(), json!(seed));
+    Value::Object(details)
 }
 
 /// Records how a fixture was made in its `meta.json`.
@@ -654,6 +920,112 @@ mod tests {
                 .map(|i| std::f64::consts::PI * a.particles[i].radius.powi(2))
                 .sum::<f64>();
         assert!((phi / a.volume() - 0.87).abs() < 1e-12);
+    }
+
+    /// The single-threaded scatter over a fresh 27-bin grid that `PairList::forces` replaced, kept as the
+    /// reference its rounding must equal.
+    fn scattered_forces(
+        x: &[Vector3<f64>],
+        radii: &[f64],
+        length: f64,
+        rmax: f64,
+    ) -> (Vec<Vector3<f64>>, f64) {
+        let grid = CellGrid::new(x, length, 2.0 * rmax * 1.025);
+        let mut f = vec![Vector3::zeros(); x.len()];
+        let (mut total, mut count) = (0.0, 0);
+        for p in 0..x.len() {
+            grid.for_each_neighbour(x, p, |q, d| {
+                let dist = d.norm();
+                let overlap = radii[p] + radii[q] - dist;
+                if q > p && overlap > 0.0 && dist > 0.0 {
+                    let push = d / dist * overlap;
+                    f[p] -= push;
+                    f[q] += push;
+                    total += overlap;
+                    count += 1;
+                }
+            });
+        }
+        (f, total / count.max(1) as f64)
+    }
+
+    #[test]
+    fn pair_list_forces_equal_the_scatter_bit_for_bit() {
+        // Dense random spheres (many overlaps), some outside the cell, moved by steps below and above half
+        // the skin, so that both the kept and the rebuilt list are compared; 3 and 1 ordering bins.
+        for (n, seed) in [(3000, 1), (40, 2)] {
+            let radii = Sizes::PowerLaw {
+                ratio: 2.0,
+                exponent: 0.0,
+            }
+            .radii(n, seed);
+            let rmax = radii.iter().copied().fold(0.0, f64::max);
+            let solid: f64 = radii
+                .iter()
+                .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
+                .sum();
+            let length = (solid / 0.7).cbrt();
+            let mut rng = StdRng::seed_from_u64(seed);
+            let mut x: Vec<Vector3<f64>> = (0..n)
+                .map(|_| Vector3::new(rng.random(), rng.random(), rng.random()) * length * 1.2)
+                .collect();
+            // Stored in a shuffled order of slots: the sums must still run in particle order.
+            let mut order: Vec<usize> = (0..n).collect();
+            order.shuffle(&mut rng);
+            let slot_radii: Vec<f64> = order.iter().map(|&i| radii[i]).collect();
+            let mut pairs = PairList::new(&slot_radii, length, rmax, order.clone());
+            let mut f = vec![Vector3::zeros(); n];
+            let mut builds = Vec::new();
+            for step in 0..12 {
+                let slots: Vec<Vector3<f64>> = order.iter().map(|&i| x[i]).collect();
+                let mean = pairs.forces(&slots, &mut f);
+                let (g, reference) = scattered_forces(&x, &radii, length, rmax);
+                assert_eq!(mean.to_bits(), reference.to_bits(), "n {n}, step {step}");
+                for (s, &i) in order.iter().enumerate() {
+                    assert_eq!(
+                        f[s].map(f64::to_bits),
+                        g[i].map(f64::to_bits),
+                        "n {n}, step {step}, particle {i}"
+                    );
+                }
+                builds.push(pairs.builds);
+                let amplitude = if step % 4 == 3 { 0.3 } else { 0.02 } * rmax;
+                for xi in &mut x {
+                    *xi += Vector3::new(rng.random(), rng.random(), rng.random())
+                        .map(|u: f64| (2.0 * u - 1.0) * amplitude);
+                }
+            }
+            // Small steps keep the list, the large ones force a rebuild.
+            assert!(builds[0] == 1 && builds[1] == 1, "{builds:?}");
+            assert!(builds[11] > 2, "{builds:?}");
+        }
+    }
+
+    #[test]
+    fn a_jammed_packing_does_not_depend_on_the_thread_count() {
+        let params = JammedParams {
+            particles: 1500,
+            sizes: Sizes::Bidisperse,
+            solid_fraction: 0.645,
+            seed: 11,
+            force_tolerance: 1e-3,
+            max_steps: 600,
+        };
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| jammed(&params).unwrap())
+        };
+        let (a, ra) = run(1);
+        let (b, rb) = run(3);
+        assert_eq!(ra.steps, rb.steps);
+        assert_eq!(ra.max_force_ratio.to_bits(), rb.max_force_ratio.to_bits());
+        assert_eq!(a.contacts, b.contacts);
+        for (p, q) in a.particles.iter().zip(&b.particles) {
+            assert_eq!(p.position.map(f64::to_bits), q.position.map(f64::to_bits));
+        }
     }
 
     #[test]

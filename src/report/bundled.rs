@@ -42,10 +42,9 @@ mod tests {
 
     /// Whether every assembly the scene reads exists under its resolved path (those it generates may not).
     fn assemblies_present(scene: &Scene) -> bool {
-        scene
-            .assemblies
-            .iter()
-            .all(|a| a.generate.is_some() || a.path.join("meta.json").is_file())
+        scene.assemblies.iter().all(|a| {
+            a.generate.is_some() || a.synth.is_some() || a.path.join("meta.json").is_file()
+        })
     }
 
     #[test]

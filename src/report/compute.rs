@@ -387,7 +387,7 @@ fn preflight(scene: &Scene) -> Result<HashMap<(usize, u64, Truth), ProbeResult>,
     };
     for (a, spec) in scene.assemblies.iter().enumerate() {
         let exists = spec.path.join("meta.json").is_file();
-        if !exists {
+        if !exists && spec.generate.is_some() {
             // Declared with `generate` (the scene checks that): YADE must be there to make it.
             check(EngineKind::Yade).map_err(|source| PlanError::MustGenerate {
                 assembly: spec.name.clone(),
@@ -497,6 +497,22 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<Results, ReportError> 
 fn generate_missing(scene: &Scene, progress: &dyn Progress) -> Result<(), ReportError> {
     for spec in &scene.assemblies {
         if spec.path.join("meta.json").is_file() {
+            continue;
+        }
+        if let Some(g) = &spec.synth {
+            progress.note(&format!(
+                "generating `{}` with synth: {} particles at phi = {}",
+                spec.name, g.particles, g.phi
+            ));
+            let synth_error = |source| ReportError::Synth {
+                assembly: spec.name.clone(),
+                source,
+            };
+            let (mut a, _, details) =
+                crate::model::synth::jammed_thinned(&g.params(), false, g.thin_z)
+                    .map_err(synth_error)?;
+            crate::model::synth::set_provenance(&mut a, &g.command(&spec.path), details);
+            a.write_atomic(&spec.path)?;
             continue;
         }
         let g = spec.generate.as_ref().expect("the scene requires generate");

@@ -31,6 +31,13 @@ pub fn plan(scene: &Scene) -> Result<Budget, ReportError> {
             let net = Network::from_assembly(&Assembly::read(&spec.path)?);
             sizes.push((net.len(), net.contacts.len(), net.coordination()));
         } else {
+            if let Some(g) = &spec.synth {
+                // FIRE packings: Z ≈ 6.5 before thinning.
+                let z = g.thin_z.unwrap_or(6.5);
+                let n = g.particles;
+                sizes.push((n, (n as f64 * z / 2.0) as usize, z));
+                continue;
+            }
             let n = spec.generate.as_ref().map_or(0, |g| g.particles);
             sizes.push((n, n * 574 / 200, 5.74));
         }

@@ -22,6 +22,7 @@ pub mod meaningful;
 pub mod paper;
 pub mod plots;
 pub mod reference;
+pub mod scale;
 pub mod scene;
 pub mod sections;
 pub mod summary;
@@ -41,6 +42,12 @@ pub enum ReportError {
     },
     #[error(transparent)]
     Dem(crate::dem::DemError),
+    /// A scene's `synth` assembly could not be made.
+    #[error("assembly `{assembly}`: {source}")]
+    Synth {
+        assembly: String,
+        source: crate::model::synth::SynthError,
+    },
     #[error(transparent)]
     Figure(#[from] crate::report::figures::FigureError),
     #[error("{path}: {source}")]

@@ -404,6 +404,12 @@ pub fn all(scene: &Scene, results: &Results) -> Result<Vec<(String, String)>, Fi
     if let Some((a, kt, truth)) = scene.figures.speed_accuracy {
         out.push(("speed-accuracy.svg".into(), speed(results, a, kt, truth)?));
     }
+    if let Some((kt, chosen)) = &scene.figures.speed_scale {
+        out.push((
+            "scale-cost.svg".into(),
+            super::scale::figure(results, *kt, chosen)?,
+        ));
+    }
     // Drawn whenever the results hold packings of both dimensions (section 6).
     if let Some(svg) = super::two_d::figure(results) {
         out.push(("fig6-dimensions.svg".into(), svg?));

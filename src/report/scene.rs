@@ -115,6 +115,51 @@ pub struct GenerateSpec {
     pub max_seconds: f64,
 }
 
+/// How the report makes a missing assembly with `synth --kind jammed` (FIRE, deterministic in these
+/// fields): the genuine packings of a scale scene.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SynthSpec {
+    pub particles: usize,
+    /// Solid fraction of the cell.
+    pub phi: f64,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Stop when the largest net force is below this fraction of the mean overlap force.
+    pub force_tolerance: f64,
+    pub max_steps: usize,
+    /// Thin the contacts at random to this coordination (a network, not a packing).
+    #[serde(default)]
+    pub thin_z: Option<f64>,
+}
+
+impl SynthSpec {
+    /// The library's parameters (bidisperse radii, as `synth --kind jammed` without `--radius-ratio`).
+    pub fn params(&self) -> crate::model::synth::JammedParams {
+        crate::model::synth::JammedParams {
+            particles: self.particles,
+            sizes: crate::model::synth::Sizes::Bidisperse,
+            solid_fraction: self.phi,
+            seed: self.seed,
+            force_tolerance: self.force_tolerance,
+            max_steps: self.max_steps,
+        }
+    }
+
+    /// The `synth` command that writes the same assembly into `out`.
+    pub fn command(&self, out: &Path) -> String {
+        let mut c = format!(
+            "lafield-validate synth --kind jammed --particles {} --phi {} --seed {} --force-tolerance {:e} \
+             --max-steps {}",
+            self.particles, self.phi, self.seed, self.force_tolerance, self.max_steps
+        );
+        if let Some(z) = self.thin_z {
+            c.push_str(&format!(" --thin-z {z}"));
+        }
+        c + &format!(" --out {}", out.display())
+    }
+}
+
 /// The engine that can generate packings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -201,6 +246,8 @@ struct RawAssembly {
     name: Spanned<String>,
     path: Spanned<String>,
     generate: Option<GenerateSpec>,
+    /// Made by `synth` when missing (instead of YADE's `generate`).
+    synth: Option<SynthSpec>,
     /// Largest gap a listed contact may show (`--max-gap`); default: detected from the file's digits.
     max_gap: Option<f64>,
 }
@@ -223,6 +270,7 @@ struct RawFigures {
     coordination: Option<Spanned<AtRatio>>,
     stiffness_ratio: Option<Spanned<OfAssembly>>,
     speed_accuracy: Option<Spanned<SpeedFigure>>,
+    speed_scale: Option<Spanned<ScaleFigure>>,
 }
 
 #[derive(Deserialize)]
@@ -258,6 +306,14 @@ struct SpeedFigure {
     truth: Truth,
 }
 
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScaleFigure {
+    /// The assemblies over N (drawn in order of their network size).
+    assemblies: Vec<Spanned<String>>,
+    kt_kn: f64,
+}
+
 fn default_truth() -> Truth {
     Truth::Exact
 }
@@ -269,6 +325,8 @@ pub struct SceneAssembly {
     /// Resolved against the scene file's directory.
     pub path: PathBuf,
     pub generate: Option<GenerateSpec>,
+    /// Made by `synth` when missing.
+    pub synth: Option<SynthSpec>,
     /// `--max-gap` of this assembly's reader (`io::assembly::MaxGap`); `None`: detected.
     pub max_gap: Option<f64>,
 }
@@ -355,6 +413,8 @@ pub struct Figures {
     pub stiffness_ratio: Option<usize>,
     /// Speed–accuracy: deviation against wall time, for (assembly, kt/kn), from a truth.
     pub speed_accuracy: Option<(usize, f64, Truth)>,
+    /// Cost over N: wall time of exact and LAF against the network size, at kt/kn, over these assemblies.
+    pub speed_scale: Option<(f64, Vec<usize>)>,
 }
 
 /// A checked scene and its plan.
@@ -491,14 +551,39 @@ impl Parser<'_> {
             }
             let path = base.join(a.path.get_ref());
             let exists = path.join("meta.json").is_file();
-            if !exists && a.generate.is_none() {
+            if !exists && a.generate.is_none() && a.synth.is_none() {
                 return Err(self.err(
                     Some(a.path.span()),
                     format!(
                         "assembly `{}`: {} is not an assembly directory (no meta.json) and no \
-                         `generate` is given",
+                         `generate` or `synth` is given",
                         a.name.get_ref(),
                         path.display()
+                    ),
+                ));
+            }
+            if a.generate.is_some() && a.synth.is_some() {
+                return Err(self.err(
+                    Some(a.path.span()),
+                    format!(
+                        "assembly `{}`: give `generate` (YADE) or `synth`, not both",
+                        a.name.get_ref()
+                    ),
+                ));
+            }
+            if let Some(g) = &a.synth
+                && !(g.particles >= 2
+                    && g.phi > 0.0
+                    && g.phi < 1.0
+                    && g.force_tolerance > 0.0
+                    && g.thin_z.is_none_or(|z| z > 0.0))
+            {
+                return Err(self.err(
+                    Some(a.path.span()),
+                    format!(
+                        "assembly `{}`: synth needs particles ≥ 2, 0 < phi < 1, force_tolerance > 0 \
+                         and thin_z > 0",
+                        a.name.get_ref()
                     ),
                 ));
             }
@@ -517,6 +602,7 @@ impl Parser<'_> {
                 name: a.name.get_ref().clone(),
                 path,
                 generate: a.generate.clone(),
+                synth: a.synth.clone(),
                 max_gap: a.max_gap,
             });
         }
@@ -779,6 +865,35 @@ impl Parser<'_> {
             }
             figures.speed_accuracy = Some((a, s.kt_kn, s.truth));
         }
+        if let Some(f) = &raw.speed_scale {
+            let s = f.get_ref();
+            let mut chosen = Vec::new();
+            for name in &s.assemblies {
+                let a = index(name)?;
+                if !has_job(a, s.kt_kn, &|k| k == JobKind::Exact)
+                    || !has_job(a, s.kt_kn, &is_laf)
+                    || !has_truth(a, s.kt_kn, Truth::Exact)
+                {
+                    return Err(self.err(
+                        Some(name.span()),
+                        format!(
+                            "figure speed_scale: no run computes exact and laf with truth `exact` on `{}` at kt/kn = {}",
+                            assemblies[a].name, s.kt_kn
+                        ),
+                    ));
+                }
+                if !chosen.contains(&a) {
+                    chosen.push(a);
+                }
+            }
+            if chosen.len() < 2 {
+                return Err(self.err(
+                    Some(f.span()),
+                    "figure speed_scale: needs two assemblies or more".into(),
+                ));
+            }
+            figures.speed_scale = Some((s.kt_kn, chosen));
+        }
         Ok(figures)
     }
 }
@@ -864,7 +979,7 @@ mod tests {
             "[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"uniform\"]\n\n[figures]\nstiffness_ratio = { assembly = \"fcc\" }\n",
         )
         .unwrap_err();
-        assert_eq!(e.line, 15, "{e}");
+        assert_eq!(e.line, 16, "{e}");
         assert!(e.to_string().contains("stiffness_ratio"), "{e}");
     }
 
@@ -917,5 +1032,49 @@ mod tests {
         assert!(s.figures.coordination.is_some());
         assert!(s.figures.stiffness_ratio.is_some());
         assert!(s.figures.speed_accuracy.is_some());
+    }
+
+    #[test]
+    fn the_scale_figure_needs_exact_and_laf_on_two_assemblies() {
+        let run = "[[run]]\nassemblies = [\"fcc\", \"sc\"]\nkt_kn = [0.8]\nshells = [1]\n";
+        let ok = fixture_scene(&format!(
+            "{run}estimators = [\"exact\", \"laf\"]\ntruths = [\"exact\"]\n\
+             [figures.speed_scale]\nassemblies = [\"sc\", \"fcc\"]\nkt_kn = 0.8\n"
+        ))
+        .unwrap();
+        assert_eq!(ok.figures.speed_scale, Some((0.8, vec![1, 0])));
+        // One assembly: no line over N.
+        let e = fixture_scene(&format!(
+            "{run}estimators = [\"exact\", \"laf\"]\ntruths = [\"exact\"]\n\
+             [figures.speed_scale]\nassemblies = [\"sc\"]\nkt_kn = 0.8\n"
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("two assemblies"), "{e}");
+        // No LAF at that kt/kn: refused at the assembly's line.
+        let e = fixture_scene(&format!(
+            "{run}estimators = [\"exact\"]\ntruths = [\"exact\"]\n\
+             [figures.speed_scale]\nassemblies = [\"sc\",\n  \"fcc\"]\nkt_kn = 0.8\n"
+        ))
+        .unwrap_err();
+        assert_eq!(e.line, 16, "{e}");
+        assert!(e.to_string().contains("exact and laf"), "{e}");
+    }
+
+    #[test]
+    fn a_synth_assembly_may_be_missing_and_states_its_command() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = "[[assembly]]\nname = \"j\"\npath = \"j\"\n\
+                    synth = { particles = 300, phi = 0.645, seed = 11, force_tolerance = 1e-3, max_steps = 4000, thin_z = 5.5 }\n\
+                    [[run]]\nassemblies = [\"j\"]\nkt_kn = [0.8]\nestimators = [\"exact\"]\n";
+        let s = Scene::parse(text, Path::new("t.toml"), dir.path()).unwrap();
+        let spec = s.assemblies[0].synth.as_ref().unwrap();
+        assert_eq!(
+            spec.command(Path::new("out")),
+            "lafield-validate synth --kind jammed --particles 300 --phi 0.645 --seed 11 \
+             --force-tolerance 1e-3 --max-steps 4000 --thin-z 5.5 --out out"
+        );
+        let bad = text.replace("phi = 0.645", "phi = 1.5");
+        let e = Scene::parse(&bad, Path::new("t.toml"), dir.path()).unwrap_err();
+        assert!(e.to_string().contains("0 < phi < 1"), "{e}");
     }
 }

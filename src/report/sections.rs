@@ -917,6 +917,7 @@ pub fn markdown(scene: &Scene, results: &Results, figures: &[&str], command: &st
     out.push_str(&deviations_section(scene, results));
     out.push_str(&two_d_section(scene, results, fig("fig6")));
     out.push_str(&speed_section(scene, results, fig("speed")));
+    out.push_str(&super::scale::section(scene, results, fig("scale-cost")));
     out.push_str(&truth_section(scene, results));
     out.push_str(&reproduce_section(scene, results, command));
     out.push_str(&super::paper::section(scene, results));

@@ -30,6 +30,7 @@ mod planar;
 mod probe_keys;
 mod reader_fuzz;
 mod report;
+mod scale;
 mod snapshots;
 mod stability;
 #[cfg(feature = "external-dem")]
