@@ -979,7 +979,7 @@ mod tests {
             "[[run]]\nassemblies = [\"fcc\"]\nkt_kn = [0.8]\nestimators = [\"uniform\"]\n\n[figures]\nstiffness_ratio = { assembly = \"fcc\" }\n",
         )
         .unwrap_err();
-        assert_eq!(e.line, 16, "{e}");
+        assert_eq!(e.line, 15, "{e}");
         assert!(e.to_string().contains("stiffness_ratio"), "{e}");
     }
 
@@ -1050,13 +1050,13 @@ mod tests {
         ))
         .unwrap_err();
         assert!(e.to_string().contains("two assemblies"), "{e}");
-        // No LAF at that kt/kn: refused at the assembly's line.
+        // No exact at that kt/kn: refused at the assembly's line.
         let e = fixture_scene(&format!(
-            "{run}estimators = [\"exact\"]\ntruths = [\"exact\"]\n\
+            "{run}estimators = [\"laf\"]\n\
              [figures.speed_scale]\nassemblies = [\"sc\",\n  \"fcc\"]\nkt_kn = 0.8\n"
         ))
         .unwrap_err();
-        assert_eq!(e.line, 16, "{e}");
+        assert_eq!(e.line, 15, "{e}");
         assert!(e.to_string().contains("exact and laf"), "{e}");
     }
 

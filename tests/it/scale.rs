@@ -4,10 +4,10 @@
 use std::fs;
 use std::path::Path;
 
-use lafield::estimate::method::Method;
+use lafield::estimate::method::{Basis, Method};
 use lafield::io::assembly::Assembly;
 use lafield::report::scale;
-use lafield::report::scene::{JobKind, Scene};
+use lafield::report::scene::{JobKind, Scene, Truth};
 use lafield::report::{self, RunOptions, compute};
 
 use crate::common::root;
@@ -89,10 +89,38 @@ fn the_cost_over_n_panel_shows_exact_against_laf_at_each_size() {
         let exact = &chunk[0];
         assert_eq!((exact.dk, exact.dg), (Some(0.0), Some(0.0)), "{exact:?}");
         assert!(exact.iterations.is_some_and(|i| i > 0), "{exact:?}");
-        // The local field converges to the exact answer as its shells grow: |dG| falls at every order.
+        // The local field converges to the exact answer as its shells grow. The stress-based estimate may
+        // cross it (at 500 spheres |dG| = 2.9, 0.36, 0.49 % for m = 2, 3, 4: m = 4 lies below exact, as at
+        // 30k in reports/bench/README.md), so each order beyond 2 is asserted closer than m = 2, not
+        // closer than the one before.
         let dg: Vec<f64> = chunk[1..].iter().map(|r| r.dg.unwrap().abs()).collect();
         assert!(dg[0] > 0.0, "{dg:?}");
-        assert!(dg.windows(2).all(|w| w[1] < w[0]), "n {n}: |dG| = {dg:?}");
+        assert!(dg[1] < dg[0] && dg[2] < dg[0], "n {n}: |dG| = {dg:?}");
+    }
+    // The energy-based estimate bounds the exact moduli from above at every m (slack 1e-9: the CG
+    // residual target 1e-10 relative, with margin).
+    for j in results
+        .jobs
+        .iter()
+        .filter(|j| matches!(j.kind, JobKind::Laf(_)))
+    {
+        let a = results
+            .assemblies
+            .iter()
+            .position(|a| a.name == j.assembly)
+            .unwrap();
+        let t = results.truth(a, kt, Truth::Exact).unwrap();
+        let e = j.rows.iter().find(|r| r.basis == Basis::Energy).unwrap();
+        assert!(
+            e.k >= t.k * (1.0 - 1e-9) && e.g >= t.g * (1.0 - 1e-9),
+            "{} {}: energy-based ({}, {}) below exact ({}, {})",
+            j.assembly,
+            j.kind,
+            e.k,
+            e.g,
+            t.k,
+            t.g
+        );
     }
     // The figure: one time line per estimator, each LAF line labelled with its deviation.
     let svg = scale::figure(&results, kt, &chosen).unwrap();
