@@ -139,7 +139,8 @@ fn the_cost_over_n_panel_shows_exact_against_laf_at_each_size() {
     let text = fs::read_to_string(markdown).unwrap();
     let at = text.find(scale::HEADING).unwrap();
     assert!(text[at..].contains("![cost over N](figures/scale-cost.svg)"));
-    assert!(!report::sections::without_timing(&text).contains("| j500 |"));
+    assert!(text[at..].contains("| wall s | / exact |"));
+    assert!(!report::sections::without_timing(&text).contains("| wall s | / exact |"));
     // No job of another method slipped in.
     assert!(results.jobs.iter().all(|j| {
         j.rows
