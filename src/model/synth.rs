@@ -399,8 +399,8 @@ impl PairList {
                 return 0;
             }
             let mut key = 0;
-            for k in 0..3 {
-                let step = (home[q][k] + b - home[p][k]) % b;
+            for (there, here) in home[q].iter().zip(&home[p]) {
+                let step = (there + b - here) % b;
                 // −1 → 0, 0 → 1, +1 → 2, as the former loop visited the bins.
                 let index = if step == 0 {
                     1
