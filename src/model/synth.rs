@@ -311,8 +311,9 @@ impl PairList {
             radii: radii.to_vec(),
             length,
             rmax,
-            // A fifth of a mean radius: measured on 30k–100k bidisperse packings, the list is rebuilt
-            // every ~20–50 FIRE steps and holds ~2× the touching pairs.
+            // A fifth of the largest radius: on the bidisperse packings of 2k–300k spheres the list is
+            // rebuilt every 13–26 FIRE steps (measured: 156, 274 and 308 builds in 4,000 steps at 2k, 100k,
+            // 300k).
             skin: 0.2 * rmax,
             order_bins: if bins < 3 { 1 } else { bins },
             start: Vec::new(),
@@ -598,8 +599,8 @@ fn jammed_in(
         })
         .collect();
     // The minimisation runs on the particles stored in the order of their starting bins, so that a
-    // particle's neighbours lie near it in memory (at 100k particles in index order nearly every
-    // neighbour read missed the cache); `order[s]` is the particle held in slot s. Every sum still runs in
+    // particle's neighbours lie near it in memory (at 100k particles in index order a particle-step cost
+    // 2.9× that of 30k in this order); `order[s]` is the particle held in slot s. Every sum still runs in
     // particle order (PairList, and the reductions below), so the result is that of the index order.
     let order = spatial_order(&x, length, 2.0 * rmax);
     let mut slot_of = vec![0; n];
