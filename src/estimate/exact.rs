@@ -443,6 +443,23 @@ pub(super) fn rhs_from_loads(
 /// Watches CG's Lanczos coefficients (alphas, betas) and says when the run is too slow to go on.
 type CgMonitor<'a> = dyn FnMut(&[f64], &[f64]) -> bool + 'a;
 
+/// Whether CG stops before its next step: at `limit` iterations, or abandoned when `too_slow` (asked
+/// at [`AUTO_CHECKPOINTS`] with the Lanczos coefficients so far) says so.
+fn limit_reached(
+    iterations: usize,
+    limit: usize,
+    too_slow: &mut Option<&mut CgMonitor>,
+    alphas: &[f64],
+    betas: &[f64],
+) -> Option<Stop> {
+    if iterations >= limit {
+        return Some(Stop::Limit);
+    }
+    let abandoned = AUTO_CHECKPOINTS.contains(&iterations)
+        && too_slow.as_mut().is_some_and(|f| f(alphas, betas));
+    abandoned.then_some(Stop::Abandoned)
+}
+
 /// Networks from this size on solve a non-symmetric `K` by BiCGStab rather than sparse LU under
 /// `Solver::Auto`: the LU's fill-in grows faster than N (at 30,000 particles it passed 20 GB); below it
 /// the LU is cheap and exact.
@@ -925,14 +942,8 @@ impl SymmetricSystem {
             if converged(&rr) {
                 break Stop::Converged;
             }
-            if iterations >= limit {
-                break Stop::Limit;
-            }
-            if let Some(f) = too_slow.as_mut()
-                && AUTO_CHECKPOINTS.contains(&iterations)
-                && f(&alphas, &betas)
-            {
-                break Stop::Abandoned;
+            if let Some(stop) = limit_reached(iterations, limit, &mut too_slow, &alphas, &betas) {
+                break stop;
             }
             iterations += 1;
             let pkp = self.op.apply(&p, &mut kp);
@@ -1024,14 +1035,8 @@ impl SymmetricSystem {
                     break Stop::Converged;
                 }
             }
-            if iterations >= limit {
-                break Stop::Limit;
-            }
-            if let Some(f) = too_slow.as_mut()
-                && AUTO_CHECKPOINTS.contains(&iterations)
-                && f(&alphas, &betas)
-            {
-                break Stop::Abandoned;
+            if let Some(stop) = limit_reached(iterations, limit, &mut too_slow, &alphas, &betas) {
+                break stop;
             }
             iterations += 1;
             ssor.transformed_apply(&p, &mut ap, &mut t, &mut u);

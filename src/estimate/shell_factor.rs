@@ -701,6 +701,16 @@ impl BlockFactor {
         self.factor_forward(kernel)
     }
 
+    /// The smallest pivot accepted: [`PIVOT_TOLERANCE`] of the largest diagonal entry.
+    fn pivot_tolerance(&self) -> f64 {
+        let max_diag = self
+            .diag
+            .iter()
+            .flat_map(|d| (0..6).map(move |r| d[(r, r)]))
+            .fold(0.0, f64::max);
+        PIVOT_TOLERANCE * max_diag
+    }
+
     /// Block Cholesky with the forward substitution alongside, then the centre's block of the back
     /// substitution (the centre is last, so that block needs nothing else).
     ///
@@ -715,12 +725,7 @@ impl BlockFactor {
     #[inline(always)]
     fn factor_forward<K: Kernel>(&mut self, kernel: K) -> Option<(Matrix6<f64>, f64)> {
         let n = self.diag.len();
-        let max_diag = self
-            .diag
-            .iter()
-            .flat_map(|d| (0..6).map(move |r| d[(r, r)]))
-            .fold(0.0, f64::max);
-        let tolerance = PIVOT_TOLERANCE * max_diag;
+        let tolerance = self.pivot_tolerance();
         // With C_k the Cholesky factor of the unreduced block A_kk (`scale` holds its diagonal), C⁻¹ L is
         // the Cholesky factor of the block-Jacobi-scaled matrix C⁻¹ A C⁻ᵀ, so its pivots are
         // (L_kk[r, r] / C_k[r, r])².
@@ -835,12 +840,7 @@ impl BlockFactor {
     #[cfg(test)]
     fn factor_forward_by_columns<K: Kernel>(&mut self, kernel: K) -> Option<(Matrix6<f64>, f64)> {
         let n = self.diag.len();
-        let max_diag = self
-            .diag
-            .iter()
-            .flat_map(|d| (0..6).map(move |r| d[(r, r)]))
-            .fold(0.0, f64::max);
-        let tolerance = PIVOT_TOLERANCE * max_diag;
+        let tolerance = self.pivot_tolerance();
         // With C_k the Cholesky factor of the unreduced block A_kk (`scale` holds its diagonal), C⁻¹ L is
         // the Cholesky factor of the block-Jacobi-scaled matrix C⁻¹ A C⁻ᵀ, so its pivots are
         // (L_kk[r, r] / C_k[r, r])².
