@@ -1,6 +1,7 @@
 //! Python bindings of lafield (`lafield._native`): a thin layer over the library. Arrays are checked
 //! for shape and dtype here; everything else (validation, rattlers, solves) is the library's, with its
-//! messages. Solves run on a worker thread with the GIL released; Ctrl-C stops them between solves.
+//! messages. Solves run on a worker thread with the GIL released; Ctrl-C stops them before the exact
+//! solve or before the next shell of an LAF order.
 
 use std::path::PathBuf;
 use std::sync::Arc;

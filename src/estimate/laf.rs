@@ -1,6 +1,7 @@
 //! The local adjustment field (Section 4): equilibrium of each particle's shell with the outer particles
 //! following the mean field; the centre's fluctuation, over all centres, is the field `U'*`.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use faer::{Mat, Par};
@@ -316,6 +317,45 @@ pub fn solve_centres(
     par: Par,
     progress: &dyn Progress,
 ) -> LafSolution {
+    solve_until(network, elements, law, m, centres, par, progress, None)
+        .unwrap_or_else(|| unreachable!("without a cancel flag every shell is solved"))
+}
+
+/// [`solve`], abandoned (`None`) once `cancel` is set: it is read before every shell, so an interrupt
+/// stops an order within one shell's time rather than at the order's end (m = 6 at 30k takes minutes).
+pub fn solve_cancellable(
+    network: &Network,
+    elements: &[ContactElement],
+    law: &ContactLaw,
+    m: usize,
+    par: Par,
+    progress: &dyn Progress,
+    cancel: &AtomicBool,
+) -> Option<LafSolution> {
+    let centres = 0..network.len();
+    solve_until(
+        network,
+        elements,
+        law,
+        m,
+        centres,
+        par,
+        progress,
+        Some(cancel),
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn solve_until(
+    network: &Network,
+    elements: &[ContactElement],
+    law: &ContactLaw,
+    m: usize,
+    centres: std::ops::Range<usize>,
+    par: Par,
+    progress: &dyn Progress,
+    cancel: Option<&AtomicBool>,
+) -> Option<LafSolution> {
     let start = Instant::now();
     progress.start(&format!("laf m={m} shells"), centres.len() as u64);
     let system = ShellSystem::new(
@@ -336,11 +376,15 @@ pub fn solve_centres(
     let kernels = Kernels::detect();
     // Shells run in parallel (or not) as `par` says; inside a shell every faer call is sequential.
     let one = |work: &mut Workspace, p: usize| {
+        if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            return None;
+        }
         let s = solve_shell(&system, p, m, sampled(p), kernels, work);
         progress.step();
-        (p, s)
+        Some((p, s))
     };
-    let parallel = || -> Vec<(usize, CentreSolution)> {
+    // Collecting into `Option<Vec<_>>` stops at the first `None`.
+    let parallel = || -> Option<Vec<(usize, CentreSolution)>> {
         visit
             .clone()
             .into_par_iter()
@@ -357,7 +401,7 @@ pub fn solve_centres(
             .num_threads(n.get())
             .build()
             .map_or_else(|_| parallel(), |pool| pool.install(parallel)),
-    };
+    }?;
     solutions.sort_unstable_by_key(|&(p, _)| p);
     debug_assert!(
         solutions
@@ -384,11 +428,11 @@ pub fn solve_centres(
             .fold(0.0, f64::max),
         condition_checks: solutions.iter().filter_map(|s| s.check.clone()).collect(),
     };
-    LafSolution {
+    Some(LafSolution {
         m,
         field: solutions.into_iter().map(|s| s.centre).collect(),
         stats,
-    }
+    })
 }
 
 #[cfg(test)]
@@ -449,6 +493,25 @@ mod tests {
     }
 
     /// The block factorisation, in either ordering, against a dense Cholesky solve of the same shell.
+    #[test]
+    fn a_set_cancel_flag_abandons_the_order_and_a_clear_one_changes_nothing() {
+        let dir =
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/yade-p7e-3-500");
+        let network = Network::from_assembly(&crate::io::assembly::Assembly::read(&dir).unwrap());
+        let law = ContactLaw::with_ratio(0.8);
+        let elements = crate::model::contact::elements(&network, &law);
+        let quiet = crate::progress::Silent;
+        let plain = solve(&network, &elements, &law, 2, Par::Seq, &quiet);
+        let clear = AtomicBool::new(false);
+        let kept =
+            solve_cancellable(&network, &elements, &law, 2, Par::Seq, &quiet, &clear).unwrap();
+        assert_eq!(plain.field, kept.field);
+        let set = AtomicBool::new(true);
+        for par in [Par::Seq, Par::rayon(2)] {
+            assert!(solve_cancellable(&network, &elements, &law, 2, par, &quiet, &set).is_none());
+        }
+    }
+
     #[test]
     fn block_factor_matches_the_dense_solve() {
         // kt = 0 on a network above isostaticity (Z = 7.2 > 6), where its shells are regular.

@@ -389,7 +389,13 @@ fn run(
             return Err(PredictError::Cancelled);
         }
         let start = Instant::now();
-        let solution = laf::solve(network, &elements, &law, m, options.par, progress);
+        let solution = match &options.cancel {
+            Some(cancel) => {
+                laf::solve_cancellable(network, &elements, &law, m, options.par, progress, cancel)
+                    .ok_or(PredictError::Cancelled)?
+            }
+            None => laf::solve(network, &elements, &law, m, options.par, progress),
+        };
         let pair = field::evaluate(&elements, Some(&solution.field), network.volume);
         let mut laf = rows(
             Method::Laf,
