@@ -999,6 +999,8 @@ fn run_synth(args: &SynthArgs) -> Result<()> {
             };
             let source = read(from)?;
             let z_full = Network::from_assembly(&source).coordination();
+            synth::check_thinning(z_full, z)
+                .with_context(|| format!("thinning {}", from.display()))?;
             let a = synth::thin(&source, z, args.seed);
             let details = synth::thinned_details(&source, z_full, z, args.seed, from);
             (a, details)

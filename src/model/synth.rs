@@ -708,10 +708,24 @@ pub fn jammed_thinned(
     };
     let z_full = Network::from_assembly(&a).coordination();
     if let Some(z) = thin_z {
+        check_thinning(z_full, z)?;
         a = thin(&a, z, params.seed);
     }
     let details = jammed_details(params, &report, z_full, thin_z);
     Ok((a, report, details))
+}
+
+/// Refuses a thinning target that is not a positive Z below the network's own `z_full`: thinning only
+/// removes contacts, so such a target would give back the network unchanged under a thinned name.
+pub fn check_thinning(z_full: f64, target_z: f64) -> Result<(), SynthError> {
+    if target_z > 0.0 && target_z < z_full {
+        Ok(())
+    } else {
+        Err(SynthError::BadParameter(format!(
+            "the thinning target Z = {target_z} is not between 0 and the network's Z = {z_full:.4}: \
+             thinning only removes contacts"
+        )))
+    }
 }
 
 /// Removes contacts in a random order until the non-rattler network's Z falls to `target_z`; returns the
@@ -839,6 +853,15 @@ pub enum SynthError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_thinning_target_at_or_above_the_networks_z_is_refused() {
+        assert!(check_thinning(6.44, 5.5).is_ok());
+        for bad in [6.44, 9.0, 0.0, -1.0, f64::NAN] {
+            let e = check_thinning(6.44, bad).unwrap_err().to_string();
+            assert!(e.contains("6.4400"), "{e}");
+        }
+    }
 
     #[test]
     fn lattices_have_their_coordination() {
