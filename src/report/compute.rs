@@ -55,6 +55,14 @@ pub struct JobRecord {
 }
 
 impl JobRecord {
+    /// Its stress-based estimate (exact or LAF; the uniform-strain row left out), the row the report
+    /// compares across jobs.
+    pub fn stress_row(&self) -> Option<&Row> {
+        self.rows
+            .iter()
+            .find(|r| r.method != Method::UniformAnalytical && r.basis == Basis::Stress)
+    }
+
     /// Its rows' moduli, and its exact residual (`detail.residual`) against `tolerance`, for the output
     /// boundary (`meaningful::check`).
     pub fn quantities(&self, tolerance: f64) -> Vec<Quantity> {

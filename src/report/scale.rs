@@ -4,7 +4,6 @@
 
 use std::fmt::Write as _;
 
-use crate::estimate::method::{Basis, Method};
 use crate::report::figures::{self, FigureError, Legend, Panel, Series, Style};
 use crate::report::scene::{JobKind, Scene, Truth};
 
@@ -59,11 +58,7 @@ pub fn rows(results: &Results, kt: f64, chosen: &[usize]) -> Vec<ScaleRow> {
             .collect();
         jobs.sort_by_key(|j| j.kind);
         for j in jobs {
-            let Some(r) = j
-                .rows
-                .iter()
-                .find(|r| r.method != Method::UniformAnalytical && r.basis == Basis::Stress)
-            else {
+            let Some(r) = j.stress_row() else {
                 continue;
             };
             out.push(ScaleRow {

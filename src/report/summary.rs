@@ -4,7 +4,6 @@
 
 use std::fmt::Write as _;
 
-use crate::estimate::method::{Basis, Method};
 use crate::report::scene::{Scene, Truth};
 
 use super::compute::Results;
@@ -179,11 +178,7 @@ fn cost_line(scene: &Scene, results: &Results) -> String {
         .iter()
         .filter(|j| j.assembly == info.name && j.kt_kn == kt)
     {
-        let Some(r) = j
-            .rows
-            .iter()
-            .find(|r| r.method != Method::UniformAnalytical && r.basis == Basis::Stress)
-        else {
+        let Some(r) = j.stress_row() else {
             continue;
         };
         let label = match r.m {
