@@ -517,7 +517,7 @@ fn run(cli: Cli) -> Result<()> {
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
-                print!("{}", lafield::studies::bench::table(&rows));
+                print!("{}", lafield::studies::bench::table(&rows, net.dimension));
                 use lafield::studies::bench::{BenchEstimator, DemRow};
                 let wall = |name: BenchEstimator| {
                     rows.iter()

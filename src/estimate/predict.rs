@@ -482,11 +482,7 @@ pub fn deviation_percent(d: Option<f64>) -> String {
 pub fn table(prediction: &Prediction, with_time: bool) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "kt/kn = {}", prediction.kt_kn);
-    // 2D moduli are forces per length like kn: dimensionless without R̄.
-    let (k, g) = match prediction.dimension {
-        Dimension::Two => ("K/kn", "G/kn"),
-        Dimension::Three => ("K R/kn", "G R/kn"),
-    };
+    let (k, g) = prediction.dimension.moduli_labels();
     let _ = write!(
         out,
         "{:<20} {:>2} {:<6} {:>10} {:>10} {:>10} {:>10} {:>9} {:>9}",

@@ -121,6 +121,15 @@ impl Dimension {
         }
     }
 
+    /// The column labels of the dimensionless moduli: 2D moduli are forces per length like kn, so they are
+    /// dimensionless without the mean radius R̄.
+    pub fn moduli_labels(self) -> (&'static str, &'static str) {
+        match self {
+            Dimension::Two => ("K/kn", "G/kn"),
+            Dimension::Three => ("K R/kn", "G R/kn"),
+        }
+    }
+
     /// True for 3D (serde uses it to leave the key out of 3D outputs, which predate dimensions).
     pub fn is_three(&self) -> bool {
         *self == Dimension::Three

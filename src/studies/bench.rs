@@ -215,8 +215,9 @@ pub fn run(
     Ok(rows)
 }
 
-/// The benchmark table.
-pub fn table(rows: &[BenchRow]) -> String {
+/// The benchmark table of one assembly of the given dimension.
+pub fn table(rows: &[BenchRow], dimension: crate::io::assembly::Dimension) -> String {
+    let (k, g) = dimension.moduli_labels();
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -229,8 +230,8 @@ pub fn table(rows: &[BenchRow]) -> String {
         "peak MiB",
         "work",
         "residual",
-        "K R/kn",
-        "G R/kn",
+        k,
+        g,
         "dK %",
         "dG %"
     );
@@ -327,4 +328,19 @@ pub fn against_yade(
         dev_g: Some(probe.g / x.g - 1.0),
     });
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::assembly::Dimension;
+
+    #[test]
+    fn the_header_names_the_moduli_of_the_dimension() {
+        let header = |d| table(&[], d).lines().next().unwrap_or("").to_string();
+        assert!(header(Dimension::Three).contains("K R/kn"));
+        // 2D moduli are forces per length: no R̄ in their scale.
+        assert!(header(Dimension::Two).contains("K/kn"));
+        assert!(!header(Dimension::Two).contains("R/kn"));
+    }
 }
