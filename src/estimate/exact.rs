@@ -251,13 +251,13 @@ impl BlockOperator {
 /// `K = Σ_c Bᵀ S B` applied contact by contact when every `B_p = [−I R_p]`, `B_q = [I R_q]` (the paper's
 /// and the mid-overlap conventions): `f = S (u_q − u_p + R_p w_p + R_q w_q)` costs a third of the two
 /// 6×6 block products it replaces, and `S`, `R_p`, `R_q` are a quarter of their storage.
-struct ContactOperator {
-    ends: Vec<(usize, usize)>,
+pub(super) struct ContactOperator {
+    pub(super) ends: Vec<(usize, usize)>,
     /// `S`, `R_p`, `R_q` of each contact, row-major.
-    mats: Vec<[[f64; 9]; 3]>,
+    pub(super) mats: Vec<[[f64; 9]; 3]>,
     /// Per particle, its contacts (index times two) with its end in the low bit (0 for p, 1 for q).
-    incidence_start: Vec<usize>,
-    incidence: Vec<usize>,
+    pub(super) incidence_start: Vec<usize>,
+    pub(super) incidence: Vec<usize>,
 }
 
 /// Row-major copy of a 3×3 matrix.
@@ -289,7 +289,7 @@ fn contact_force(m: &[[f64; 9]; 3], xp: &[f64], xq: &[f64], f: &mut [f64; 18]) {
 
 impl ContactOperator {
     /// `None` when some contact's translation blocks are not exactly `∓I`. Particle `i` is `rank[i]` here.
-    fn new(n: usize, elements: &[ContactElement], rank: &[usize]) -> Option<Self> {
+    pub(super) fn new(n: usize, elements: &[ContactElement], rank: &[usize]) -> Option<Self> {
         let mut ends = Vec::with_capacity(elements.len());
         let mut mats = Vec::with_capacity(elements.len());
         // Contacts in the order of their first end, so that the force pass sweeps x almost in order.
@@ -322,7 +322,7 @@ impl ContactOperator {
     /// `y = K x` in two passes: contact forces `f_c` (independent per contact), then per particle the
     /// gathered `B_iᵀ f_c` (independent per particle), both parallel and deterministic. Returns the
     /// column dots `xᵀ K x` too, which CG needs right after.
-    fn apply(
+    pub(super) fn apply(
         &self,
         x: &[Matrix6<f64>],
         y: &mut [Matrix6<f64>],
@@ -441,11 +441,11 @@ pub(super) fn rhs_from_loads(
 }
 
 /// Watches CG's Lanczos coefficients (alphas, betas) and says when the run is too slow to go on.
-type CgMonitor<'a> = dyn FnMut(&[f64], &[f64]) -> bool + 'a;
+pub(super) type CgMonitor<'a> = dyn FnMut(&[f64], &[f64]) -> bool + 'a;
 
 /// Whether CG stops before its next step: at `limit` iterations, or abandoned when `too_slow` (asked
 /// at [`AUTO_CHECKPOINTS`] with the Lanczos coefficients so far) says so.
-fn limit_reached(
+pub(super) fn limit_reached(
     iterations: usize,
     limit: usize,
     too_slow: &mut Option<&mut CgMonitor>,
@@ -820,7 +820,7 @@ impl TwoLevel {
 
 /// Why CG stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Stop {
+pub(super) enum Stop {
     Converged,
     /// The iteration limit it was given.
     Limit,
@@ -829,13 +829,13 @@ enum Stop {
 }
 
 /// The end state of a CG run (in the solver's particle order).
-struct CgRun {
-    x: Field,
-    iterations: usize,
+pub(super) struct CgRun {
+    pub(super) x: Field,
+    pub(super) iterations: usize,
     /// CG coefficients of the first loaded probe (for the Lanczos estimate).
-    alphas: Vec<f64>,
-    betas: Vec<f64>,
-    stop: Stop,
+    pub(super) alphas: Vec<f64>,
+    pub(super) betas: Vec<f64>,
+    pub(super) stop: Stop,
 }
 
 /// Eq. 22 set up for CG on the symmetric `K`: particles renumbered breadth-first, the operator, and the
@@ -923,6 +923,21 @@ impl SymmetricSystem {
         let n = self.b.len();
         let active = self.active;
         let mask = Matrix6::from_fn(|_, a| if active[a] { 1.0 } else { 0.0 });
+        if let (SymmetricOperator::Contacts(op, _), Preconditioner::BlockJacobi(blocks)) =
+            (&self.op, precond)
+        {
+            let b: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
+            return super::lanes::block_jacobi_cg(
+                op,
+                &b,
+                blocks,
+                active,
+                self.reference,
+                limit,
+                tolerance,
+                too_slow,
+            );
+        }
         let mut x = vec![Matrix6::zeros(); n];
         let mut r: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
         let mut z = vec![Matrix6::zeros(); n];

@@ -11,6 +11,7 @@ pub mod exact;
 pub mod field_export;
 mod gauss_seidel;
 pub mod laf;
+mod lanes;
 pub mod method;
 pub mod partition;
 pub mod predict;

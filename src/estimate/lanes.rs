@@ -1,0 +1,538 @@
+//! Block-Jacobi CG with the six probes as vector lanes. Every contact's and particle's arithmetic is the
+//! same for the six probe columns, so the vectors are stored dof-major, probe-minor (`[dof][probe]`, the
+//! transpose of the solver's `Matrix6` columns): each kernel line is then one scalar of `S`, `R` or `D⁺`
+//! times a row of six probes, which the compiler turns into packed multiplies and adds. One step is three
+//! passes over memory: the contact forces (with `pᵀKp = Σ_c d_cᵀ S d_c` summed on the way, so no
+//! `K p` vector is stored), then per particle the gathered `K p` fused with the updates of `x`, `r`,
+//! `z = D⁺ r` and the dots `rᵀz`, `rᵀr`, then `p = z + β p`.
+//!
+//! Every sum is taken in fixed chunks and added in chunk order: the result does not depend on the
+//! thread count or on scheduling.
+
+use nalgebra::{Matrix6, Vector6};
+use rayon::prelude::*;
+
+use crate::estimate::exact::{CgMonitor, CgRun, ContactOperator, Stop, limit_reached};
+use crate::estimate::shell_factor::Avx2Fma;
+
+/// One particle's six dofs (rows) for the six probes (lanes).
+pub(super) type Lanes = [[f64; 6]; 6];
+
+/// A contact force `f = S d` (three rows) for the six probes.
+type Force = [[f64; 6]; 3];
+
+/// Contacts per chunk of the force pass.
+const CONTACT_CHUNK: usize = 1024;
+
+/// Particles per chunk of the particle passes.
+const PARTICLE_CHUNK: usize = 512;
+
+/// The transpose of a solver block into lanes.
+pub(super) fn to_lanes(m: &Matrix6<f64>) -> Lanes {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
+/// Lanes back into a solver block.
+pub(super) fn from_lanes(l: &Lanes) -> Matrix6<f64> {
+    Matrix6::from_fn(|r, c| l[r][c])
+}
+
+/// `f = S (u_q − u_p + R_p w_p + R_q w_q)` for the six probes; returns `dᵀ f` per probe (the contact's
+/// share of `xᵀ K x`). The sum inside `d` is taken in the order of the solver's column kernel.
+#[inline(always)]
+fn contact_force(m: &[[f64; 9]; 3], xp: &Lanes, xq: &Lanes, f: &mut Force) -> [f64; 6] {
+    let [s, rp, rq] = m;
+    let mut d = [[0.0; 6]; 3];
+    for r in 0..3 {
+        for c in 0..6 {
+            d[r][c] = xq[r][c] - xp[r][c]
+                + rp[3 * r] * xp[3][c]
+                + rp[3 * r + 1] * xp[4][c]
+                + rp[3 * r + 2] * xp[5][c]
+                + rq[3 * r] * xq[3][c]
+                + rq[3 * r + 1] * xq[4][c]
+                + rq[3 * r + 2] * xq[5][c];
+        }
+    }
+    for r in 0..3 {
+        for c in 0..6 {
+            f[r][c] = s[3 * r] * d[0][c] + s[3 * r + 1] * d[1][c] + s[3 * r + 2] * d[2][c];
+        }
+    }
+    let mut dot = [0.0; 6];
+    for r in 0..3 {
+        for c in 0..6 {
+            dot[c] += d[r][c] * f[r][c];
+        }
+    }
+    dot
+}
+
+/// Lane-wise sum of per-chunk partial sums, in chunk order.
+fn sum(parts: impl IntoIterator<Item = [f64; 6]>) -> [f64; 6] {
+    parts.into_iter().fold([0.0; 6], |mut s, v| {
+        for c in 0..6 {
+            s[c] += v[c];
+        }
+        s
+    })
+}
+
+/// The force pass: every contact's force on `x`, and `xᵀ K x` per probe.
+fn forces(op: &ContactOperator, x: &[Lanes], forces: &mut [Force], kernels: Kernels) -> [f64; 6] {
+    let parts: Vec<[f64; 6]> = forces
+        .par_chunks_mut(CONTACT_CHUNK)
+        .zip(op.ends.par_chunks(CONTACT_CHUNK))
+        .zip(op.mats.par_chunks(CONTACT_CHUNK))
+        .map(|((f, ends), mats)| kernels.force_chunk(x, f, ends, mats))
+        .collect();
+    sum(parts)
+}
+
+/// One chunk of the force pass.
+#[inline(always)]
+fn force_chunk(
+    x: &[Lanes],
+    f: &mut [Force],
+    ends: &[(usize, usize)],
+    mats: &[[[f64; 9]; 3]],
+) -> [f64; 6] {
+    let mut dots = [0.0; 6];
+    for ((f, &(p, q)), m) in f.iter_mut().zip(ends).zip(mats) {
+        let d = contact_force(m, &x[p], &x[q], f);
+        for c in 0..6 {
+            dots[c] += d[c];
+        }
+    }
+    dots
+}
+
+/// [`force_chunk`] compiled for AVX2 (the same operations in the same order: the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn force_chunk_avx2(
+    x: &[Lanes],
+    f: &mut [Force],
+    ends: &[(usize, usize)],
+    mats: &[[[f64; 9]; 3]],
+) -> [f64; 6] {
+    force_chunk(x, f, ends, mats)
+}
+
+/// The rotation part `R` of each contact end, in the order of the incidence lists: the particle pass
+/// reads them in turn, where `ContactOperator::mats` (in contact order) would be a scattered read.
+fn incidence_rotations(op: &ContactOperator) -> Vec<[f64; 9]> {
+    op.incidence
+        .iter()
+        .map(|&k| op.mats[k >> 1][1 + (k & 1)])
+        .collect()
+}
+
+/// `Σ_c B_iᵀ f_c` over particle `i`'s contacts, in the order of its incidence list.
+#[inline(always)]
+fn gather(op: &ContactOperator, rotations: &[[f64; 9]], i: usize, forces: &[Force]) -> Lanes {
+    let mut acc = [[0.0; 6]; 6];
+    let range = op.incidence_start[i]..op.incidence_start[i + 1];
+    for (&k, rot) in op.incidence[range.clone()].iter().zip(&rotations[range]) {
+        let f = &forces[k >> 1];
+        // B_p = [−I R_p], B_q = [I R_q].
+        if k & 1 == 1 {
+            for r in 0..3 {
+                for c in 0..6 {
+                    acc[r][c] += f[r][c];
+                }
+            }
+        } else {
+            for r in 0..3 {
+                for c in 0..6 {
+                    acc[r][c] -= f[r][c];
+                }
+            }
+        }
+        // Rᵀ f: the generalised moment of the contact force.
+        for r in 0..3 {
+            for c in 0..6 {
+                acc[3 + r][c] += rot[r] * f[0][c] + rot[3 + r] * f[1][c] + rot[6 + r] * f[2][c];
+            }
+        }
+    }
+    acc
+}
+
+/// `y = K x` on lanes.
+#[cfg(test)]
+fn apply(op: &ContactOperator, x: &[Lanes], y: &mut [Lanes], work: &mut Vec<Force>) {
+    work.resize(op.ends.len(), [[0.0; 6]; 3]);
+    forces(op, x, work, Kernels::plain());
+    let (work, rotations) = (&work[..], incidence_rotations(op));
+    y.par_iter_mut()
+        .enumerate()
+        .for_each(|(i, yi)| *yi = gather(op, &rotations, i, work));
+}
+
+/// `z = M r` for a symmetric block `M` (row `d` of `z` is `Σ_k M_dk` times row `k` of `r`).
+#[inline(always)]
+fn block_times(m: &Lanes, r: &Lanes) -> Lanes {
+    let mut z = [[0.0; 6]; 6];
+    for d in 0..6 {
+        for k in 0..6 {
+            for c in 0..6 {
+                z[d][c] += m[d][k] * r[k][c];
+            }
+        }
+    }
+    z
+}
+
+/// Lane-wise `Σ_d a_d ∘ b_d` of one particle.
+#[inline(always)]
+fn dots(a: &Lanes, b: &Lanes) -> [f64; 6] {
+    let mut s = [0.0; 6];
+    for d in 0..6 {
+        for c in 0..6 {
+            s[c] += a[d][c] * b[d][c];
+        }
+    }
+    s
+}
+
+/// One chunk of the particle pass, its first particle `first`: `K p` gathered, `x += p α`,
+/// `r −= K p α`, `z = D⁺ r`, and the chunk's `rᵀz`, `rᵀr`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn update_chunk(
+    op: &ContactOperator,
+    rotations: &[[f64; 9]],
+    first: usize,
+    forces: &[Force],
+    x: &mut [Lanes],
+    r: &mut [Lanes],
+    z: &mut [Lanes],
+    p: &[Lanes],
+    m: &[Lanes],
+    alpha: &[f64; 6],
+) -> ([f64; 6], [f64; 6]) {
+    let (mut rz, mut rr) = ([0.0; 6], [0.0; 6]);
+    for (j, (((xi, ri), zi), (pi, mi))) in x
+        .iter_mut()
+        .zip(r.iter_mut())
+        .zip(z.iter_mut())
+        .zip(p.iter().zip(m))
+        .enumerate()
+    {
+        let kp = gather(op, rotations, first + j, forces);
+        for d in 0..6 {
+            for c in 0..6 {
+                xi[d][c] += pi[d][c] * alpha[c];
+                ri[d][c] -= kp[d][c] * alpha[c];
+            }
+        }
+        *zi = block_times(mi, ri);
+        let (a, b) = (dots(ri, zi), dots(ri, ri));
+        for c in 0..6 {
+            rz[c] += a[c];
+            rr[c] += b[c];
+        }
+    }
+    (rz, rr)
+}
+
+/// [`update_chunk`] compiled for AVX2 (the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn update_chunk_avx2(
+    op: &ContactOperator,
+    rotations: &[[f64; 9]],
+    first: usize,
+    forces: &[Force],
+    x: &mut [Lanes],
+    r: &mut [Lanes],
+    z: &mut [Lanes],
+    p: &[Lanes],
+    m: &[Lanes],
+    alpha: &[f64; 6],
+) -> ([f64; 6], [f64; 6]) {
+    update_chunk(op, rotations, first, forces, x, r, z, p, m, alpha)
+}
+
+/// The kernels of a run: compiled for AVX2 where runtime detection found it (the default target has
+/// SSE2 only, two lanes to a register), else the plain ones; both give the same bits.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Kernels {
+    avx2: Option<Avx2Fma>,
+}
+
+impl Kernels {
+    /// The fastest kernels this processor runs.
+    pub(super) fn detect() -> Self {
+        let plain = std::env::var_os("LAFIELD_LANES_PLAIN").is_some();
+        Self {
+            avx2: if plain { None } else { Avx2Fma::detect() },
+        }
+    }
+
+    /// The plain kernels.
+    #[cfg(test)]
+    fn plain() -> Self {
+        Self { avx2: None }
+    }
+
+    fn force_chunk(
+        self,
+        x: &[Lanes],
+        f: &mut [Force],
+        ends: &[(usize, usize)],
+        mats: &[[[f64; 9]; 3]],
+    ) -> [f64; 6] {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2.is_some() {
+            // SAFETY: `force_chunk_avx2` needs AVX2 and FMA; the token exists only where runtime
+            // detection found both.
+            return unsafe { force_chunk_avx2(x, f, ends, mats) };
+        }
+        force_chunk(x, f, ends, mats)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn update_chunk(
+        self,
+        op: &ContactOperator,
+        rotations: &[[f64; 9]],
+        first: usize,
+        forces: &[Force],
+        x: &mut [Lanes],
+        r: &mut [Lanes],
+        z: &mut [Lanes],
+        p: &[Lanes],
+        m: &[Lanes],
+        alpha: &[f64; 6],
+    ) -> ([f64; 6], [f64; 6]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2.is_some() {
+            // SAFETY: as in `force_chunk`.
+            return unsafe {
+                update_chunk_avx2(op, rotations, first, forces, x, r, z, p, m, alpha)
+            };
+        }
+        update_chunk(op, rotations, first, forces, x, r, z, p, m, alpha)
+    }
+}
+
+/// The particle pass of one step over every chunk.
+#[allow(clippy::too_many_arguments)]
+fn update(
+    op: &ContactOperator,
+    rotations: &[[f64; 9]],
+    forces: &[Force],
+    x: &mut [Lanes],
+    r: &mut [Lanes],
+    z: &mut [Lanes],
+    p: &[Lanes],
+    m: &[Lanes],
+    alpha: &[f64; 6],
+    kernels: Kernels,
+) -> ([f64; 6], [f64; 6]) {
+    let parts: Vec<([f64; 6], [f64; 6])> = x
+        .par_chunks_mut(PARTICLE_CHUNK)
+        .zip(r.par_chunks_mut(PARTICLE_CHUNK))
+        .zip(z.par_chunks_mut(PARTICLE_CHUNK))
+        .zip(
+            p.par_chunks(PARTICLE_CHUNK)
+                .zip(m.par_chunks(PARTICLE_CHUNK)),
+        )
+        .enumerate()
+        .map(|(chunk, (((x, r), z), (p, m)))| {
+            kernels.update_chunk(
+                op,
+                rotations,
+                chunk * PARTICLE_CHUNK,
+                forces,
+                x,
+                r,
+                z,
+                p,
+                m,
+                alpha,
+            )
+        })
+        .collect();
+    let (rz, rr): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
+    (sum(rz), sum(rr))
+}
+
+/// `rᵀz` and `rᵀr` per probe.
+fn particle_dots(r: &[Lanes], z: &[Lanes]) -> ([f64; 6], [f64; 6]) {
+    let parts: Vec<([f64; 6], [f64; 6])> = r
+        .par_chunks(PARTICLE_CHUNK)
+        .zip(z.par_chunks(PARTICLE_CHUNK))
+        .map(|(r, z)| {
+            let (mut rz, mut rr) = ([0.0; 6], [0.0; 6]);
+            for (ri, zi) in r.iter().zip(z) {
+                let (a, b) = (dots(ri, zi), dots(ri, ri));
+                for c in 0..6 {
+                    rz[c] += a[c];
+                    rr[c] += b[c];
+                }
+            }
+            (rz, rr)
+        })
+        .collect();
+    let (rz, rr): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
+    (sum(rz), sum(rr))
+}
+
+/// Block-Jacobi preconditioned CG from zero on the contact operator for the six probes at once, the same
+/// iteration as `SymmetricSystem::cg` (same stop rule, same coefficients up to the order of sums):
+/// `b` is the masked right-hand side, `jacobi` the blocks of `D⁺`, both in solver order.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn block_jacobi_cg(
+    op: &ContactOperator,
+    b: &[Matrix6<f64>],
+    jacobi: &[Matrix6<f64>],
+    active: [bool; 6],
+    reference: Vector6<f64>,
+    limit: usize,
+    tolerance: f64,
+    mut too_slow: Option<&mut CgMonitor>,
+) -> CgRun {
+    let n = b.len();
+    let kernels = Kernels::detect();
+    let rotations = incidence_rotations(op);
+    let m: Vec<Lanes> = jacobi.par_iter().map(to_lanes).collect();
+    let mut r: Vec<Lanes> = b.par_iter().map(to_lanes).collect();
+    let mut x = vec![[[0.0; 6]; 6]; n];
+    let mut z: Vec<Lanes> = r
+        .par_iter()
+        .zip(m.par_iter())
+        .map(|(r, m)| block_times(m, r))
+        .collect();
+    let mut p = z.clone();
+    let mut work = vec![[[0.0; 6]; 3]; op.ends.len()];
+    let (mut rz, mut rr) = particle_dots(&r, &z);
+    let mut iterations = 0;
+    let watched = active.iter().position(|&a| a);
+    let (mut alphas, mut betas) = (Vec::new(), Vec::new());
+    let converged =
+        |rr: &[f64; 6]| (0..6).all(|a| !active[a] || rr[a].sqrt() <= tolerance * reference[a]);
+    let timing = std::env::var_os("LAFIELD_LANES_TIMING").is_some();
+    let mut spent = [0.0f64; 3];
+    let stop = loop {
+        if converged(&rr) {
+            break Stop::Converged;
+        }
+        if let Some(stop) = limit_reached(iterations, limit, &mut too_slow, &alphas, &betas) {
+            break stop;
+        }
+        iterations += 1;
+        let t0 = std::time::Instant::now();
+        let pkp = forces(op, &p, &mut work, kernels);
+        spent[0] += t0.elapsed().as_secs_f64();
+        // Probes already converged (or inactive) keep alpha = 0: their search directions may vanish.
+        let alpha: [f64; 6] = std::array::from_fn(|a| {
+            if pkp[a] > 0.0 && rz[a] > 0.0 {
+                rz[a] / pkp[a]
+            } else {
+                0.0
+            }
+        });
+        let t0 = std::time::Instant::now();
+        let (rz_new, rr_new) = update(
+            op, &rotations, &work, &mut x, &mut r, &mut z, &p, &m, &alpha, kernels,
+        );
+        spent[1] += t0.elapsed().as_secs_f64();
+        let beta: [f64; 6] =
+            std::array::from_fn(|a| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
+        if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
+            alphas.push(alpha[w]);
+            betas.push(beta[w]);
+        }
+        let t0 = std::time::Instant::now();
+        p.par_chunks_mut(PARTICLE_CHUNK)
+            .zip(z.par_chunks(PARTICLE_CHUNK))
+            .for_each(|(p, z)| {
+                for (pi, zi) in p.iter_mut().zip(z) {
+                    for d in 0..6 {
+                        for c in 0..6 {
+                            pi[d][c] = zi[d][c] + pi[d][c] * beta[c];
+                        }
+                    }
+                }
+            });
+        spent[2] += t0.elapsed().as_secs_f64();
+        rz = rz_new;
+        rr = rr_new;
+    };
+    if timing {
+        eprintln!(
+            "lanes: {kernels:?} {iterations} it., wall s: forces {:.3}, update {:.3}, p {:.3}",
+            spent[0], spent[1], spent[2]
+        );
+    }
+    CgRun {
+        x: x.iter().map(from_lanes).collect(),
+        iterations,
+        alphas,
+        betas,
+        stop,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lane kernels compute what the solver's column kernels do: the product `K x` on lanes equals
+    /// the `Matrix6` product bit for bit (the same operations in the same order per entry), and `xᵀKx`
+    /// summed over contacts (`dᵀ S d`) equals the sum over particles (`x · K x`) to rounding, on a YADE
+    /// fixture with a pseudo-random field.
+    #[test]
+    fn the_lane_product_equals_the_column_product() {
+        use crate::io::assembly::Assembly;
+        use crate::model::contact::{self, ContactLaw};
+        use crate::model::network::Network;
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/yade-p7e-3-500");
+        let net = Network::from_assembly(&Assembly::read(&dir).expect("fixture"));
+        let elements = contact::elements(&net, &ContactLaw::with_ratio(0.8));
+        let n = net.len();
+        let rank: Vec<usize> = (0..n).collect();
+        let op = ContactOperator::new(n, &elements, &rank).expect("contact form");
+        // A linear congruential sequence in [−1, 1).
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        };
+        let x: Vec<Matrix6<f64>> = (0..n).map(|_| Matrix6::from_fn(|_, _| next())).collect();
+        let mut y = vec![Matrix6::zeros(); n];
+        let xkx = op.apply(&x, &mut y, &mut Vec::new());
+        let xl: Vec<Lanes> = x.iter().map(to_lanes).collect();
+        let mut yl = vec![[[0.0; 6]; 6]; n];
+        apply(&op, &xl, &mut yl, &mut Vec::new());
+        for (a, b) in y.iter().zip(&yl) {
+            assert_eq!(*a, from_lanes(b));
+        }
+        let mut work = vec![[[0.0; 6]; 3]; op.ends.len()];
+        let by_contacts = forces(&op, &xl, &mut work, Kernels::plain());
+        for c in 0..6 {
+            // xᵀKx > 0 here (a random field has no share in the null space to speak of); the two sums
+            // of ~3,000 terms differ by rounding, ≲ 1e-13 relative.
+            assert!(xkx[c] > 0.0);
+            assert!(
+                (by_contacts[c] - xkx[c]).abs() <= 1e-12 * xkx[c],
+                "{c}: {} against {}",
+                by_contacts[c],
+                xkx[c]
+            );
+        }
+        #[cfg(target_arch = "x86_64")]
+        if let Some(token) = Avx2Fma::detect() {
+            let avx2 = Kernels { avx2: Some(token) };
+            let mut work2 = vec![[[0.0; 6]; 3]; op.ends.len()];
+            assert_eq!(forces(&op, &xl, &mut work2, avx2), by_contacts);
+            assert_eq!(work2, work);
+        }
+    }
+}
