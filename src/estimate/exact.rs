@@ -126,6 +126,9 @@ pub enum PreconditionerKind {
     /// [`SSOR_OMEGA`]), CG run on Eisenstat's transformed system: the two sweeps per step replace the
     /// product with `K`.
     Ssor,
+    /// Block-Jacobi with block CG: one Krylov space shared by the six probes, the search block's
+    /// dependent directions deflated (`lanes::block_cg`; the contact form of `K` only, else plain CG).
+    BlockCg,
 }
 
 /// The relaxation of [`PreconditionerKind::Ssor`]: 1 is symmetric block Gauss–Seidel (on the Z = 4.95
@@ -508,7 +511,9 @@ pub fn solve(
         return system.direct(elements, &jacobi, options);
     }
     let two_level = match options.preconditioner {
-        PreconditionerKind::BlockJacobi | PreconditionerKind::Ssor => None,
+        PreconditionerKind::BlockJacobi
+        | PreconditionerKind::Ssor
+        | PreconditionerKind::BlockCg => None,
         kind => Some(TwoLevel::new(
             &system, &jacobi.0, network, elements, kind, options,
         )?),
@@ -540,6 +545,9 @@ pub fn solve(
     let monitor: Option<&mut CgMonitor> = if auto { Some(&mut too_slow) } else { None };
     let run = match &ssor {
         Some(ssor) => system.cg_eisenstat(ssor, limit, options.tolerance, monitor),
+        None if options.preconditioner == PreconditionerKind::BlockCg => {
+            system.block_cg(&jacobi.0, limit, options.tolerance, monitor)
+        }
         None => system.cg(&precond, limit, options.tolerance, monitor),
     };
     if run.stop == Stop::Converged || !auto {
@@ -998,6 +1006,32 @@ impl SymmetricSystem {
             alphas,
             betas,
             stop,
+        }
+    }
+
+    /// Block CG over the six probes with block-Jacobi (`lanes::block_cg`) on the contact form of `K`;
+    /// plain block-Jacobi CG on the block form, or under a monitor (which needs CG's Lanczos
+    /// coefficients).
+    fn block_cg(
+        &mut self,
+        jacobi: &[Matrix6<f64>],
+        limit: usize,
+        tolerance: f64,
+        too_slow: Option<&mut CgMonitor>,
+    ) -> CgRun {
+        match (&self.op, &too_slow) {
+            (SymmetricOperator::Contacts(op, _), None) => {
+                let active = self.active;
+                let mask = Matrix6::from_fn(|_, a| if active[a] { 1.0 } else { 0.0 });
+                let b: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
+                super::lanes::block_cg(op, &b, jacobi, active, self.reference, limit, tolerance)
+            }
+            _ => self.cg(
+                &Preconditioner::BlockJacobi(jacobi),
+                limit,
+                tolerance,
+                too_slow,
+            ),
         }
     }
 
@@ -1633,6 +1667,7 @@ mod tests {
                 PreconditionerKind::Smoothed,
                 PreconditionerKind::VCycle,
                 PreconditionerKind::Ssor,
+                PreconditionerKind::BlockCg,
             ] {
                 let (s, e) = run(kind);
                 for (a, b) in [(js, s), (je, e)] {
@@ -1643,7 +1678,7 @@ mod tests {
         }
     }
 
-    /// Block SSOR (CG on Eisenstat's transformed system, stopped on the true residual) solves the same
+    /// Block SSOR (CG on Eisenstat's transformed system, stopped on the true residual) and block CG solve the same
     /// problem as block-Jacobi CG at the extremes of the stability table's stiffness sweep (kt/kn from 0
     /// to 10, the network rigid even frictionless) and at kt = 0 on a floppy network (Z = 4.5, the
     /// rotations' blocks singular): moduli within 1e-9 of the uniform scale
@@ -1673,11 +1708,18 @@ mod tests {
             };
             let (js, je, ji) = run(PreconditionerKind::BlockJacobi);
             let (ss, se, si) = run(PreconditionerKind::Ssor);
-            for (a, b) in [(js, ss), (je, se)] {
+            // Block CG too: its deflation meets the singular rotation blocks at kt = 0 here.
+            let (bs, be, bi) = run(PreconditionerKind::BlockCg);
+            for (a, b) in [(js, ss), (je, se), (js, bs), (je, be)] {
                 let g = gap(&a, &b, &net, kt);
                 assert!(g < 1e-9, "{name} kt/kn {kt}: {g:e}");
             }
             assert!(si < ji, "{name} kt/kn {kt}: SSOR {si}, block-Jacobi {ji}");
+            // Its Krylov space holds each probe's own: never more iterations than CG, up to rounding.
+            assert!(
+                bi <= ji + 2,
+                "{name} kt/kn {kt}: block CG {bi}, block-Jacobi {ji}"
+            );
         }
     }
 

@@ -41,6 +41,19 @@ pub(super) fn from_lanes(l: &Lanes) -> Matrix6<f64> {
 /// share of `xᵀ K x`). The sum inside `d` is taken in the order of the solver's column kernel.
 #[inline(always)]
 fn contact_force(m: &[[f64; 9]; 3], xp: &Lanes, xq: &Lanes, f: &mut Force) -> [f64; 6] {
+    let d = contact_force_d(m, xp, xq, f);
+    let mut dot = [0.0; 6];
+    for r in 0..3 {
+        for c in 0..6 {
+            dot[c] += d[r][c] * f[r][c];
+        }
+    }
+    dot
+}
+
+/// `f = S d` as [`contact_force`], returning `d`.
+#[inline(always)]
+fn contact_force_d(m: &[[f64; 9]; 3], xp: &Lanes, xq: &Lanes, f: &mut Force) -> Force {
     let [s, rp, rq] = m;
     let mut d = [[0.0; 6]; 3];
     for r in 0..3 {
@@ -59,13 +72,7 @@ fn contact_force(m: &[[f64; 9]; 3], xp: &Lanes, xq: &Lanes, f: &mut Force) -> [f
             f[r][c] = s[3 * r] * d[0][c] + s[3 * r + 1] * d[1][c] + s[3 * r + 2] * d[2][c];
         }
     }
-    let mut dot = [0.0; 6];
-    for r in 0..3 {
-        for c in 0..6 {
-            dot[c] += d[r][c] * f[r][c];
-        }
-    }
-    dot
+    d
 }
 
 /// Lane-wise sum of per-chunk partial sums, in chunk order.
@@ -266,9 +273,8 @@ pub(super) struct Kernels {
 impl Kernels {
     /// The fastest kernels this processor runs.
     pub(super) fn detect() -> Self {
-        let plain = std::env::var_os("LAFIELD_LANES_PLAIN").is_some();
         Self {
-            avx2: if plain { None } else { Avx2Fma::detect() },
+            avx2: Avx2Fma::detect(),
         }
     }
 
@@ -415,8 +421,6 @@ pub(super) fn block_jacobi_cg(
     let (mut alphas, mut betas) = (Vec::new(), Vec::new());
     let converged =
         |rr: &[f64; 6]| (0..6).all(|a| !active[a] || rr[a].sqrt() <= tolerance * reference[a]);
-    let timing = std::env::var_os("LAFIELD_LANES_TIMING").is_some();
-    let mut spent = [0.0f64; 3];
     let stop = loop {
         if converged(&rr) {
             break Stop::Converged;
@@ -425,9 +429,7 @@ pub(super) fn block_jacobi_cg(
             break stop;
         }
         iterations += 1;
-        let t0 = std::time::Instant::now();
         let pkp = forces(op, &p, &mut work, kernels);
-        spent[0] += t0.elapsed().as_secs_f64();
         // Probes already converged (or inactive) keep alpha = 0: their search directions may vanish.
         let alpha: [f64; 6] = std::array::from_fn(|a| {
             if pkp[a] > 0.0 && rz[a] > 0.0 {
@@ -436,18 +438,15 @@ pub(super) fn block_jacobi_cg(
                 0.0
             }
         });
-        let t0 = std::time::Instant::now();
         let (rz_new, rr_new) = update(
             op, &rotations, &work, &mut x, &mut r, &mut z, &p, &m, &alpha, kernels,
         );
-        spent[1] += t0.elapsed().as_secs_f64();
         let beta: [f64; 6] =
             std::array::from_fn(|a| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
         if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
             alphas.push(alpha[w]);
             betas.push(beta[w]);
         }
-        let t0 = std::time::Instant::now();
         p.par_chunks_mut(PARTICLE_CHUNK)
             .zip(z.par_chunks(PARTICLE_CHUNK))
             .for_each(|(p, z)| {
@@ -459,21 +458,316 @@ pub(super) fn block_jacobi_cg(
                     }
                 }
             });
-        spent[2] += t0.elapsed().as_secs_f64();
         rz = rz_new;
         rr = rr_new;
     };
-    if timing {
-        eprintln!(
-            "lanes: {kernels:?} {iterations} it., wall s: forces {:.3}, update {:.3}, p {:.3}",
-            spent[0], spent[1], spent[2]
-        );
-    }
     CgRun {
         x: x.iter().map(from_lanes).collect(),
         iterations,
         alphas,
         betas,
+        stop,
+    }
+}
+
+/// A 6 × 6 matrix over the probes (row, column = probe), as block CG's coefficients are.
+type Small = [[f64; 6]; 6];
+
+/// `w C`: each dof row of `w` (six probes) times `C`.
+#[inline(always)]
+fn mix(w: &Lanes, c: &Small) -> Lanes {
+    let mut y = [[0.0; 6]; 6];
+    for d in 0..6 {
+        for a in 0..6 {
+            for b in 0..6 {
+                y[d][b] += w[d][a] * c[a][b];
+            }
+        }
+    }
+    y
+}
+
+/// `acc += aᵀ b` over one particle's six dofs.
+#[inline(always)]
+fn gram(acc: &mut Small, a: &Lanes, b: &Lanes) {
+    for d in 0..6 {
+        for i in 0..6 {
+            for j in 0..6 {
+                acc[i][j] += a[d][i] * b[d][j];
+            }
+        }
+    }
+}
+
+/// Entry-wise sum of per-chunk 6 × 6 partial sums, in chunk order.
+fn sum_small(parts: impl IntoIterator<Item = Small>) -> Small {
+    parts.into_iter().fold([[0.0; 6]; 6], |mut s, v| {
+        for i in 0..6 {
+            for j in 0..6 {
+                s[i][j] += v[i][j];
+            }
+        }
+        s
+    })
+}
+
+/// One chunk of block CG's force pass: the forces on `w` and the chunk's `wᵀ K w = Σ_c dᵀ S d`.
+#[inline(always)]
+fn force_gram_chunk(
+    x: &[Lanes],
+    f: &mut [Force],
+    ends: &[(usize, usize)],
+    mats: &[[[f64; 9]; 3]],
+) -> Small {
+    let mut g = [[0.0; 6]; 6];
+    for ((f, &(p, q)), m) in f.iter_mut().zip(ends).zip(mats) {
+        let d = contact_force_d(m, &x[p], &x[q], f);
+        for r in 0..3 {
+            for i in 0..6 {
+                for j in 0..6 {
+                    g[i][j] += d[r][i] * f[r][j];
+                }
+            }
+        }
+    }
+    g
+}
+
+/// [`force_gram_chunk`] compiled for AVX2 (the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn force_gram_chunk_avx2(
+    x: &[Lanes],
+    f: &mut [Force],
+    ends: &[(usize, usize)],
+    mats: &[[[f64; 9]; 3]],
+) -> Small {
+    force_gram_chunk(x, f, ends, mats)
+}
+
+/// What block CG's particle pass sums: `zᵀr`, `rᵀr`'s diagonal and `(K w)ᵀ z`.
+type BlockSums = (Small, [f64; 6], Small);
+
+/// One chunk of block CG's particle pass: `K w` gathered, `x += w C`, `r −= (K w) C`, `z = D⁺ r`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn block_update_chunk(
+    op: &ContactOperator,
+    rotations: &[[f64; 9]],
+    first: usize,
+    forces: &[Force],
+    x: &mut [Lanes],
+    r: &mut [Lanes],
+    z: &mut [Lanes],
+    w: &[Lanes],
+    m: &[Lanes],
+    c: &Small,
+) -> BlockSums {
+    let (mut zr, mut rr, mut kwz) = ([[0.0; 6]; 6], [0.0; 6], [[0.0; 6]; 6]);
+    for (j, (((xi, ri), zi), (wi, mi))) in x
+        .iter_mut()
+        .zip(r.iter_mut())
+        .zip(z.iter_mut())
+        .zip(w.iter().zip(m))
+        .enumerate()
+    {
+        let kw = gather(op, rotations, first + j, forces);
+        let (dx, dr) = (mix(wi, c), mix(&kw, c));
+        for d in 0..6 {
+            for c in 0..6 {
+                xi[d][c] += dx[d][c];
+                ri[d][c] -= dr[d][c];
+            }
+        }
+        *zi = block_times(mi, ri);
+        gram(&mut zr, zi, ri);
+        gram(&mut kwz, &kw, zi);
+        let b = dots(ri, ri);
+        for c in 0..6 {
+            rr[c] += b[c];
+        }
+    }
+    (zr, rr, kwz)
+}
+
+/// [`block_update_chunk`] compiled for AVX2 (the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn block_update_chunk_avx2(
+    op: &ContactOperator,
+    rotations: &[[f64; 9]],
+    first: usize,
+    forces: &[Force],
+    x: &mut [Lanes],
+    r: &mut [Lanes],
+    z: &mut [Lanes],
+    w: &[Lanes],
+    m: &[Lanes],
+    c: &Small,
+) -> BlockSums {
+    block_update_chunk(op, rotations, first, forces, x, r, z, w, m, c)
+}
+
+/// Directions of the search block whose share of `wᵀ K w`, once each column is scaled to 1, falls below
+/// this are dropped (deflated): they are numerically combinations of the others (a converged or
+/// unloaded probe, or two probes whose searches met), and keeping them would amplify rounding by the
+/// inverse square root of it (1e4 at 1e-8, leaving ~1e-12 of a 1e-16 rounding error).
+const DEFLATION: f64 = 1e-8;
+
+/// The pseudo-inverse of `G = wᵀ K w` with the deflated directions dropped: `S V_k Λ_k⁻¹ V_kᵀ S`, where
+/// `S G S = V Λ Vᵀ` with `S` the diagonal that scales each column to 1 (columns of zero norm, unloaded
+/// probes, get `S = 0`).
+fn deflated_inverse(g: &Small) -> Small {
+    let scale: [f64; 6] = std::array::from_fn(|a| {
+        if g[a][a] > 0.0 {
+            1.0 / g[a][a].sqrt()
+        } else {
+            0.0
+        }
+    });
+    let scaled = Matrix6::from_fn(|i, j| scale[i] * g[i][j] * scale[j]);
+    // Symmetrised: the sums of G differ from symmetric by rounding.
+    let eig = nalgebra::SymmetricEigen::new((scaled + scaled.transpose()) * 0.5);
+    let lmax = eig.eigenvalues.max();
+    let mut inv = Matrix6::zeros();
+    for k in 0..6 {
+        let l = eig.eigenvalues[k];
+        if l > DEFLATION * lmax {
+            let v = eig.eigenvectors.column(k);
+            inv += v * v.transpose() / l;
+        }
+    }
+    std::array::from_fn(|i| std::array::from_fn(|j| scale[i] * inv[(i, j)] * scale[j]))
+}
+
+/// `a b` for 6 × 6 matrices.
+fn small_product(a: &Small, b: &Small) -> Small {
+    std::array::from_fn(|i| std::array::from_fn(|j| (0..6).map(|k| a[i][k] * b[k][j]).sum()))
+}
+
+/// Block-Jacobi preconditioned block CG (O'Leary 1980) from zero for the six probes: one Krylov space
+/// shared by the six right-hand sides, the search block's dependent directions deflated at every step
+/// (as breakdown-free block CG, Ji & Li 2017) through a truncated pseudo-inverse of its Gram matrix
+/// `G = Wᵀ K W` ([`deflated_inverse`]), so that unloaded or converged probes cause no breakdown.
+/// `X += W G⁺ (Zᵀ R)`, `R −= K W G⁺ (Zᵀ R)`, `Z = D⁺ R`, `W = Z − W G⁺ (K W)ᵀ Z`. The stop rule is CG's:
+/// every loaded probe's recurrence residual at `tolerance`. No Lanczos coefficients are kept.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn block_cg(
+    op: &ContactOperator,
+    b: &[Matrix6<f64>],
+    jacobi: &[Matrix6<f64>],
+    active: [bool; 6],
+    reference: Vector6<f64>,
+    limit: usize,
+    tolerance: f64,
+) -> CgRun {
+    let n = b.len();
+    let kernels = Kernels::detect();
+    let rotations = incidence_rotations(op);
+    let m: Vec<Lanes> = jacobi.par_iter().map(to_lanes).collect();
+    let mut r: Vec<Lanes> = b.par_iter().map(to_lanes).collect();
+    let mut x = vec![[[0.0; 6]; 6]; n];
+    let mut z: Vec<Lanes> = r
+        .par_iter()
+        .zip(m.par_iter())
+        .map(|(r, m)| block_times(m, r))
+        .collect();
+    let mut w = z.clone();
+    let mut work = vec![[[0.0; 6]; 3]; op.ends.len()];
+    let mut zr = sum_small(
+        r.par_chunks(PARTICLE_CHUNK)
+            .zip(z.par_chunks(PARTICLE_CHUNK))
+            .map(|(r, z)| {
+                let mut s = [[0.0; 6]; 6];
+                for (ri, zi) in r.iter().zip(z) {
+                    gram(&mut s, zi, ri);
+                }
+                s
+            })
+            .collect::<Vec<_>>(),
+    );
+    let mut rr = particle_dots(&r, &r).1;
+    let mut iterations = 0;
+    let converged =
+        |rr: &[f64; 6]| (0..6).all(|a| !active[a] || rr[a].sqrt() <= tolerance * reference[a]);
+    let stop = loop {
+        if converged(&rr) {
+            break Stop::Converged;
+        }
+        if iterations >= limit {
+            break Stop::Limit;
+        }
+        iterations += 1;
+        let g = sum_small(
+            work.par_chunks_mut(CONTACT_CHUNK)
+                .zip(op.ends.par_chunks(CONTACT_CHUNK))
+                .zip(op.mats.par_chunks(CONTACT_CHUNK))
+                .map(|((f, ends), mats)| {
+                    #[cfg(target_arch = "x86_64")]
+                    if kernels.avx2.is_some() {
+                        // SAFETY: `force_gram_chunk_avx2` needs AVX2 and FMA, which detection found.
+                        return unsafe { force_gram_chunk_avx2(&w, f, ends, mats) };
+                    }
+                    force_gram_chunk(&w, f, ends, mats)
+                })
+                .collect::<Vec<_>>(),
+        );
+        let g_inv = deflated_inverse(&g);
+        let c = small_product(&g_inv, &zr);
+        let forces = &work[..];
+        let parts: Vec<BlockSums> = x
+            .par_chunks_mut(PARTICLE_CHUNK)
+            .zip(r.par_chunks_mut(PARTICLE_CHUNK))
+            .zip(z.par_chunks_mut(PARTICLE_CHUNK))
+            .zip(
+                w.par_chunks(PARTICLE_CHUNK)
+                    .zip(m.par_chunks(PARTICLE_CHUNK)),
+            )
+            .enumerate()
+            .map(|(chunk, (((x, r), z), (w, m)))| {
+                let first = chunk * PARTICLE_CHUNK;
+                #[cfg(target_arch = "x86_64")]
+                if kernels.avx2.is_some() {
+                    // SAFETY: `block_update_chunk_avx2` needs AVX2 and FMA, which detection found.
+                    return unsafe {
+                        block_update_chunk_avx2(op, &rotations, first, forces, x, r, z, w, m, &c)
+                    };
+                }
+                block_update_chunk(op, &rotations, first, forces, x, r, z, w, m, &c)
+            })
+            .collect();
+        let mut kwz_parts = Vec::with_capacity(parts.len());
+        let mut zr_parts = Vec::with_capacity(parts.len());
+        let mut rr_parts = Vec::with_capacity(parts.len());
+        for (a, b, k) in parts {
+            zr_parts.push(a);
+            rr_parts.push(b);
+            kwz_parts.push(k);
+        }
+        zr = sum_small(zr_parts);
+        rr = sum(rr_parts);
+        let kwz = sum_small(kwz_parts);
+        let step = small_product(&g_inv, &kwz);
+        let dmat: Small = std::array::from_fn(|i| std::array::from_fn(|j| -step[i][j]));
+        w.par_chunks_mut(PARTICLE_CHUNK)
+            .zip(z.par_chunks(PARTICLE_CHUNK))
+            .for_each(|(w, z)| {
+                for (wi, zi) in w.iter_mut().zip(z) {
+                    let y = mix(wi, &dmat);
+                    for d in 0..6 {
+                        for c in 0..6 {
+                            wi[d][c] = zi[d][c] + y[d][c];
+                        }
+                    }
+                }
+            });
+    };
+    CgRun {
+        x: x.iter().map(from_lanes).collect(),
+        iterations,
+        alphas: Vec::new(),
+        betas: Vec::new(),
         stop,
     }
 }

@@ -176,6 +176,7 @@ pub fn run(
                 (_, PreconditionerKind::Smoothed) => format!("{iterations} SA it."),
                 (_, PreconditionerKind::VCycle) => format!("{iterations} MG it."),
                 (_, PreconditionerKind::Ssor) => format!("{iterations} SSOR it."),
+                (_, PreconditionerKind::BlockCg) => format!("{iterations} BCG it."),
             },
             residual: Some(residual),
             k: x.k,
