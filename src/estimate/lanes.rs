@@ -37,42 +37,154 @@ pub(super) fn from_lanes(l: &Lanes) -> Matrix6<f64> {
     Matrix6::from_fn(|r, c| l[r][c])
 }
 
-/// `f = S (u_q − u_p + R_p w_p + R_q w_q)` for the six probes; returns `dᵀ f` per probe (the contact's
-/// share of `xᵀ K x`). The sum inside `d` is taken in the order of the solver's column kernel.
-#[inline(always)]
-fn contact_force(m: &[[f64; 9]; 3], xp: &Lanes, xq: &Lanes, f: &mut Force) -> [f64; 6] {
-    let d = contact_force_d(m, xp, xq, f);
-    let mut dot = [0.0; 6];
-    for r in 0..3 {
-        for c in 0..6 {
-            dot[c] += d[r][c] * f[r][c];
+/// A contact's matrices as the force pass reads them: `S`, `R_p`, `R_q` of `B_p = [−I R_p]`,
+/// `B_q = [I R_q]`, general or compact.
+trait Contact: Copy + Send + Sync {
+    /// The rotation part of one end, as the particle pass reads it.
+    type End: End;
+    /// `f = S d`, `d = u_q − u_p + R_p w_p + R_q w_q`, for the six probes; returns `d`.
+    fn force(&self, xp: &Lanes, xq: &Lanes, f: &mut Force) -> Force;
+    /// The rotation part of the p end (`at_q` false) or the q end.
+    fn end(&self, at_q: bool) -> Self::End;
+
+    /// [`Contact::force`], returning `dᵀ f` per probe (the contact's share of `xᵀ K x`).
+    #[inline(always)]
+    fn force_dot(&self, xp: &Lanes, xq: &Lanes, f: &mut Force) -> [f64; 6] {
+        let d = self.force(xp, xq, f);
+        let mut dot = [0.0; 6];
+        for r in 0..3 {
+            for c in 0..6 {
+                dot[c] += d[r][c] * f[r][c];
+            }
         }
+        dot
     }
-    dot
 }
 
-/// `f = S d` as [`contact_force`], returning `d`.
-#[inline(always)]
-fn contact_force_d(m: &[[f64; 9]; 3], xp: &Lanes, xq: &Lanes, f: &mut Force) -> Force {
-    let [s, rp, rq] = m;
-    let mut d = [[0.0; 6]; 3];
-    for r in 0..3 {
-        for c in 0..6 {
-            d[r][c] = xq[r][c] - xp[r][c]
-                + rp[3 * r] * xp[3][c]
-                + rp[3 * r + 1] * xp[4][c]
-                + rp[3 * r + 2] * xp[5][c]
-                + rq[3 * r] * xq[3][c]
-                + rq[3 * r + 1] * xq[4][c]
-                + rq[3 * r + 2] * xq[5][c];
+/// The rotation part `R` of a contact end.
+trait End: Copy + Send + Sync {
+    /// `acc[3..6] += Rᵀ f`: the generalised moment of the contact force.
+    fn moment(&self, f: &Force, acc: &mut Lanes);
+}
+
+/// `S`, `R_p`, `R_q` row-major, as `ContactOperator` keeps them.
+impl Contact for [[f64; 9]; 3] {
+    type End = [f64; 9];
+
+    /// The sum inside `d` is taken in the order of the solver's column kernel.
+    #[inline(always)]
+    fn force(&self, xp: &Lanes, xq: &Lanes, f: &mut Force) -> Force {
+        let [s, rp, rq] = self;
+        let mut d = [[0.0; 6]; 3];
+        for r in 0..3 {
+            for c in 0..6 {
+                d[r][c] = xq[r][c] - xp[r][c]
+                    + rp[3 * r] * xp[3][c]
+                    + rp[3 * r + 1] * xp[4][c]
+                    + rp[3 * r + 2] * xp[5][c]
+                    + rq[3 * r] * xq[3][c]
+                    + rq[3 * r + 1] * xq[4][c]
+                    + rq[3 * r + 2] * xq[5][c];
+            }
+        }
+        for r in 0..3 {
+            for c in 0..6 {
+                f[r][c] = s[3 * r] * d[0][c] + s[3 * r + 1] * d[1][c] + s[3 * r + 2] * d[2][c];
+            }
+        }
+        d
+    }
+
+    fn end(&self, at_q: bool) -> [f64; 9] {
+        self[1 + usize::from(at_q)]
+    }
+}
+
+impl End for [f64; 9] {
+    #[inline(always)]
+    fn moment(&self, f: &Force, acc: &mut Lanes) {
+        let rot = self;
+        for r in 0..3 {
+            for c in 0..6 {
+                acc[3 + r][c] += rot[r] * f[0][c] + rot[3 + r] * f[1][c] + rot[6 + r] * f[2][c];
+            }
         }
     }
-    for r in 0..3 {
+}
+
+/// A contact whose `S` is symmetric and whose `R_p`, `R_q` are skew (`R w = v × w`: the paper's and
+/// the mid-overlap conventions): `S`'s upper triangle and the axial vectors `v_p`, `v_q`, 96 bytes
+/// where the general form takes 216, read every step. The kernels drop the terms of the general
+/// form's zero entries and keep its order of sums, so both give the same bits (`x + 0 = x`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Compact {
+    /// `S_00, S_01, S_02, S_11, S_12, S_22`.
+    s: [f64; 6],
+    vp: [f64; 3],
+    vq: [f64; 3],
+}
+
+impl Compact {
+    /// The compact form, if `S` is exactly symmetric and `R_p`, `R_q` exactly skew.
+    fn new(m: &[[f64; 9]; 3]) -> Option<Self> {
+        let [s, rp, rq] = m;
+        let symmetric = s[1] == s[3] && s[2] == s[6] && s[5] == s[7];
+        let skew = |r: &[f64; 9]| {
+            r[0] == 0.0
+                && r[4] == 0.0
+                && r[8] == 0.0
+                && r[1] == -r[3]
+                && r[2] == -r[6]
+                && r[5] == -r[7]
+        };
+        (symmetric && skew(rp) && skew(rq)).then(|| Self {
+            s: [s[0], s[1], s[2], s[4], s[5], s[8]],
+            vp: [rp[7], rp[2], rp[3]],
+            vq: [rq[7], rq[2], rq[3]],
+        })
+    }
+}
+
+impl Contact for Compact {
+    type End = [f64; 3];
+
+    #[inline(always)]
+    fn force(&self, xp: &Lanes, xq: &Lanes, f: &mut Force) -> Force {
+        let ([s00, s01, s02, s11, s12, s22], p, q) = (self.s, self.vp, self.vq);
+        let mut d = [[0.0; 6]; 3];
+        // Row r of [v×] w, in the general kernel's order of terms.
         for c in 0..6 {
-            f[r][c] = s[3 * r] * d[0][c] + s[3 * r + 1] * d[1][c] + s[3 * r + 2] * d[2][c];
+            d[0][c] = xq[0][c] - xp[0][c] - p[2] * xp[4][c] + p[1] * xp[5][c] - q[2] * xq[4][c]
+                + q[1] * xq[5][c];
+            d[1][c] = xq[1][c] - xp[1][c] + p[2] * xp[3][c] - p[0] * xp[5][c] + q[2] * xq[3][c]
+                - q[0] * xq[5][c];
+            d[2][c] = xq[2][c] - xp[2][c] - p[1] * xp[3][c] + p[0] * xp[4][c] - q[1] * xq[3][c]
+                + q[0] * xq[4][c];
+        }
+        for c in 0..6 {
+            f[0][c] = s00 * d[0][c] + s01 * d[1][c] + s02 * d[2][c];
+            f[1][c] = s01 * d[0][c] + s11 * d[1][c] + s12 * d[2][c];
+            f[2][c] = s02 * d[0][c] + s12 * d[1][c] + s22 * d[2][c];
+        }
+        d
+    }
+
+    fn end(&self, at_q: bool) -> [f64; 3] {
+        if at_q { self.vq } else { self.vp }
+    }
+}
+
+impl End for [f64; 3] {
+    /// `[v×]ᵀ f = f × v`, in the general kernel's order of terms.
+    #[inline(always)]
+    fn moment(&self, f: &Force, acc: &mut Lanes) {
+        let v = self;
+        for c in 0..6 {
+            acc[3][c] += v[2] * f[1][c] - v[1] * f[2][c];
+            acc[4][c] += -(v[2] * f[0][c]) + v[0] * f[2][c];
+            acc[5][c] += v[1] * f[0][c] - v[0] * f[1][c];
         }
     }
-    d
 }
 
 /// Lane-wise sum of per-chunk partial sums, in chunk order.
@@ -86,11 +198,17 @@ fn sum(parts: impl IntoIterator<Item = [f64; 6]>) -> [f64; 6] {
 }
 
 /// The force pass: every contact's force on `x`, and `xᵀ K x` per probe.
-fn forces(op: &ContactOperator, x: &[Lanes], forces: &mut [Force], kernels: Kernels) -> [f64; 6] {
+fn forces<M: Contact>(
+    op: &ContactOperator,
+    mats: &[M],
+    x: &[Lanes],
+    forces: &mut [Force],
+    kernels: Kernels,
+) -> [f64; 6] {
     let parts: Vec<[f64; 6]> = forces
         .par_chunks_mut(CONTACT_CHUNK)
         .zip(op.ends.par_chunks(CONTACT_CHUNK))
-        .zip(op.mats.par_chunks(CONTACT_CHUNK))
+        .zip(mats.par_chunks(CONTACT_CHUNK))
         .map(|((f, ends), mats)| kernels.force_chunk(x, f, ends, mats))
         .collect();
     sum(parts)
@@ -98,15 +216,15 @@ fn forces(op: &ContactOperator, x: &[Lanes], forces: &mut [Force], kernels: Kern
 
 /// One chunk of the force pass.
 #[inline(always)]
-fn force_chunk(
+fn force_chunk<M: Contact>(
     x: &[Lanes],
     f: &mut [Force],
     ends: &[(usize, usize)],
-    mats: &[[[f64; 9]; 3]],
+    mats: &[M],
 ) -> [f64; 6] {
     let mut dots = [0.0; 6];
     for ((f, &(p, q)), m) in f.iter_mut().zip(ends).zip(mats) {
-        let d = contact_force(m, &x[p], &x[q], f);
+        let d = m.force_dot(&x[p], &x[q], f);
         for c in 0..6 {
             dots[c] += d[c];
         }
@@ -117,27 +235,27 @@ fn force_chunk(
 /// [`force_chunk`] compiled for AVX2 (the same operations in the same order: the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn force_chunk_avx2(
+fn force_chunk_avx2<M: Contact>(
     x: &[Lanes],
     f: &mut [Force],
     ends: &[(usize, usize)],
-    mats: &[[[f64; 9]; 3]],
+    mats: &[M],
 ) -> [f64; 6] {
     force_chunk(x, f, ends, mats)
 }
 
 /// The rotation part `R` of each contact end, in the order of the incidence lists: the particle pass
-/// reads them in turn, where `ContactOperator::mats` (in contact order) would be a scattered read.
-fn incidence_rotations(op: &ContactOperator) -> Vec<[f64; 9]> {
+/// reads them in turn, where the contacts' own (in contact order) would be a scattered read.
+fn incidence_rotations<M: Contact>(op: &ContactOperator, mats: &[M]) -> Vec<M::End> {
     op.incidence
         .iter()
-        .map(|&k| op.mats[k >> 1][1 + (k & 1)])
+        .map(|&k| mats[k >> 1].end(k & 1 == 1))
         .collect()
 }
 
 /// `Σ_c B_iᵀ f_c` over particle `i`'s contacts, in the order of its incidence list.
 #[inline(always)]
-fn gather(op: &ContactOperator, rotations: &[[f64; 9]], i: usize, forces: &[Force]) -> Lanes {
+fn gather<R: End>(op: &ContactOperator, rotations: &[R], i: usize, forces: &[Force]) -> Lanes {
     let mut acc = [[0.0; 6]; 6];
     let range = op.incidence_start[i]..op.incidence_start[i + 1];
     for (&k, rot) in op.incidence[range.clone()].iter().zip(&rotations[range]) {
@@ -156,22 +274,23 @@ fn gather(op: &ContactOperator, rotations: &[[f64; 9]], i: usize, forces: &[Forc
                 }
             }
         }
-        // Rᵀ f: the generalised moment of the contact force.
-        for r in 0..3 {
-            for c in 0..6 {
-                acc[3 + r][c] += rot[r] * f[0][c] + rot[3 + r] * f[1][c] + rot[6 + r] * f[2][c];
-            }
-        }
+        rot.moment(f, &mut acc);
     }
     acc
 }
 
 /// `y = K x` on lanes.
 #[cfg(test)]
-fn apply(op: &ContactOperator, x: &[Lanes], y: &mut [Lanes], work: &mut Vec<Force>) {
+fn apply<M: Contact>(
+    op: &ContactOperator,
+    mats: &[M],
+    x: &[Lanes],
+    y: &mut [Lanes],
+    work: &mut Vec<Force>,
+) {
     work.resize(op.ends.len(), [[0.0; 6]; 3]);
-    forces(op, x, work, Kernels::plain());
-    let (work, rotations) = (&work[..], incidence_rotations(op));
+    forces(op, mats, x, work, Kernels::plain());
+    let (work, rotations) = (&work[..], incidence_rotations(op, mats));
     y.par_iter_mut()
         .enumerate()
         .for_each(|(i, yi)| *yi = gather(op, &rotations, i, work));
@@ -207,9 +326,9 @@ fn dots(a: &Lanes, b: &Lanes) -> [f64; 6] {
 /// `r −= K p α`, `z = D⁺ r`, and the chunk's `rᵀz`, `rᵀr`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn update_chunk(
+fn update_chunk<R: End>(
     op: &ContactOperator,
-    rotations: &[[f64; 9]],
+    rotations: &[R],
     first: usize,
     forces: &[Force],
     x: &mut [Lanes],
@@ -248,9 +367,9 @@ fn update_chunk(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-fn update_chunk_avx2(
+fn update_chunk_avx2<R: End>(
     op: &ContactOperator,
-    rotations: &[[f64; 9]],
+    rotations: &[R],
     first: usize,
     forces: &[Force],
     x: &mut [Lanes],
@@ -284,12 +403,12 @@ impl Kernels {
         Self { avx2: None }
     }
 
-    fn force_chunk(
+    fn force_chunk<M: Contact>(
         self,
         x: &[Lanes],
         f: &mut [Force],
         ends: &[(usize, usize)],
-        mats: &[[[f64; 9]; 3]],
+        mats: &[M],
     ) -> [f64; 6] {
         #[cfg(target_arch = "x86_64")]
         if self.avx2.is_some() {
@@ -301,10 +420,10 @@ impl Kernels {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn update_chunk(
+    fn update_chunk<R: End>(
         self,
         op: &ContactOperator,
-        rotations: &[[f64; 9]],
+        rotations: &[R],
         first: usize,
         forces: &[Force],
         x: &mut [Lanes],
@@ -327,9 +446,9 @@ impl Kernels {
 
 /// The particle pass of one step over every chunk.
 #[allow(clippy::too_many_arguments)]
-fn update(
+fn update<R: End>(
     op: &ContactOperator,
-    rotations: &[[f64; 9]],
+    rotations: &[R],
     forces: &[Force],
     x: &mut [Lanes],
     r: &mut [Lanes],
@@ -400,11 +519,39 @@ pub(super) fn block_jacobi_cg(
     reference: Vector6<f64>,
     limit: usize,
     tolerance: f64,
+    too_slow: Option<&mut CgMonitor>,
+) -> CgRun {
+    match compact(op) {
+        Some(mats) => block_jacobi_cg_on(
+            op, &mats, b, jacobi, active, reference, limit, tolerance, too_slow,
+        ),
+        None => block_jacobi_cg_on(
+            op, &op.mats, b, jacobi, active, reference, limit, tolerance, too_slow,
+        ),
+    }
+}
+
+/// Every contact in [`Compact`] form, if each has one.
+fn compact(op: &ContactOperator) -> Option<Vec<Compact>> {
+    op.mats.iter().map(Compact::new).collect()
+}
+
+/// [`block_jacobi_cg`] on the contacts' matrices `mats`.
+#[allow(clippy::too_many_arguments)]
+fn block_jacobi_cg_on<M: Contact>(
+    op: &ContactOperator,
+    mats: &[M],
+    b: &[Matrix6<f64>],
+    jacobi: &[Matrix6<f64>],
+    active: [bool; 6],
+    reference: Vector6<f64>,
+    limit: usize,
+    tolerance: f64,
     mut too_slow: Option<&mut CgMonitor>,
 ) -> CgRun {
     let n = b.len();
     let kernels = Kernels::detect();
-    let rotations = incidence_rotations(op);
+    let rotations = incidence_rotations(op, mats);
     let m: Vec<Lanes> = jacobi.par_iter().map(to_lanes).collect();
     let mut r: Vec<Lanes> = b.par_iter().map(to_lanes).collect();
     let mut x = vec![[[0.0; 6]; 6]; n];
@@ -429,7 +576,7 @@ pub(super) fn block_jacobi_cg(
             break stop;
         }
         iterations += 1;
-        let pkp = forces(op, &p, &mut work, kernels);
+        let pkp = forces(op, mats, &p, &mut work, kernels);
         // Probes already converged (or inactive) keep alpha = 0: their search directions may vanish.
         let alpha: [f64; 6] = std::array::from_fn(|a| {
             if pkp[a] > 0.0 && rz[a] > 0.0 {
@@ -513,15 +660,15 @@ fn sum_small(parts: impl IntoIterator<Item = Small>) -> Small {
 
 /// One chunk of block CG's force pass: the forces on `w` and the chunk's `wᵀ K w = Σ_c dᵀ S d`.
 #[inline(always)]
-fn force_gram_chunk(
+fn force_gram_chunk<M: Contact>(
     x: &[Lanes],
     f: &mut [Force],
     ends: &[(usize, usize)],
-    mats: &[[[f64; 9]; 3]],
+    mats: &[M],
 ) -> Small {
     let mut g = [[0.0; 6]; 6];
     for ((f, &(p, q)), m) in f.iter_mut().zip(ends).zip(mats) {
-        let d = contact_force_d(m, &x[p], &x[q], f);
+        let d = m.force(&x[p], &x[q], f);
         for r in 0..3 {
             for i in 0..6 {
                 for j in 0..6 {
@@ -536,11 +683,11 @@ fn force_gram_chunk(
 /// [`force_gram_chunk`] compiled for AVX2 (the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn force_gram_chunk_avx2(
+fn force_gram_chunk_avx2<M: Contact>(
     x: &[Lanes],
     f: &mut [Force],
     ends: &[(usize, usize)],
-    mats: &[[[f64; 9]; 3]],
+    mats: &[M],
 ) -> Small {
     force_gram_chunk(x, f, ends, mats)
 }
@@ -551,9 +698,9 @@ type BlockSums = (Small, [f64; 6], Small);
 /// One chunk of block CG's particle pass: `K w` gathered, `x += w C`, `r −= (K w) C`, `z = D⁺ r`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn block_update_chunk(
+fn block_update_chunk<R: End>(
     op: &ContactOperator,
-    rotations: &[[f64; 9]],
+    rotations: &[R],
     first: usize,
     forces: &[Force],
     x: &mut [Lanes],
@@ -594,9 +741,9 @@ fn block_update_chunk(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-fn block_update_chunk_avx2(
+fn block_update_chunk_avx2<R: End>(
     op: &ContactOperator,
-    rotations: &[[f64; 9]],
+    rotations: &[R],
     first: usize,
     forces: &[Force],
     x: &mut [Lanes],
@@ -662,9 +809,27 @@ pub(super) fn block_cg(
     limit: usize,
     tolerance: f64,
 ) -> CgRun {
+    match compact(op) {
+        Some(mats) => block_cg_on(op, &mats, b, jacobi, active, reference, limit, tolerance),
+        None => block_cg_on(op, &op.mats, b, jacobi, active, reference, limit, tolerance),
+    }
+}
+
+/// [`block_cg`] on the contacts' matrices `mats`.
+#[allow(clippy::too_many_arguments)]
+fn block_cg_on<M: Contact>(
+    op: &ContactOperator,
+    mats: &[M],
+    b: &[Matrix6<f64>],
+    jacobi: &[Matrix6<f64>],
+    active: [bool; 6],
+    reference: Vector6<f64>,
+    limit: usize,
+    tolerance: f64,
+) -> CgRun {
     let n = b.len();
     let kernels = Kernels::detect();
-    let rotations = incidence_rotations(op);
+    let rotations = incidence_rotations(op, mats);
     let m: Vec<Lanes> = jacobi.par_iter().map(to_lanes).collect();
     let mut r: Vec<Lanes> = b.par_iter().map(to_lanes).collect();
     let mut x = vec![[[0.0; 6]; 6]; n];
@@ -702,7 +867,7 @@ pub(super) fn block_cg(
         let g = sum_small(
             work.par_chunks_mut(CONTACT_CHUNK)
                 .zip(op.ends.par_chunks(CONTACT_CHUNK))
-                .zip(op.mats.par_chunks(CONTACT_CHUNK))
+                .zip(mats.par_chunks(CONTACT_CHUNK))
                 .map(|((f, ends), mats)| {
                     #[cfg(target_arch = "x86_64")]
                     if kernels.avx2.is_some() {
@@ -776,10 +941,11 @@ pub(super) fn block_cg(
 mod tests {
     use super::*;
 
-    /// The lane kernels compute what the solver's column kernels do: the product `K x` on lanes equals
-    /// the `Matrix6` product bit for bit (the same operations in the same order per entry), and `xᵀKx`
-    /// summed over contacts (`dᵀ S d`) equals the sum over particles (`x · K x`) to rounding, on a YADE
-    /// fixture with a pseudo-random field.
+    /// The lane kernels compute what the solver's column kernels do, on a YADE fixture with a
+    /// pseudo-random field: `K x` on lanes equals the `Matrix6` product bit for bit (the same operations
+    /// in the same order per entry), in the general and the compact form and with the AVX2 kernels
+    /// where the processor has them; `xᵀKx` summed over contacts (`dᵀ S d`) equals the sum over
+    /// particles (`x · K x`) to rounding.
     #[test]
     fn the_lane_product_equals_the_column_product() {
         use crate::io::assembly::Assembly;
@@ -791,6 +957,7 @@ mod tests {
         let n = net.len();
         let rank: Vec<usize> = (0..n).collect();
         let op = ContactOperator::new(n, &elements, &rank).expect("contact form");
+        let compact = compact(&op).expect("the paper's convention is compact");
         // A linear congruential sequence in [−1, 1).
         let mut state = 12345u64;
         let mut next = || {
@@ -803,13 +970,15 @@ mod tests {
         let mut y = vec![Matrix6::zeros(); n];
         let xkx = op.apply(&x, &mut y, &mut Vec::new());
         let xl: Vec<Lanes> = x.iter().map(to_lanes).collect();
-        let mut yl = vec![[[0.0; 6]; 6]; n];
-        apply(&op, &xl, &mut yl, &mut Vec::new());
-        for (a, b) in y.iter().zip(&yl) {
-            assert_eq!(*a, from_lanes(b));
+        let (mut general, mut small) = (vec![[[0.0; 6]; 6]; n], vec![[[0.0; 6]; 6]; n]);
+        apply(&op, &op.mats, &xl, &mut general, &mut Vec::new());
+        apply(&op, &compact, &xl, &mut small, &mut Vec::new());
+        for ((a, g), c) in y.iter().zip(&general).zip(&small) {
+            assert_eq!(*a, from_lanes(g));
+            assert_eq!(*a, from_lanes(c));
         }
         let mut work = vec![[[0.0; 6]; 3]; op.ends.len()];
-        let by_contacts = forces(&op, &xl, &mut work, Kernels::plain());
+        let by_contacts = forces(&op, &op.mats, &xl, &mut work, Kernels::plain());
         for c in 0..6 {
             // xᵀKx > 0 here (a random field has no share in the null space to speak of); the two sums
             // of ~3,000 terms differ by rounding, ≲ 1e-13 relative.
@@ -821,12 +990,32 @@ mod tests {
                 xkx[c]
             );
         }
+        let mut work2 = vec![[[0.0; 6]; 3]; op.ends.len()];
+        assert_eq!(
+            forces(&op, &compact, &xl, &mut work2, Kernels::plain()),
+            by_contacts
+        );
+        assert_eq!(work2, work);
         #[cfg(target_arch = "x86_64")]
         if let Some(token) = Avx2Fma::detect() {
             let avx2 = Kernels { avx2: Some(token) };
-            let mut work2 = vec![[[0.0; 6]; 3]; op.ends.len()];
-            assert_eq!(forces(&op, &xl, &mut work2, avx2), by_contacts);
-            assert_eq!(work2, work);
+            let mut work3 = vec![[[0.0; 6]; 3]; op.ends.len()];
+            assert_eq!(forces(&op, &compact, &xl, &mut work3, avx2), by_contacts);
+            assert_eq!(work3, work);
         }
+    }
+
+    /// A contact whose rotation parts are not skew has no compact form (the solve then keeps the
+    /// general one).
+    #[test]
+    fn only_skew_rotations_are_compact() {
+        let eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let skew = [0.0, -3.0, 2.0, 3.0, 0.0, -1.0, -2.0, 1.0, 0.0];
+        let c = Compact::new(&[eye, skew, skew]).expect("compact");
+        assert_eq!((c.vp, c.vq), ([1.0, 2.0, 3.0], [1.0, 2.0, 3.0]));
+        assert!(Compact::new(&[eye, eye, skew]).is_none());
+        let mut lopsided = eye;
+        lopsided[1] = 0.5;
+        assert!(Compact::new(&[lopsided, skew, skew]).is_none());
     }
 }
