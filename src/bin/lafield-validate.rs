@@ -84,7 +84,8 @@ enum Command {
         #[arg(long)]
         two_level: bool,
         /// Also the exact solution with each of these CG preconditioners (comma-separated: block-jacobi,
-        /// two-level, smoothed, v-cycle, ssor; same `--solver`), one row each after the `--solver` one.
+        /// two-level, smoothed, v-cycle, ssor, block-cg; same `--solver`), one row each after the `--solver`
+        /// one.
         #[arg(long, value_enum, value_delimiter = ',')]
         preconditioner: Vec<PreconditionerKind>,
         /// Also run a live YADE frozen probe of the same network and the exact solution under YADE's
