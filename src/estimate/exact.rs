@@ -126,6 +126,9 @@ pub enum PreconditionerKind {
     /// [`SSOR_OMEGA`]), CG run on Eisenstat's transformed system: the two sweeps per step replace the
     /// product with `K`.
     Ssor,
+    /// Block-Jacobi with block CG: one Krylov space shared by the six probes, the search block's
+    /// dependent directions deflated (`lanes::block_cg`; the contact form of `K` only, else plain CG).
+    BlockCg,
 }
 
 /// The relaxation of [`PreconditionerKind::Ssor`]: 1 is symmetric block Gauss–Seidel (on the Z = 4.95
@@ -251,13 +254,13 @@ impl BlockOperator {
 /// `K = Σ_c Bᵀ S B` applied contact by contact when every `B_p = [−I R_p]`, `B_q = [I R_q]` (the paper's
 /// and the mid-overlap conventions): `f = S (u_q − u_p + R_p w_p + R_q w_q)` costs a third of the two
 /// 6×6 block products it replaces, and `S`, `R_p`, `R_q` are a quarter of their storage.
-struct ContactOperator {
-    ends: Vec<(usize, usize)>,
+pub(super) struct ContactOperator {
+    pub(super) ends: Vec<(usize, usize)>,
     /// `S`, `R_p`, `R_q` of each contact, row-major.
-    mats: Vec<[[f64; 9]; 3]>,
+    pub(super) mats: Vec<[[f64; 9]; 3]>,
     /// Per particle, its contacts (index times two) with its end in the low bit (0 for p, 1 for q).
-    incidence_start: Vec<usize>,
-    incidence: Vec<usize>,
+    pub(super) incidence_start: Vec<usize>,
+    pub(super) incidence: Vec<usize>,
 }
 
 /// Row-major copy of a 3×3 matrix.
@@ -289,7 +292,7 @@ fn contact_force(m: &[[f64; 9]; 3], xp: &[f64], xq: &[f64], f: &mut [f64; 18]) {
 
 impl ContactOperator {
     /// `None` when some contact's translation blocks are not exactly `∓I`. Particle `i` is `rank[i]` here.
-    fn new(n: usize, elements: &[ContactElement], rank: &[usize]) -> Option<Self> {
+    pub(super) fn new(n: usize, elements: &[ContactElement], rank: &[usize]) -> Option<Self> {
         let mut ends = Vec::with_capacity(elements.len());
         let mut mats = Vec::with_capacity(elements.len());
         // Contacts in the order of their first end, so that the force pass sweeps x almost in order.
@@ -322,7 +325,7 @@ impl ContactOperator {
     /// `y = K x` in two passes: contact forces `f_c` (independent per contact), then per particle the
     /// gathered `B_iᵀ f_c` (independent per particle), both parallel and deterministic. Returns the
     /// column dots `xᵀ K x` too, which CG needs right after.
-    fn apply(
+    pub(super) fn apply(
         &self,
         x: &[Matrix6<f64>],
         y: &mut [Matrix6<f64>],
@@ -441,11 +444,11 @@ pub(super) fn rhs_from_loads(
 }
 
 /// Watches CG's Lanczos coefficients (alphas, betas) and says when the run is too slow to go on.
-type CgMonitor<'a> = dyn FnMut(&[f64], &[f64]) -> bool + 'a;
+pub(super) type CgMonitor<'a> = dyn FnMut(&[f64], &[f64]) -> bool + 'a;
 
 /// Whether CG stops before its next step: at `limit` iterations, or abandoned when `too_slow` (asked
 /// at [`AUTO_CHECKPOINTS`] with the Lanczos coefficients so far) says so.
-fn limit_reached(
+pub(super) fn limit_reached(
     iterations: usize,
     limit: usize,
     too_slow: &mut Option<&mut CgMonitor>,
@@ -508,7 +511,9 @@ pub fn solve(
         return system.direct(elements, &jacobi, options);
     }
     let two_level = match options.preconditioner {
-        PreconditionerKind::BlockJacobi | PreconditionerKind::Ssor => None,
+        PreconditionerKind::BlockJacobi
+        | PreconditionerKind::Ssor
+        | PreconditionerKind::BlockCg => None,
         kind => Some(TwoLevel::new(
             &system, &jacobi.0, network, elements, kind, options,
         )?),
@@ -540,6 +545,9 @@ pub fn solve(
     let monitor: Option<&mut CgMonitor> = if auto { Some(&mut too_slow) } else { None };
     let run = match &ssor {
         Some(ssor) => system.cg_eisenstat(ssor, limit, options.tolerance, monitor),
+        None if options.preconditioner == PreconditionerKind::BlockCg => {
+            system.block_cg(&jacobi.0, limit, options.tolerance, monitor)
+        }
         None => system.cg(&precond, limit, options.tolerance, monitor),
     };
     if run.stop == Stop::Converged || !auto {
@@ -820,7 +828,7 @@ impl TwoLevel {
 
 /// Why CG stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Stop {
+pub(super) enum Stop {
     Converged,
     /// The iteration limit it was given.
     Limit,
@@ -829,13 +837,13 @@ enum Stop {
 }
 
 /// The end state of a CG run (in the solver's particle order).
-struct CgRun {
-    x: Field,
-    iterations: usize,
+pub(super) struct CgRun {
+    pub(super) x: Field,
+    pub(super) iterations: usize,
     /// CG coefficients of the first loaded probe (for the Lanczos estimate).
-    alphas: Vec<f64>,
-    betas: Vec<f64>,
-    stop: Stop,
+    pub(super) alphas: Vec<f64>,
+    pub(super) betas: Vec<f64>,
+    pub(super) stop: Stop,
 }
 
 /// Eq. 22 set up for CG on the symmetric `K`: particles renumbered breadth-first, the operator, and the
@@ -923,6 +931,21 @@ impl SymmetricSystem {
         let n = self.b.len();
         let active = self.active;
         let mask = Matrix6::from_fn(|_, a| if active[a] { 1.0 } else { 0.0 });
+        if let (SymmetricOperator::Contacts(op, _), Preconditioner::BlockJacobi(blocks)) =
+            (&self.op, precond)
+        {
+            let b: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
+            return super::lanes::block_jacobi_cg(
+                op,
+                &b,
+                blocks,
+                active,
+                self.reference,
+                limit,
+                tolerance,
+                too_slow,
+            );
+        }
         let mut x = vec![Matrix6::zeros(); n];
         let mut r: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
         let mut z = vec![Matrix6::zeros(); n];
@@ -983,6 +1006,32 @@ impl SymmetricSystem {
             alphas,
             betas,
             stop,
+        }
+    }
+
+    /// Block CG over the six probes with block-Jacobi (`lanes::block_cg`) on the contact form of `K`;
+    /// plain block-Jacobi CG on the block form, or under a monitor (which needs CG's Lanczos
+    /// coefficients).
+    fn block_cg(
+        &mut self,
+        jacobi: &[Matrix6<f64>],
+        limit: usize,
+        tolerance: f64,
+        too_slow: Option<&mut CgMonitor>,
+    ) -> CgRun {
+        match (&self.op, &too_slow) {
+            (SymmetricOperator::Contacts(op, _), None) => {
+                let active = self.active;
+                let mask = Matrix6::from_fn(|_, a| if active[a] { 1.0 } else { 0.0 });
+                let b: Field = self.b.iter().map(|bi| bi.component_mul(&mask)).collect();
+                super::lanes::block_cg(op, &b, jacobi, active, self.reference, limit, tolerance)
+            }
+            _ => self.cg(
+                &Preconditioner::BlockJacobi(jacobi),
+                limit,
+                tolerance,
+                too_slow,
+            ),
         }
     }
 
@@ -1618,6 +1667,7 @@ mod tests {
                 PreconditionerKind::Smoothed,
                 PreconditionerKind::VCycle,
                 PreconditionerKind::Ssor,
+                PreconditionerKind::BlockCg,
             ] {
                 let (s, e) = run(kind);
                 for (a, b) in [(js, s), (je, e)] {
@@ -1628,7 +1678,7 @@ mod tests {
         }
     }
 
-    /// Block SSOR (CG on Eisenstat's transformed system, stopped on the true residual) solves the same
+    /// Block SSOR (CG on Eisenstat's transformed system, stopped on the true residual) and block CG solve the same
     /// problem as block-Jacobi CG at the extremes of the stability table's stiffness sweep (kt/kn from 0
     /// to 10, the network rigid even frictionless) and at kt = 0 on a floppy network (Z = 4.5, the
     /// rotations' blocks singular): moduli within 1e-9 of the uniform scale
@@ -1658,11 +1708,18 @@ mod tests {
             };
             let (js, je, ji) = run(PreconditionerKind::BlockJacobi);
             let (ss, se, si) = run(PreconditionerKind::Ssor);
-            for (a, b) in [(js, ss), (je, se)] {
+            // Block CG too: its deflation meets the singular rotation blocks at kt = 0 here.
+            let (bs, be, bi) = run(PreconditionerKind::BlockCg);
+            for (a, b) in [(js, ss), (je, se), (js, bs), (je, be)] {
                 let g = gap(&a, &b, &net, kt);
                 assert!(g < 1e-9, "{name} kt/kn {kt}: {g:e}");
             }
             assert!(si < ji, "{name} kt/kn {kt}: SSOR {si}, block-Jacobi {ji}");
+            // Its Krylov space holds each probe's own: never more iterations than CG, up to rounding.
+            assert!(
+                bi <= ji + 2,
+                "{name} kt/kn {kt}: block CG {bi}, block-Jacobi {ji}"
+            );
         }
     }
 
