@@ -12,8 +12,8 @@
 use nalgebra::{Matrix6, Vector6};
 use rayon::prelude::*;
 
+use crate::estimate::cpu::Avx2Fma;
 use crate::estimate::exact::{CgMonitor, CgRun, ContactOperator, Stop, limit_reached};
-use crate::estimate::shell_factor::Avx2Fma;
 
 /// One particle's six dofs (rows) for the six probes (lanes).
 pub(super) type Lanes = [[f64; 6]; 6];

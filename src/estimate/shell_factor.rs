@@ -6,6 +6,7 @@ use faer::sparse::SymbolicSparseColMatRef;
 use faer::sparse::linalg::amd;
 use nalgebra::{Matrix3, Matrix3x6, Matrix6};
 
+use crate::estimate::cpu::Avx2Fma;
 use crate::estimate::shell::Shell;
 use crate::model::contact::ContactElement;
 
@@ -889,21 +890,6 @@ impl BlockFactor {
             .transpose()
             .solve_upper_triangular(&self.rhs[c])?;
         Some((x, 1.0 / min_scaled_pivot))
-    }
-}
-
-/// Proof that the processor has AVX2 and FMA: a zero-sized token that only runtime detection makes.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Avx2Fma(());
-
-impl Avx2Fma {
-    /// The token, if this processor has both features.
-    pub(crate) fn detect() -> Option<Self> {
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            return Some(Self(()));
-        }
-        None
     }
 }
 
