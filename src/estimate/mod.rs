@@ -6,6 +6,7 @@
 mod aggregation;
 mod bicgstab;
 pub mod budget;
+mod cholesky;
 mod dense;
 pub mod exact;
 pub mod field_export;
