@@ -1,6 +1,13 @@
 //! `K + ε diag(K)` by sparse Cholesky: the direct solve's factor and the two-level preconditioners'
-//! coarse factor.
+//! coarse factor. The fill-reducing order is a nested dissection of the particle graph (METIS), each
+//! particle's six dofs kept together so that faer's supernodes are whole particles; the symbolic
+//! analysis gives the factor's size before any numeric work, which the auto rule reads.
 
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
+};
+use faer::sparse::{SparseColMat, Triplet};
 use nalgebra::Matrix6;
 
 use crate::estimate::PredictError;
@@ -13,46 +20,72 @@ use crate::model::contact::ContactElement;
 /// factorisation that meets a non-positive pivot by rounding.
 const SHIFTS: [f64; 3] = [1e-12, 1e-9, 1e-6];
 
-/// `K + ε diag(K)` by sparse Cholesky (faer, supernodal with an AMD ordering), over the solver's order;
-/// dofs without stiffness (rotations at kt = 0, whose rows of `K` are zero) get a unit diagonal.
-pub(super) struct ShiftedCholesky {
-    llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
+/// The fill-reducing order of the factor's rows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FillOrdering {
+    /// Nested dissection of the particle graph (METIS `NodeND`), expanded to each particle's six dofs.
+    #[default]
+    NestedDissection,
+    /// faer's approximate minimum degree on the scalar 6N × 6N pattern (the order before issue 15).
+    Amd,
 }
 
-impl ShiftedCholesky {
+/// The pattern of `K + ε diag(K)` and its symbolic factorisation: the factor's size is known here,
+/// before any numeric work.
+pub(super) struct Analysis {
+    diagonal: Vec<Matrix6<f64>>,
+    /// The lower triangle's off-diagonal entries, dofs without stiffness left out.
+    off: Vec<Triplet<usize, usize, f64>>,
+    pinned: Vec<bool>,
+    symbolic: SymbolicCholesky<usize>,
+}
+
+impl Analysis {
     /// Of the fine `K`, from its diagonal blocks and its contacts (solver order).
     pub(super) fn of_contacts(
         diag: &[Matrix6<f64>],
         elements: &[ContactElement],
         rank: &[usize],
+        ordering: FillOrdering,
         options: &ExactOptions,
     ) -> Result<Self, PredictError> {
         let couplings = elements.iter().map(|e| {
             let [_, kpq, kqp, _] = e.blocks();
             (rank[e.p], rank[e.q], kpq, kqp)
         });
-        Self::new(diag.to_vec(), couplings, &SHIFTS, options)
+        Self::new(diag.to_vec(), couplings, ordering, options)
     }
 
     /// Of the block-sparse symmetric matrix with diagonal blocks `diagonal` and couplings
     /// `(p, q, A_pq, A_qp)` (several for one pair add up).
     pub(super) fn new(
-        mut diagonal: Vec<Matrix6<f64>>,
+        diagonal: Vec<Matrix6<f64>>,
         couplings: impl Iterator<Item = (usize, usize, Matrix6<f64>, Matrix6<f64>)>,
-        shifts: &[f64],
+        ordering: FillOrdering,
         options: &ExactOptions,
     ) -> Result<Self, PredictError> {
-        use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-        use faer::sparse::{SparseColMat, Triplet};
-        let dofs = 6 * diagonal.len();
+        Self::ordered(diagonal, couplings, ordering, None, options)
+    }
+
+    /// [`Analysis::new`] with the particle order already made (by [`Screen`]) when `order` is given.
+    fn ordered(
+        mut diagonal: Vec<Matrix6<f64>>,
+        couplings: impl Iterator<Item = (usize, usize, Matrix6<f64>, Matrix6<f64>)>,
+        ordering: FillOrdering,
+        order: Option<Vec<usize>>,
+        options: &ExactOptions,
+    ) -> Result<Self, PredictError> {
+        let n = diagonal.len();
         // The lower triangle: diagonal blocks (with a contact's coupling to its own image), then each
         // coupling on the lower side.
         let mut off = Vec::new();
+        let mut pairs = Vec::new();
         for (p, q, kpq, kqp) in couplings {
             if p == q {
                 diagonal[p] += kpq + kqp;
                 continue;
             }
+            pairs.push((p, q));
             let (row, col, block) = if p > q { (p, q, kpq) } else { (q, p, kqp) };
             for r in 0..6 {
                 for c in 0..6 {
@@ -62,11 +95,6 @@ impl ShiftedCholesky {
                 }
             }
         }
-        let failed = |residual: f64| PredictError::NotConverged {
-            residual,
-            iterations: 0,
-            target: options.tolerance,
-        };
         // A dof without stiffness (a rotation at kt = 0, its diagonal rounding noise against its block's
         // largest, the same 1e-12 as the block pseudo-inverse's) has a zero row of K: pinned, unit diagonal.
         let pinned: Vec<bool> = diagonal
@@ -76,48 +104,417 @@ impl ShiftedCholesky {
                 (0..6).map(move |k| d[(k, k)] <= 1e-12 * largest)
             })
             .collect();
+        off.retain(|t| !pinned[t.row] && !pinned[t.col]);
+        let pattern = shifted(&diagonal, &off, &pinned, 0.0, options)?;
+        let order = match ordering {
+            FillOrdering::NestedDissection => order.or_else(|| nested_dissection(n, &pairs)),
+            FillOrdering::Amd => None,
+        };
+        let (fwd, inv) = match &order {
+            Some(order) => dof_permutation(order),
+            None => (Vec::new(), Vec::new()),
+        };
+        let ord = match &order {
+            Some(_) => SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(&fwd, &inv, 6 * n)),
+            None => SymmetricOrdering::Amd,
+        };
+        let symbolic = factorize_symbolic_cholesky(
+            pattern.symbolic(),
+            faer::Side::Lower,
+            ord,
+            CholeskySymbolicParams::default(),
+        )
+        .map_err(|_| not_factorised(options.tolerance))?;
+        Ok(Self {
+            diagonal,
+            off,
+            pinned,
+            symbolic,
+        })
+    }
+
+    /// The stored entries of the factor `L` (its values, supernodes' dense blocks included).
+    pub(super) fn factor_entries(&self) -> usize {
+        self.symbolic.len_val()
+    }
+
+    /// The bytes the numeric factorisation holds at its peak: `L`'s values, faer's workspace (the
+    /// largest supernode's update), and the permuted copy of `K` it factorises.
+    pub(super) fn factor_bytes(&self) -> usize {
+        let par = faer::get_global_parallelism();
+        let scratch = self
+            .symbolic
+            .factorize_numeric_llt_scratch::<f64>(par, Default::default())
+            .size_bytes();
+        8 * self.symbolic.len_val() + scratch
+    }
+
+    /// The numeric factorisation with the first of `shifts` that gives positive pivots.
+    pub(super) fn factorise(
+        self,
+        shifts: &[f64],
+        options: &ExactOptions,
+    ) -> Result<ShiftedCholesky, PredictError> {
+        let par = faer::get_global_parallelism();
+        let mut values = Vec::new();
+        values
+            .try_reserve_exact(self.symbolic.len_val())
+            .map_err(|_| not_factorised(options.tolerance))?;
+        values.resize(self.symbolic.len_val(), 0.0);
+        let mut scratch = MemBuffer::try_new(
+            self.symbolic
+                .factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+        )
+        .map_err(|_| not_factorised(options.tolerance))?;
         for &shift in shifts {
-            let mut triplets: Vec<_> = off
-                .iter()
-                .filter(|t| !pinned[t.row] && !pinned[t.col])
-                .copied()
-                .collect();
-            for (i, d) in diagonal.iter().enumerate() {
-                for c in 0..6 {
-                    for r in c..6 {
-                        let (row, col) = (6 * i + r, 6 * i + c);
-                        let v = if pinned[row] || pinned[col] {
-                            if r == c { 1.0 } else { 0.0 }
-                        } else if r == c {
-                            d[(r, r)] * (1.0 + shift)
-                        } else {
-                            d[(r, c)]
-                        };
-                        if v != 0.0 {
-                            triplets.push(Triplet::new(row, col, v));
-                        }
-                    }
-                }
-            }
-            let a = SparseColMat::<usize, f64>::try_new_from_triplets(dofs, dofs, &triplets)
-                .map_err(|_| failed(f64::INFINITY))?;
-            let symbolic = SymbolicLlt::try_new(a.symbolic(), faer::Side::Lower)
-                .map_err(|_| failed(f64::INFINITY))?;
-            if let Ok(llt) = Llt::try_new_with_symbolic(symbolic, a.as_ref(), faer::Side::Lower) {
-                return Ok(Self { llt });
+            let a = shifted(&self.diagonal, &self.off, &self.pinned, shift, options)?;
+            let done = self.symbolic.factorize_numeric_llt::<f64>(
+                &mut values,
+                a.as_ref(),
+                faer::Side::Lower,
+                Default::default(),
+                par,
+                MemStack::new(&mut scratch),
+                Default::default(),
+            );
+            if done.is_ok() {
+                return Ok(ShiftedCholesky {
+                    symbolic: self.symbolic,
+                    values,
+                });
             }
         }
-        Err(failed(f64::INFINITY))
+        Err(not_factorised(options.tolerance))
+    }
+}
+
+/// The factor's size from the particle graph alone (one vertex per particle), before the 36× larger
+/// scalar pattern is built: nested dissection, then faer's symbolic pass on the particle pattern. With
+/// whole particles as supernodes the scalar factor holds ~36 values per stored block entry.
+pub(super) struct Screen {
+    order: Option<Vec<usize>>,
+    /// Estimated bytes of the scalar factor's values.
+    pub(super) bytes: usize,
+}
+
+impl Screen {
+    /// Of the particle graph of `n` vertices with the edges `pairs` (solver order).
+    pub(super) fn new(n: usize, pairs: &[(usize, usize)]) -> Result<Self, faer::sparse::FaerError> {
+        let order = nested_dissection(n, pairs);
+        let mut triplets: Vec<Triplet<usize, usize, f64>> = pairs
+            .iter()
+            .filter(|(p, q)| p != q)
+            .map(|&(p, q)| Triplet::new(p.max(q), p.min(q), 1.0))
+            .collect();
+        triplets.extend((0..n).map(|i| Triplet::new(i, i, 1.0)));
+        let pattern = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets)
+            .map_err(|_| faer::sparse::FaerError::OutOfMemory)?;
+        let inv: Option<Vec<usize>> = order.as_ref().map(|order| {
+            let mut inv = vec![0; n];
+            for (k, &p) in order.iter().enumerate() {
+                inv[p] = k;
+            }
+            inv
+        });
+        let ord = match (&order, &inv) {
+            (Some(fwd), Some(inv)) => {
+                SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(fwd, inv, n))
+            }
+            _ => SymmetricOrdering::Amd,
+        };
+        let symbolic = factorize_symbolic_cholesky(
+            pattern.symbolic(),
+            faer::Side::Lower,
+            ord,
+            CholeskySymbolicParams::default(),
+        )?;
+        Ok(Self {
+            order,
+            bytes: 36 * 8 * symbolic.len_val(),
+        })
+    }
+
+    /// The scalar analysis in the screen's order.
+    pub(super) fn analyse(
+        self,
+        diagonal: Vec<Matrix6<f64>>,
+        couplings: impl Iterator<Item = (usize, usize, Matrix6<f64>, Matrix6<f64>)>,
+        options: &ExactOptions,
+    ) -> Result<Analysis, PredictError> {
+        Analysis::ordered(
+            diagonal,
+            couplings,
+            FillOrdering::NestedDissection,
+            self.order,
+            options,
+        )
+    }
+}
+
+/// The size of the direct solve's factor of `K` (the symbolic analysis only, no numeric work).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FactorSize {
+    /// Particles (rows of 6 dofs).
+    pub particles: usize,
+    /// Stored values of `L`.
+    pub entries: usize,
+    /// Peak bytes of the numeric factorisation ([`Analysis::factor_bytes`]).
+    pub bytes: usize,
+}
+
+/// The direct solve's factor size for a network's contact elements in the given order.
+pub fn factor_size(
+    n: usize,
+    elements: &[ContactElement],
+    ordering: FillOrdering,
+) -> Result<FactorSize, PredictError> {
+    let mut diagonal = vec![Matrix6::<f64>::zeros(); n];
+    for e in elements {
+        let [kpp, _, _, kqq] = e.blocks();
+        diagonal[e.p] += kpp;
+        diagonal[e.q] += kqq;
+    }
+    let couplings = elements.iter().map(|e| {
+        let [_, kpq, kqp, _] = e.blocks();
+        (e.p, e.q, kpq, kqp)
+    });
+    let analysis = Analysis::new(diagonal, couplings, ordering, &ExactOptions::default())?;
+    Ok(FactorSize {
+        particles: n,
+        entries: analysis.factor_entries(),
+        bytes: analysis.factor_bytes(),
+    })
+}
+
+/// A factorisation that failed (non-positive pivots at every shift, or no memory for it).
+fn not_factorised(target: f64) -> PredictError {
+    PredictError::NotConverged {
+        residual: f64::INFINITY,
+        iterations: 0,
+        target,
+    }
+}
+
+/// The lower triangle of `K + ε diag(K)` with pinned dofs on a unit diagonal; the pattern does not
+/// depend on `ε`.
+fn shifted(
+    diagonal: &[Matrix6<f64>],
+    off: &[Triplet<usize, usize, f64>],
+    pinned: &[bool],
+    shift: f64,
+    options: &ExactOptions,
+) -> Result<SparseColMat<usize, f64>, PredictError> {
+    let dofs = 6 * diagonal.len();
+    let mut triplets = off.to_vec();
+    for (i, d) in diagonal.iter().enumerate() {
+        for c in 0..6 {
+            for r in c..6 {
+                let (row, col) = (6 * i + r, 6 * i + c);
+                let v = if pinned[row] || pinned[col] {
+                    if r == c { 1.0 } else { 0.0 }
+                } else if r == c {
+                    d[(r, r)] * (1.0 + shift)
+                } else {
+                    d[(r, c)]
+                };
+                if v != 0.0 {
+                    triplets.push(Triplet::new(row, col, v));
+                }
+            }
+        }
+    }
+    SparseColMat::<usize, f64>::try_new_from_triplets(dofs, dofs, &triplets)
+        .map_err(|_| not_factorised(options.tolerance))
+}
+
+/// `K + ε diag(K)` factorised (faer's supernodal `L Lᵀ`); dofs without stiffness (rotations at kt = 0,
+/// whose rows of `K` are zero) get a unit diagonal.
+pub(super) struct ShiftedCholesky {
+    symbolic: SymbolicCholesky<usize>,
+    values: Vec<f64>,
+}
+
+impl ShiftedCholesky {
+    /// Of the block-sparse symmetric matrix with diagonal blocks `diagonal` and couplings
+    /// `(p, q, A_pq, A_qp)` (several for one pair add up).
+    pub(super) fn new(
+        diagonal: Vec<Matrix6<f64>>,
+        couplings: impl Iterator<Item = (usize, usize, Matrix6<f64>, Matrix6<f64>)>,
+        shifts: &[f64],
+        options: &ExactOptions,
+    ) -> Result<Self, PredictError> {
+        Analysis::new(diagonal, couplings, FillOrdering::default(), options)?
+            .factorise(shifts, options)
+    }
+
+    /// The direct solve's factor from an analysis already made (the auto rule's).
+    pub(super) fn from_analysis(
+        analysis: Analysis,
+        options: &ExactOptions,
+    ) -> Result<Self, PredictError> {
+        analysis.factorise(&SHIFTS, options)
     }
 
     /// `z = (K + ε diag K)⁻¹ r`, the six probes as six right-hand sides.
     pub(super) fn apply(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
-        use faer::linalg::solvers::Solve;
         let n = r.len();
+        let par = faer::get_global_parallelism();
         let mut rhs = faer::Mat::<f64>::from_fn(6 * n, 6, |d, c| r[d / 6][(d % 6, c)]);
-        self.llt.solve_in_place(rhs.as_mut());
+        let mut scratch = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(6, par));
+        LltRef::<'_, usize, f64>::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+            faer::Conj::No,
+            rhs.as_mut(),
+            par,
+            MemStack::new(&mut scratch),
+        );
         for (i, zi) in z.iter_mut().enumerate() {
             *zi = Matrix6::from_fn(|row, c| rhs[(6 * i + row, c)]);
+        }
+    }
+}
+
+/// The particles in nested-dissection order (`order[k]` is eliminated k-th) of the graph with the
+/// edges `pairs` (either direction, repeats allowed), by METIS `NodeND`; `None` when METIS fails or
+/// the graph is too large for its 32-bit indices (then faer's AMD orders the factor).
+pub fn nested_dissection(n: usize, pairs: &[(usize, usize)]) -> Option<Vec<usize>> {
+    let mut edges: Vec<(usize, usize)> = pairs
+        .iter()
+        .filter(|(p, q)| p != q)
+        .flat_map(|&(p, q)| [(p, q), (q, p)])
+        .collect();
+    edges.sort_unstable();
+    edges.dedup();
+    if n < 2 || edges.is_empty() {
+        return Some((0..n).collect());
+    }
+    let index = |v: usize| i32::try_from(v).ok();
+    index(edges.len())?;
+    let mut xadj = vec![0i32; n + 1];
+    for &(p, _) in &edges {
+        xadj[p + 1] += 1;
+    }
+    for i in 0..n {
+        xadj[i + 1] += xadj[i];
+    }
+    let mut adjncy: Vec<i32> = edges.iter().map(|&(_, q)| q as i32).collect();
+    let mut nvtxs = index(n)?;
+    let mut options = [0i32; metis_sys::METIS_NOPTIONS as usize];
+    let (mut perm, mut iperm) = (vec![0i32; n], vec![0i32; n]);
+    // SAFETY: xadj/adjncy are a valid CSR graph of nvtxs vertices (symmetric, no self-loops), options
+    // holds METIS_NOPTIONS entries and perm/iperm nvtxs each; METIS only reads the graph and writes
+    // the two permutations.
+    let status = unsafe {
+        metis_sys::METIS_SetDefaultOptions(options.as_mut_ptr());
+        metis_sys::METIS_NodeND(
+            &mut nvtxs,
+            xadj.as_mut_ptr(),
+            adjncy.as_mut_ptr(),
+            std::ptr::null_mut(),
+            options.as_mut_ptr(),
+            perm.as_mut_ptr(),
+            iperm.as_mut_ptr(),
+        )
+    };
+    if status != metis_sys::rstatus_et_METIS_OK {
+        return None;
+    }
+    // `perm[k]` is the vertex put k-th (METIS's manual has it the other way round; measured: the other
+    // reading more than quadruples the fill of the 1,859-particle fixture); a checked permutation, or
+    // nothing.
+    let order: Vec<usize> = perm.iter().map(|&v| v as usize).collect();
+    is_permutation(&order).then_some(order)
+}
+
+/// Whether `order` holds each of `0..order.len()` once.
+pub fn is_permutation(order: &[usize]) -> bool {
+    let mut seen = vec![false; order.len()];
+    order
+        .iter()
+        .all(|&v| v < seen.len() && !std::mem::replace(&mut seen[v], true))
+}
+
+/// The dof permutation (forward, inverse) of a particle order: particle `order[k]`'s six dofs at
+/// `6k..6k + 6`, so that the factor's supernodes hold whole particles.
+fn dof_permutation(order: &[usize]) -> (Vec<usize>, Vec<usize>) {
+    let mut fwd = vec![0; 6 * order.len()];
+    let mut inv = vec![0; 6 * order.len()];
+    for (k, &p) in order.iter().enumerate() {
+        for c in 0..6 {
+            fwd[6 * k + c] = 6 * p + c;
+            inv[6 * p + c] = 6 * k + c;
+        }
+    }
+    (fwd, inv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::exact::{self, Solver};
+    use crate::io::assembly::Assembly;
+    use crate::model::contact::{self, ContactLaw};
+    use crate::model::field;
+    use crate::model::network::Network;
+
+    fn fixture(name: &str) -> Network {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("fixtures")
+            .join(name);
+        Network::from_assembly(&Assembly::read(&dir).expect("fixture"))
+    }
+
+    #[test]
+    fn is_permutation_finds_repeats_and_gaps() {
+        assert!(is_permutation(&[2, 0, 1]));
+        assert!(is_permutation(&[]));
+        assert!(!is_permutation(&[0, 0, 2]));
+        assert!(!is_permutation(&[0, 3, 1]));
+        // Isolated vertices (no edges) keep their place; a graph with one component and an isolated
+        // vertex is ordered whole.
+        assert_eq!(nested_dissection(3, &[]), Some(vec![0, 1, 2]));
+        let order = nested_dissection(4, &[(0, 1), (1, 2), (2, 0), (1, 1)]).expect("ordered");
+        assert!(is_permutation(&order) && order.len() == 4, "{order:?}");
+    }
+
+    /// The nested-dissection order puts every particle once, fills the factor less than faer's AMD on
+    /// the loosest YADE fixture (measured: 5.06M values against 6.81M), and the direct solve in it gives
+    /// CG's moduli to 1e-9 of the uniform-strain scale (at residual 1e-12 both are within ~κ 1e-12 of
+    /// the exact answer) at the kt/kn of the stability table's ends and the small kt auto sends to it.
+    #[test]
+    fn nested_dissection_is_a_permutation_and_its_direct_solve_equals_cg() {
+        let net = fixture("yade-p0.9e-3-2000");
+        let pairs: Vec<_> = net.contacts.iter().map(|c| (c.p, c.q)).collect();
+        let order = nested_dissection(net.len(), &pairs).expect("METIS orders the fixture");
+        assert_eq!(order.len(), net.len());
+        assert!(is_permutation(&order));
+        let elements = contact::elements(&net, &ContactLaw::with_ratio(0.8));
+        let nd = factor_size(net.len(), &elements, FillOrdering::NestedDissection).unwrap();
+        let amd = factor_size(net.len(), &elements, FillOrdering::Amd).unwrap();
+        assert!(nd.entries < amd.entries, "{nd:?} {amd:?}");
+        assert!(nd.bytes < amd.bytes, "{nd:?} {amd:?}");
+        for (name, kt) in [
+            ("yade-p0.9e-3-2000", 0.8),
+            ("yade-p0.9e-3-2000", 0.0),
+            ("jammed-z4.5-500", 1e-3),
+        ] {
+            let net = fixture(name);
+            let elements = contact::elements(&net, &ContactLaw::with_ratio(kt));
+            let scale = field::evaluate(&elements, None, net.volume).energy.norm();
+            let run = |solver| {
+                let options = exact::ExactOptions {
+                    tolerance: 1e-12,
+                    solver,
+                    ..Default::default()
+                };
+                let s = exact::solve(&net, &elements, &options).expect("solved");
+                assert_eq!(s.solver, solver);
+                field::evaluate(&elements, Some(&s.field), net.volume)
+            };
+            let (cg, direct) = (run(Solver::Cg), run(Solver::Direct));
+            for (a, b) in [(cg.stress, direct.stress), (cg.energy, direct.energy)] {
+                let gap = (a - b).norm() / scale;
+                assert!(gap < 1e-9, "{name} kt/kn {kt}: {gap:e}");
+            }
         }
     }
 }

@@ -13,7 +13,8 @@ use rayon::prelude::*;
 
 use crate::estimate::PredictError;
 use crate::estimate::aggregation::{self, Prolongation};
-use crate::estimate::cholesky::ShiftedCholesky;
+use crate::estimate::budget;
+use crate::estimate::cholesky::{Analysis, Screen, ShiftedCholesky};
 use crate::estimate::gauss_seidel::BlockSsor;
 use crate::model::contact::ContactElement;
 use crate::model::field::Field;
@@ -36,8 +37,9 @@ use crate::model::network::{Network, incidence_lists};
 pub enum Solver {
     /// Block-Jacobi CG, abandoned for the direct solve when the Lanczos estimate from its first iterations
     /// predicts more than [`AUTO_PREDICTED_LIMIT`] iterations (small kt on a network below Z = 6), or when
-    /// it reaches [`AUTO_ITERATION_LIMIT`]; beyond [`AUTO_DIRECT_PARTICLES`] the abandoned run is an
-    /// error naming `--solver` and `--max-iterations` instead.
+    /// it reaches [`AUTO_ITERATION_LIMIT`]; when the direct solve's factor would pass
+    /// [`AUTO_DIRECT_BYTES`] (or the memory available) the abandoned run is an error naming `--solver`
+    /// and `--max-iterations` instead.
     #[default]
     Auto,
     /// Block-Jacobi CG only; reaching the iteration limit is an error.
@@ -90,9 +92,10 @@ pub struct ExactOptions {
     pub solver: Solver,
     /// CG's preconditioner (the direct solve has its own).
     pub preconditioner: PreconditionerKind,
-    /// [`Solver::Auto`] uses the direct solve only up to this many particles
-    /// ([`AUTO_DIRECT_PARTICLES`]); beyond, a CG run it predicts slow is an error.
-    pub auto_direct_particles: usize,
+    /// [`Solver::Auto`] uses the direct solve only when its factor, sized by the symbolic analysis
+    /// before any numeric work, takes at most this many bytes ([`AUTO_DIRECT_BYTES`]) and fits in the
+    /// memory available; beyond, a CG run it predicts slow is an error.
+    pub auto_direct_bytes: usize,
 }
 
 impl Default for ExactOptions {
@@ -102,7 +105,7 @@ impl Default for ExactOptions {
             max_iterations: 50_000,
             solver: Solver::Auto,
             preconditioner: PreconditionerKind::BlockJacobi,
-            auto_direct_particles: AUTO_DIRECT_PARTICLES,
+            auto_direct_bytes: AUTO_DIRECT_BYTES,
         }
     }
 }
@@ -502,11 +505,30 @@ pub fn solve(
     let mut system = SymmetricSystem::new(network, elements);
     let jacobi = system.block_jacobi();
     let auto = options.solver == Solver::Auto;
-    let direct_allowed = network.len() <= options.auto_direct_particles;
-    if options.solver == Solver::Direct
-        || (auto && direct_allowed && ill_conditioned(network, elements))
-    {
-        return system.direct(elements, &jacobi, options);
+    if options.solver == Solver::Direct {
+        let analysis = system.analyse(elements, options)?;
+        let bytes = analysis.factor_bytes();
+        if let Some(available) = budget::available_memory()
+            && bytes as f64 > available
+        {
+            return Err(PredictError::FactorTooLarge {
+                particles: network.len(),
+                bytes: bytes as f64,
+                available,
+            });
+        }
+        return system.direct(ShiftedCholesky::from_analysis(analysis, options)?, &jacobi, options);
+    }
+    // Auto sizes the factor only when it considers the direct solve, and keeps the answer.
+    let mut direct_bound: Option<Result<Analysis, f64>> = None;
+    if auto && ill_conditioned(network, elements) {
+        match system.analyse_within(elements, options)? {
+            Ok(analysis) => {
+                let cholesky = ShiftedCholesky::from_analysis(analysis, options)?;
+                return system.direct(cholesky, &jacobi, options);
+            }
+            Err(bytes) => direct_bound = Some(Err(bytes)),
+        }
     }
     let two_level = match options.preconditioner {
         PreconditionerKind::BlockJacobi | PreconditionerKind::Ssor => None,
@@ -544,10 +566,18 @@ pub fn solve(
         None => system.cg(&precond, limit, options.tolerance, monitor),
     };
     if run.stop == Stop::Converged || !auto {
-        system.finish(run, jacobi.1, Solver::Cg, options)
-    } else if direct_allowed {
-        system.direct(elements, &jacobi, options)
-    } else {
+        return system.finish(run, jacobi.1, Solver::Cg, options);
+    }
+    let direct_bound = match direct_bound {
+        Some(known) => known,
+        None => system.analyse_within(elements, options)?,
+    };
+    match direct_bound {
+        Ok(analysis) => {
+            let cholesky = ShiftedCholesky::from_analysis(analysis, options)?;
+            system.direct(cholesky, &jacobi, options)
+        }
+        Err(bytes) => {
         // Beyond the direct solve's size the slow CG run is an error at once (at the first checkpoint
         // that predicts it slow), never a fallback that outgrows memory or a run of hours.
         let predicted = lanczos_condition(&run.alphas, &run.betas).map_or(f64::INFINITY, |kappa| {
@@ -564,10 +594,11 @@ pub fn solve(
                 iterations,
                 target,
                 predicted,
-                particles: network.len(),
-                limit: options.auto_direct_particles,
+                bytes,
+                limit: options.auto_direct_bytes as f64,
             }),
             other => other,
+        }
         }
     }
 }
@@ -576,9 +607,9 @@ pub fn solve(
 /// isostatic Z = 6 has mechanisms that only the tangential springs resist, so κ ∝ kn/kt (measured on the
 /// Z = 4.95 YADE fixture: 215 CG iterations at kt/kn = 0.8, 1,133 at 1e-3, > 5,000 at 1e-6), while the
 /// direct solve's cost does not depend on kt. At kt = 0 exactly the mechanisms are zero modes, which CG
-/// on the consistent system never enters (136 iterations on the same fixture): CG stays. Asked only up to
-/// [`ExactOptions::auto_direct_particles`], where the factor fits in a few GB; beyond, CG and its
-/// Lanczos checkpoints decide, and a run they predict slow is an error.
+/// on the consistent system never enters (136 iterations on the same fixture): CG stays. Taken only when
+/// the factor fits [`ExactOptions::auto_direct_bytes`]; beyond, CG and its Lanczos checkpoints decide,
+/// and a run they predict slow is an error.
 fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
     let kt_kn = stiffness_ratio(elements);
     // kt/kn read back from S carries rounding of ~1e-16 (tr S at kt = 0); 1e-12 is far above it and far
@@ -590,14 +621,12 @@ fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
 /// than ~5× its iterations at kt/kn = 0.8 (1,133 against 215 at 1e-3 on the Z = 4.95 fixture).
 pub const AUTO_DIRECT_KT: f64 = 1e-2;
 
-/// [`Solver::Auto`] uses the direct solve (at once, or when CG is predicted slow) only up to this many
-/// particles; beyond, a CG run predicted slow is [`PredictError::AutoGaveUp`]. Measured on the loosest
-/// YADE packing (Z = 4.95–4.99) at kt/kn = 1e-6 (reports/bench/README.md): the factorisation takes
-/// 0.8 / 2.3 / 8.3 / 52 / 274 CPU s and 0.09 / 0.18 / 0.51 / 1.7 / 5.0 GB at 1,859 / 3,718 / 7,436 /
-/// 14,872 / 28,047 particles (∝ N^1.9 in time, N^1.5 in memory), against 14,049 CG iterations (22 CPU s,
-/// 28× the direct solve) at 1,859: direct stays the cheaper way at small kt, and the bound is where its
-/// factor passes ~3 GB.
-pub const AUTO_DIRECT_PARTICLES: usize = 20_000;
+/// [`Solver::Auto`] uses the direct solve (at once, or when CG is predicted slow) only when its factor
+/// takes at most this many bytes at its peak (`L`'s values and faer's workspace, from the symbolic
+/// analysis); beyond, a CG run predicted slow is [`PredictError::AutoGaveUp`]. 4 GiB: a sixth of this
+/// 24 GiB machine, so the factor plus the rest of a job stays well inside it with other jobs beside,
+/// and (reports/bench/README.md) the loosest 30k YADE packing's factor (Z = 4.99) fits it.
+pub const AUTO_DIRECT_BYTES: usize = 4 << 30;
 
 /// The largest `kt/kn` over the contacts, read from `S = kn n nᵀ + kt (I − n nᵀ)`:
 /// `kn = nᵀ S n`, `kt = (tr S − kn) / 2`.
@@ -1146,17 +1175,70 @@ impl SymmetricSystem {
         })
     }
 
+    /// The direct solve's symbolic analysis of `K` (nested-dissection order, the factor's size).
+    fn analyse(
+        &self,
+        elements: &[ContactElement],
+        options: &ExactOptions,
+    ) -> Result<Analysis, PredictError> {
+        Analysis::of_contacts(
+            &self.diag,
+            elements,
+            &self.rank,
+            Default::default(),
+            options,
+        )
+    }
+
+    /// The analysis when the factor fits [`ExactOptions::auto_direct_bytes`] and the memory available,
+    /// else the bytes it would take. The particle graph screens first, so that a factor far too large
+    /// is refused without building the 36× larger scalar pattern (it may overestimate by faer's
+    /// supernode relaxation: twice the budget passes to the exact count).
+    fn analyse_within(
+        &self,
+        elements: &[ContactElement],
+        options: &ExactOptions,
+    ) -> Result<Result<Analysis, f64>, PredictError> {
+        let limit = budget::available_memory()
+            .map_or(options.auto_direct_bytes as f64, |a| {
+                a.min(options.auto_direct_bytes as f64)
+            });
+        let pairs: Vec<(usize, usize)> = elements
+            .iter()
+            .map(|e| (self.rank[e.p], self.rank[e.q]))
+            .collect();
+        let failed = |_| PredictError::NotConverged {
+            residual: f64::INFINITY,
+            iterations: 0,
+            target: options.tolerance,
+        };
+        let screen = Screen::new(self.diag.len(), &pairs).map_err(failed)?;
+        if screen.bytes as f64 > 2.0 * limit {
+            return Ok(Err(screen.bytes as f64));
+        }
+        let couplings = elements.iter().map(|e| {
+            let [_, kpq, kqp, _] = e.blocks();
+            (self.rank[e.p], self.rank[e.q], kpq, kqp)
+        });
+        let analysis = screen.analyse(self.diag.clone(), couplings, options)?;
+        let bytes = analysis.factor_bytes() as f64;
+        Ok(if bytes > limit {
+            Err(bytes)
+        } else {
+            Ok(analysis)
+        })
+    }
+
     /// The direct solve: iterative refinement `x += M (b − K x)` with `M` the Cholesky factor of the
     /// shifted `K`, which contracts the error by ≳ 1e2 per step at any conditioning. Not CG: with `M`
     /// this close to `K⁻¹`, CG's directions degenerate after the first step, and `M`'s large eigenvalues
     /// on the null space (translations, mechanisms) blow rounding up through its coefficients.
     fn direct(
         &mut self,
-        elements: &[ContactElement],
+        cholesky: ShiftedCholesky,
         jacobi: &(Vec<Matrix6<f64>>, usize),
         options: &ExactOptions,
     ) -> Result<ExactSolution, PredictError> {
-        let cholesky = ShiftedCholesky::of_contacts(&self.diag, elements, &self.rank, options)?;
         let limit = options.max_iterations.min(DIRECT_ITERATION_LIMIT);
         let n = self.b.len();
         let active = self.active;
@@ -1561,7 +1643,7 @@ mod tests {
         let net = fixture("jammed-z4.5-500");
         let elements = contact::elements(&net, &ContactLaw::with_ratio(1e-6));
         let options = ExactOptions {
-            auto_direct_particles: 100,
+            auto_direct_bytes: 1000,
             ..ExactOptions::default()
         };
         let err = solve(&net, &elements, &options).unwrap_err();
@@ -1581,7 +1663,7 @@ mod tests {
         }
         // Within the bound the same run falls back to the direct solve and succeeds.
         let within = ExactOptions {
-            auto_direct_particles: net.len(),
+            auto_direct_bytes: AUTO_DIRECT_BYTES,
             ..options
         };
         assert_eq!(

@@ -6,7 +6,7 @@
 mod aggregation;
 mod bicgstab;
 pub mod budget;
-mod cholesky;
+pub mod cholesky;
 mod dense;
 pub mod exact;
 pub mod field_export;
@@ -62,14 +62,26 @@ pub enum PredictError {
         target: f64,
     },
     #[error(
-        "the exact solve (auto) stopped CG after {iterations} iterations at relative residual {residual:.3e} (target {target:.1e}): its Lanczos estimate predicts ~{predicted:.0} iterations, and above {limit} particles ({particles} here) auto does not fall back to the direct solve, whose sparse factor outgrows memory there; use --solver cg --max-iterations N to run CG on, or --solver direct to factorise anyway"
+        "the exact solve (auto) stopped CG after {iterations} iterations at relative residual {residual:.3e} (target {target:.1e}): its Lanczos estimate predicts ~{predicted:.0} iterations, and auto does not fall back to the direct solve when its sparse factor would take {} (here), more than {} (its bound, or the memory available now); use --solver cg --max-iterations N to run CG on, or --solver direct to factorise anyway",
+        crate::estimate::budget::bytes_text(*.bytes), crate::estimate::budget::bytes_text(*.limit)
     )]
     AutoGaveUp {
         residual: f64,
         iterations: usize,
         target: f64,
         predicted: f64,
+        /// The direct solve's factor, bytes.
+        bytes: f64,
+        /// Auto's bound on it, bytes.
+        limit: f64,
+    },
+    #[error(
+        "the direct solve's sparse factor of {particles} particles would take {}, but only {} of memory is available now (MemAvailable in /proc/meminfo): refused rather than swapping; use --solver cg (with --max-iterations N if needed) or a larger machine",
+        crate::estimate::budget::bytes_text(*.bytes), crate::estimate::budget::bytes_text(*.available)
+    )]
+    FactorTooLarge {
         particles: usize,
-        limit: usize,
+        bytes: f64,
+        available: f64,
     },
 }
