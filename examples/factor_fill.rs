@@ -9,7 +9,9 @@ use lafield::model::network::Network;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let dir = args.get(1).ok_or_else(|| anyhow::anyhow!("usage: factor_fill ASSEMBLY [a,b,c] [kt/kn]"))?;
+    let dir = args
+        .get(1)
+        .ok_or_else(|| anyhow::anyhow!("usage: factor_fill ASSEMBLY [a,b,c] [kt/kn]"))?;
     let copies: Vec<usize> = args
         .get(2)
         .map_or("1,1,1", String::as_str)

@@ -5,7 +5,8 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::linalg::cholesky::{
-    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky,
 };
 use faer::sparse::{SparseColMat, Triplet};
 use nalgebra::Matrix6;
@@ -115,7 +116,9 @@ impl Analysis {
             None => (Vec::new(), Vec::new()),
         };
         let ord = match &order {
-            Some(_) => SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(&fwd, &inv, 6 * n)),
+            Some(_) => {
+                SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(&fwd, &inv, 6 * n))
+            }
             None => SymmetricOrdering::Amd,
         };
         let symbolic = factorize_symbolic_cholesky(

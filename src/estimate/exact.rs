@@ -517,7 +517,11 @@ pub fn solve(
                 available,
             });
         }
-        return system.direct(ShiftedCholesky::from_analysis(analysis, options)?, &jacobi, options);
+        return system.direct(
+            ShiftedCholesky::from_analysis(analysis, options)?,
+            &jacobi,
+            options,
+        );
     }
     // Auto sizes the factor only when it considers the direct solve, and keeps the answer.
     let mut direct_bound: Option<Result<Analysis, f64>> = None;
@@ -578,27 +582,28 @@ pub fn solve(
             system.direct(cholesky, &jacobi, options)
         }
         Err(bytes) => {
-        // Beyond the direct solve's size the slow CG run is an error at once (at the first checkpoint
-        // that predicts it slow), never a fallback that outgrows memory or a run of hours.
-        let predicted = lanczos_condition(&run.alphas, &run.betas).map_or(f64::INFINITY, |kappa| {
-            predicted_iterations(kappa, options.tolerance)
-        });
-        match system.finish(run, jacobi.1, Solver::Cg, options) {
-            Err(PredictError::IterationLimit {
-                residual,
-                iterations,
-                target,
-                ..
-            }) => Err(PredictError::AutoGaveUp {
-                residual,
-                iterations,
-                target,
-                predicted,
-                bytes,
-                limit: options.auto_direct_bytes as f64,
-            }),
-            other => other,
-        }
+            // Beyond the direct solve's size the slow CG run is an error at once (at the first checkpoint
+            // that predicts it slow), never a fallback that outgrows memory or a run of hours.
+            let predicted = lanczos_condition(&run.alphas, &run.betas)
+                .map_or(f64::INFINITY, |kappa| {
+                    predicted_iterations(kappa, options.tolerance)
+                });
+            match system.finish(run, jacobi.1, Solver::Cg, options) {
+                Err(PredictError::IterationLimit {
+                    residual,
+                    iterations,
+                    target,
+                    ..
+                }) => Err(PredictError::AutoGaveUp {
+                    residual,
+                    iterations,
+                    target,
+                    predicted,
+                    bytes,
+                    limit: options.auto_direct_bytes as f64,
+                }),
+                other => other,
+            }
         }
     }
 }
@@ -1199,10 +1204,9 @@ impl SymmetricSystem {
         elements: &[ContactElement],
         options: &ExactOptions,
     ) -> Result<Result<Analysis, f64>, PredictError> {
-        let limit = budget::available_memory()
-            .map_or(options.auto_direct_bytes as f64, |a| {
-                a.min(options.auto_direct_bytes as f64)
-            });
+        let limit = budget::available_memory().map_or(options.auto_direct_bytes as f64, |a| {
+            a.min(options.auto_direct_bytes as f64)
+        });
         let pairs: Vec<(usize, usize)> = elements
             .iter()
             .map(|e| (self.rank[e.p], self.rank[e.q]))
