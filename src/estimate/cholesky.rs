@@ -112,7 +112,7 @@ impl Analysis {
             FillOrdering::Amd => None,
         };
         let (fwd, inv) = match &order {
-            Some(order) => dof_permutation(order),
+            Some(order) => dof_permutation(order, &pinned),
             None => (Vec::new(), Vec::new()),
         };
         let ord = match &order {
@@ -436,16 +436,18 @@ pub fn is_permutation(order: &[usize]) -> bool {
         .all(|&v| v < seen.len() && !std::mem::replace(&mut seen[v], true))
 }
 
-/// The dof permutation (forward, inverse) of a particle order: particle `order[k]`'s six dofs at
-/// `6k..6k + 6`, so that the factor's supernodes hold whole particles.
-fn dof_permutation(order: &[usize]) -> (Vec<usize>, Vec<usize>) {
-    let mut fwd = vec![0; 6 * order.len()];
-    let mut inv = vec![0; 6 * order.len()];
-    for (k, &p) in order.iter().enumerate() {
-        for c in 0..6 {
-            fwd[6 * k + c] = 6 * p + c;
-            inv[6 * p + c] = 6 * k + c;
-        }
+/// The dof permutation (forward, inverse) of a particle order: the pinned dofs first (decoupled, they
+/// add no fill), then each particle's other dofs together in `order`, so that the factor's supernodes
+/// hold whole particles (interleaved pinned rotations at kt = 0 would split every one of them).
+fn dof_permutation(order: &[usize], pinned: &[bool]) -> (Vec<usize>, Vec<usize>) {
+    let pinned_dofs = (0..pinned.len()).filter(|&d| pinned[d]);
+    let coupled = order
+        .iter()
+        .flat_map(|&p| (6 * p..6 * p + 6).filter(|&d| !pinned[d]));
+    let fwd: Vec<usize> = pinned_dofs.chain(coupled).collect();
+    let mut inv = vec![0; fwd.len()];
+    for (k, &d) in fwd.iter().enumerate() {
+        inv[d] = k;
     }
     (fwd, inv)
 }
@@ -475,6 +477,14 @@ mod tests {
         // Isolated vertices (no edges) keep their place; a graph with one component and an isolated
         // vertex is ordered whole.
         assert_eq!(nested_dissection(3, &[]), Some(vec![0, 1, 2]));
+        let (fwd, inv) = dof_permutation(
+            &[1, 0],
+            &[
+                false, false, false, true, true, true, false, false, false, false, false, false,
+            ],
+        );
+        assert_eq!(fwd, [3, 4, 5, 6, 7, 8, 9, 10, 11, 0, 1, 2]);
+        assert!(fwd.iter().enumerate().all(|(k, &d)| inv[d] == k));
         let order = nested_dissection(4, &[(0, 1), (1, 2), (2, 0), (1, 1)]).expect("ordered");
         assert!(is_permutation(&order) && order.len() == 4, "{order:?}");
     }
@@ -482,7 +492,8 @@ mod tests {
     /// The nested-dissection order puts every particle once, fills the factor less than faer's AMD on
     /// the loosest YADE fixture (measured: 5.06M values against 6.81M), and the direct solve in it gives
     /// CG's moduli to 1e-9 of the uniform-strain scale (at residual 1e-12 both are within ~κ 1e-12 of
-    /// the exact answer) at the kt/kn of the stability table's ends and the small kt auto sends to it.
+    /// the exact answer) at the stability table's ends (kt/kn = 0 on the floppy fixture, its rotations
+    /// pinned; 10 on the rigid one) and at 0.8.
     #[test]
     fn nested_dissection_is_a_permutation_and_its_direct_solve_equals_cg() {
         let net = fixture("yade-p0.9e-3-2000");
@@ -497,8 +508,8 @@ mod tests {
         assert!(nd.bytes < amd.bytes, "{nd:?} {amd:?}");
         for (name, kt) in [
             ("yade-p0.9e-3-2000", 0.8),
-            ("yade-p0.9e-3-2000", 0.0),
-            ("jammed-z4.5-500", 1e-3),
+            ("jammed-z4.5-500", 0.0),
+            ("jammed-z6-500", 10.0),
         ] {
             let net = fixture(name);
             let elements = contact::elements(&net, &ContactLaw::with_ratio(kt));
