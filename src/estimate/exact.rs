@@ -630,7 +630,8 @@ pub const AUTO_DIRECT_KT: f64 = 1e-2;
 /// takes at most this many bytes at its peak (`L`'s values and faer's workspace, from the symbolic
 /// analysis); beyond, a CG run predicted slow is [`PredictError::AutoGaveUp`]. 4 GiB: a sixth of this
 /// 24 GiB machine, so the factor plus the rest of a job stays well inside it with other jobs beside,
-/// and (reports/bench/README.md) the loosest 30k YADE packing's factor (Z = 4.99) fits it.
+/// and the loosest 30k YADE packing's factor (Z = 4.99: 1.98 GiB in the nested-dissection order, 53 CPU s
+/// at kt/kn = 1e-6, 6.5× its CG run at 0.8; reports/bench/README.md) fits it, with room for ~1.5× N.
 pub const AUTO_DIRECT_BYTES: usize = 4 << 30;
 
 /// The largest `kt/kn` over the contacts, read from `S = kn n nᵀ + kt (I − n nᵀ)`:
