@@ -152,6 +152,20 @@ impl Analysis {
         8 * self.symbolic.len_val() + scratch
     }
 
+    /// `Ok` unless the factor would take more than `available` bytes (unknown: accepted), then
+    /// [`PredictError::FactorTooLarge`] naming both: refused rather than swapping.
+    pub(super) fn fits(&self, available: Option<f64>) -> Result<(), PredictError> {
+        let bytes = self.factor_bytes() as f64;
+        match available {
+            Some(available) if bytes > available => Err(PredictError::FactorTooLarge {
+                particles: self.diagonal.len(),
+                bytes,
+                available,
+            }),
+            _ => Ok(()),
+        }
+    }
+
     /// The numeric factorisation with the first of `shifts` that gives positive pivots.
     pub(super) fn factorise(
         self,
@@ -487,6 +501,50 @@ mod tests {
         assert!(fwd.iter().enumerate().all(|(k, &d)| inv[d] == k));
         let order = nested_dissection(4, &[(0, 1), (1, 2), (2, 0), (1, 1)]).expect("ordered");
         assert!(is_permutation(&order) && order.len() == 4, "{order:?}");
+    }
+
+    /// A factor larger than the memory available is refused with both sizes in the message, one that
+    /// fits (or an unknown availability) is not.
+    #[test]
+    fn a_factor_larger_than_the_memory_available_is_refused() {
+        let net = fixture("jammed-z4.5-500");
+        let elements = contact::elements(&net, &ContactLaw::with_ratio(1e-6));
+        let options = exact::ExactOptions::default();
+        let mut diagonal = vec![Matrix6::<f64>::zeros(); net.len()];
+        for e in &elements {
+            let [kpp, _, _, kqq] = e.blocks();
+            diagonal[e.p] += kpp;
+            diagonal[e.q] += kqq;
+        }
+        let couplings = elements.iter().map(|e| {
+            let [_, kpq, kqp, _] = e.blocks();
+            (e.p, e.q, kpq, kqp)
+        });
+        let analysis =
+            Analysis::new(diagonal, couplings, FillOrdering::default(), &options).unwrap();
+        // faer's workspace depends on the parallelism of the moment: one reading for the whole test.
+        let bytes = analysis.factor_bytes() as f64;
+        assert!(bytes > 8.0 * analysis.factor_entries() as f64);
+        assert!(analysis.fits(None).is_ok());
+        assert!(analysis.fits(Some(2.0 * bytes)).is_ok());
+        let err = analysis.fits(Some(bytes / 2.0)).unwrap_err();
+        let PredictError::FactorTooLarge {
+            particles,
+            bytes: needed,
+            available,
+        } = &err
+        else {
+            panic!("{err}")
+        };
+        assert_eq!(*particles, net.len());
+        assert_eq!(*available, bytes / 2.0);
+        // The same size to faer's workspace wobble (a few tens of kB in a few MiB).
+        assert!((needed / bytes - 1.0).abs() < 0.05, "{needed} {bytes}");
+        let text = err.to_string();
+        let mib = |b: f64| crate::estimate::budget::bytes_text(b);
+        for part in [mib(*needed), mib(*available), "--solver cg".to_string()] {
+            assert!(text.contains(&part), "{text} lacks {part}");
+        }
     }
 
     /// The nested-dissection order puts every particle once, fills the factor less than faer's AMD on

@@ -507,16 +507,7 @@ pub fn solve(
     let auto = options.solver == Solver::Auto;
     if options.solver == Solver::Direct {
         let analysis = system.analyse(elements, options)?;
-        let bytes = analysis.factor_bytes();
-        if let Some(available) = budget::available_memory()
-            && bytes as f64 > available
-        {
-            return Err(PredictError::FactorTooLarge {
-                particles: network.len(),
-                bytes: bytes as f64,
-                available,
-            });
-        }
+        analysis.fits(budget::available_memory())?;
         return system.direct(
             ShiftedCholesky::from_analysis(analysis, options)?,
             &jacobi,
