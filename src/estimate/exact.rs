@@ -13,6 +13,8 @@ use rayon::prelude::*;
 
 use crate::estimate::PredictError;
 use crate::estimate::aggregation::{self, Prolongation};
+use crate::estimate::budget;
+use crate::estimate::cholesky::{Analysis, Screen, ShiftedCholesky};
 use crate::estimate::gauss_seidel::BlockSsor;
 use crate::model::contact::ContactElement;
 use crate::model::field::Field;
@@ -35,8 +37,9 @@ use crate::model::network::{Network, incidence_lists};
 pub enum Solver {
     /// Block-Jacobi CG, abandoned for the direct solve when the Lanczos estimate from its first iterations
     /// predicts more than [`AUTO_PREDICTED_LIMIT`] iterations (small kt on a network below Z = 6), or when
-    /// it reaches [`AUTO_ITERATION_LIMIT`]; beyond [`AUTO_DIRECT_PARTICLES`] the abandoned run is an
-    /// error naming `--solver` and `--max-iterations` instead.
+    /// it reaches [`AUTO_ITERATION_LIMIT`]; when the direct solve's factor would pass
+    /// [`AUTO_DIRECT_BYTES`] (or the memory available) the abandoned run is an error naming `--solver`
+    /// and `--max-iterations` instead.
     #[default]
     Auto,
     /// Block-Jacobi CG only; reaching the iteration limit is an error.
@@ -89,9 +92,10 @@ pub struct ExactOptions {
     pub solver: Solver,
     /// CG's preconditioner (the direct solve has its own).
     pub preconditioner: PreconditionerKind,
-    /// [`Solver::Auto`] uses the direct solve only up to this many particles
-    /// ([`AUTO_DIRECT_PARTICLES`]); beyond, a CG run it predicts slow is an error.
-    pub auto_direct_particles: usize,
+    /// [`Solver::Auto`] uses the direct solve only when its factor, sized by the symbolic analysis
+    /// before any numeric work, takes at most this many bytes ([`AUTO_DIRECT_BYTES`]) and fits in the
+    /// memory available; beyond, a CG run it predicts slow is an error.
+    pub auto_direct_bytes: usize,
 }
 
 impl Default for ExactOptions {
@@ -101,7 +105,7 @@ impl Default for ExactOptions {
             max_iterations: 50_000,
             solver: Solver::Auto,
             preconditioner: PreconditionerKind::BlockJacobi,
-            auto_direct_particles: AUTO_DIRECT_PARTICLES,
+            auto_direct_bytes: AUTO_DIRECT_BYTES,
         }
     }
 }
@@ -504,11 +508,25 @@ pub fn solve(
     let mut system = SymmetricSystem::new(network, elements);
     let jacobi = system.block_jacobi();
     let auto = options.solver == Solver::Auto;
-    let direct_allowed = network.len() <= options.auto_direct_particles;
-    if options.solver == Solver::Direct
-        || (auto && direct_allowed && ill_conditioned(network, elements))
-    {
-        return system.direct(elements, &jacobi, options);
+    if options.solver == Solver::Direct {
+        let analysis = system.analyse(elements, options)?;
+        analysis.fits(budget::available_memory())?;
+        return system.direct(
+            ShiftedCholesky::from_analysis(analysis, options)?,
+            &jacobi,
+            options,
+        );
+    }
+    // Auto sizes the factor only when it considers the direct solve, and keeps the answer.
+    let mut direct_bound: Option<Result<Analysis, f64>> = None;
+    if auto && ill_conditioned(network, elements) {
+        match system.analyse_within(elements, options)? {
+            Ok(analysis) => {
+                let cholesky = ShiftedCholesky::from_analysis(analysis, options)?;
+                return system.direct(cholesky, &jacobi, options);
+            }
+            Err(bytes) => direct_bound = Some(Err(bytes)),
+        }
     }
     let two_level = match options.preconditioner {
         PreconditionerKind::BlockJacobi
@@ -551,30 +569,40 @@ pub fn solve(
         None => system.cg(&precond, limit, options.tolerance, monitor),
     };
     if run.stop == Stop::Converged || !auto {
-        system.finish(run, jacobi.1, Solver::Cg, options)
-    } else if direct_allowed {
-        system.direct(elements, &jacobi, options)
-    } else {
-        // Beyond the direct solve's size the slow CG run is an error at once (at the first checkpoint
-        // that predicts it slow), never a fallback that outgrows memory or a run of hours.
-        let predicted = lanczos_condition(&run.alphas, &run.betas).map_or(f64::INFINITY, |kappa| {
-            predicted_iterations(kappa, options.tolerance)
-        });
-        match system.finish(run, jacobi.1, Solver::Cg, options) {
-            Err(PredictError::IterationLimit {
-                residual,
-                iterations,
-                target,
-                ..
-            }) => Err(PredictError::AutoGaveUp {
-                residual,
-                iterations,
-                target,
-                predicted,
-                particles: network.len(),
-                limit: options.auto_direct_particles,
-            }),
-            other => other,
+        return system.finish(run, jacobi.1, Solver::Cg, options);
+    }
+    let direct_bound = match direct_bound {
+        Some(known) => known,
+        None => system.analyse_within(elements, options)?,
+    };
+    match direct_bound {
+        Ok(analysis) => {
+            let cholesky = ShiftedCholesky::from_analysis(analysis, options)?;
+            system.direct(cholesky, &jacobi, options)
+        }
+        Err(bytes) => {
+            // Beyond the direct solve's size the slow CG run is an error at once (at the first checkpoint
+            // that predicts it slow), never a fallback that outgrows memory or a run of hours.
+            let predicted = lanczos_condition(&run.alphas, &run.betas)
+                .map_or(f64::INFINITY, |kappa| {
+                    predicted_iterations(kappa, options.tolerance)
+                });
+            match system.finish(run, jacobi.1, Solver::Cg, options) {
+                Err(PredictError::IterationLimit {
+                    residual,
+                    iterations,
+                    target,
+                    ..
+                }) => Err(PredictError::AutoGaveUp {
+                    residual,
+                    iterations,
+                    target,
+                    predicted,
+                    bytes,
+                    limit: options.auto_direct_bytes as f64,
+                }),
+                other => other,
+            }
         }
     }
 }
@@ -583,9 +611,9 @@ pub fn solve(
 /// isostatic Z = 6 has mechanisms that only the tangential springs resist, so κ ∝ kn/kt (measured on the
 /// Z = 4.95 YADE fixture: 215 CG iterations at kt/kn = 0.8, 1,133 at 1e-3, > 5,000 at 1e-6), while the
 /// direct solve's cost does not depend on kt. At kt = 0 exactly the mechanisms are zero modes, which CG
-/// on the consistent system never enters (136 iterations on the same fixture): CG stays. Asked only up to
-/// [`ExactOptions::auto_direct_particles`], where the factor fits in a few GB; beyond, CG and its
-/// Lanczos checkpoints decide, and a run they predict slow is an error.
+/// on the consistent system never enters (136 iterations on the same fixture): CG stays. Taken only when
+/// the factor fits [`ExactOptions::auto_direct_bytes`]; beyond, CG and its Lanczos checkpoints decide,
+/// and a run they predict slow is an error.
 fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
     let kt_kn = stiffness_ratio(elements);
     // kt/kn read back from S carries rounding of ~1e-16 (tr S at kt = 0); 1e-12 is far above it and far
@@ -597,14 +625,13 @@ fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
 /// than ~5× its iterations at kt/kn = 0.8 (1,133 against 215 at 1e-3 on the Z = 4.95 fixture).
 pub const AUTO_DIRECT_KT: f64 = 1e-2;
 
-/// [`Solver::Auto`] uses the direct solve (at once, or when CG is predicted slow) only up to this many
-/// particles; beyond, a CG run predicted slow is [`PredictError::AutoGaveUp`]. Measured on the loosest
-/// YADE packing (Z = 4.95–4.99) at kt/kn = 1e-6 (reports/bench/README.md): the factorisation takes
-/// 0.8 / 2.3 / 8.3 / 52 / 274 CPU s and 0.09 / 0.18 / 0.51 / 1.7 / 5.0 GB at 1,859 / 3,718 / 7,436 /
-/// 14,872 / 28,047 particles (∝ N^1.9 in time, N^1.5 in memory), against 14,049 CG iterations (22 CPU s,
-/// 28× the direct solve) at 1,859: direct stays the cheaper way at small kt, and the bound is where its
-/// factor passes ~3 GB.
-pub const AUTO_DIRECT_PARTICLES: usize = 20_000;
+/// [`Solver::Auto`] uses the direct solve (at once, or when CG is predicted slow) only when its factor
+/// takes at most this many bytes at its peak (`L`'s values and faer's workspace, from the symbolic
+/// analysis); beyond, a CG run predicted slow is [`PredictError::AutoGaveUp`]. 4 GiB: a sixth of this
+/// 24 GiB machine, so the factor plus the rest of a job stays well inside it with other jobs beside,
+/// and the loosest 30k YADE packing's factor (Z = 4.99: 1.98 GiB in the nested-dissection order, 53 CPU s
+/// at kt/kn = 1e-6, 6.5× its CG run at 0.8; reports/bench/README.md) fits it, with room for ~1.5× N.
+pub const AUTO_DIRECT_BYTES: usize = 4 << 30;
 
 /// The largest `kt/kn` over the contacts, read from `S = kn n nᵀ + kt (I − n nᵀ)`:
 /// `kn = nᵀ S n`, `kt = (tr S − kn) / 2`.
@@ -1194,17 +1221,69 @@ impl SymmetricSystem {
         })
     }
 
+    /// The direct solve's symbolic analysis of `K` (nested-dissection order, the factor's size).
+    fn analyse(
+        &self,
+        elements: &[ContactElement],
+        options: &ExactOptions,
+    ) -> Result<Analysis, PredictError> {
+        Analysis::of_contacts(
+            &self.diag,
+            elements,
+            &self.rank,
+            Default::default(),
+            options,
+        )
+    }
+
+    /// The analysis when the factor fits [`ExactOptions::auto_direct_bytes`] and the memory available,
+    /// else the bytes it would take. The particle graph screens first, so that a factor far too large
+    /// is refused without building the 36× larger scalar pattern (it may overestimate by faer's
+    /// supernode relaxation: twice the budget passes to the exact count).
+    fn analyse_within(
+        &self,
+        elements: &[ContactElement],
+        options: &ExactOptions,
+    ) -> Result<Result<Analysis, f64>, PredictError> {
+        let limit = budget::available_memory().map_or(options.auto_direct_bytes as f64, |a| {
+            a.min(options.auto_direct_bytes as f64)
+        });
+        let pairs: Vec<(usize, usize)> = elements
+            .iter()
+            .map(|e| (self.rank[e.p], self.rank[e.q]))
+            .collect();
+        let failed = |_| PredictError::NotConverged {
+            residual: f64::INFINITY,
+            iterations: 0,
+            target: options.tolerance,
+        };
+        let screen = Screen::new(self.diag.len(), &pairs).map_err(failed)?;
+        if screen.bytes as f64 > 2.0 * limit {
+            return Ok(Err(screen.bytes as f64));
+        }
+        let couplings = elements.iter().map(|e| {
+            let [_, kpq, kqp, _] = e.blocks();
+            (self.rank[e.p], self.rank[e.q], kpq, kqp)
+        });
+        let analysis = screen.analyse(self.diag.clone(), couplings, options)?;
+        let bytes = analysis.factor_bytes() as f64;
+        Ok(if bytes > limit {
+            Err(bytes)
+        } else {
+            Ok(analysis)
+        })
+    }
+
     /// The direct solve: iterative refinement `x += M (b − K x)` with `M` the Cholesky factor of the
     /// shifted `K`, which contracts the error by ≳ 1e2 per step at any conditioning. Not CG: with `M`
     /// this close to `K⁻¹`, CG's directions degenerate after the first step, and `M`'s large eigenvalues
     /// on the null space (translations, mechanisms) blow rounding up through its coefficients.
     fn direct(
         &mut self,
-        elements: &[ContactElement],
+        cholesky: ShiftedCholesky,
         jacobi: &(Vec<Matrix6<f64>>, usize),
         options: &ExactOptions,
     ) -> Result<ExactSolution, PredictError> {
-        let cholesky = ShiftedCholesky::of_contacts(&self.diag, elements, &self.rank, options)?;
         let limit = options.max_iterations.min(DIRECT_ITERATION_LIMIT);
         let n = self.b.len();
         let active = self.active;
@@ -1337,126 +1416,11 @@ impl Preconditioner<'_> {
 /// kt/kn = 1e-9, so a tolerance of 1e-12 needs a handful; more means the factorisation failed.
 const DIRECT_ITERATION_LIMIT: usize = 200;
 
-/// Relative shifts `ε` tried in turn for `K + ε diag(K)`: the smallest keeps the preconditioned spectrum
-/// `λ/(λ + ε d)` within 1e-3 of 1 down to floppy-mode eigenvalues ~kt d at kt/kn = 1e-9 and makes the
-/// semi-definite `K` (translations, floppy mechanisms at kt = 0) definite; the larger ones are for a
-/// factorisation that meets a non-positive pivot by rounding.
-const SHIFTS: [f64; 3] = [1e-12, 1e-9, 1e-6];
-
 /// The shifts of the two-level preconditioners' coarse factor: a preconditioner needs no 1e-12, and
 /// zero modes of `A_c` other than the translations (a small aggregate spinning at kt = 0) would bring
 /// rounding of ~1e-16 ‖b‖ amplified by 1/ε into `rᵀz`: with 1e-6 that stays ~1e-26 ‖b‖², below the
 /// ~1e-24 ‖b‖² of a residual at the tolerance 1e-12.
 const COARSE_SHIFTS: [f64; 2] = [1e-6, 1e-3];
-
-/// `K + ε diag(K)` by sparse Cholesky (faer, supernodal with an AMD ordering), over the solver's order;
-/// dofs without stiffness (rotations at kt = 0, whose rows of `K` are zero) get a unit diagonal.
-struct ShiftedCholesky {
-    llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
-}
-
-impl ShiftedCholesky {
-    /// Of the fine `K`, from its diagonal blocks and its contacts (solver order).
-    fn of_contacts(
-        diag: &[Matrix6<f64>],
-        elements: &[ContactElement],
-        rank: &[usize],
-        options: &ExactOptions,
-    ) -> Result<Self, PredictError> {
-        let couplings = elements.iter().map(|e| {
-            let [_, kpq, kqp, _] = e.blocks();
-            (rank[e.p], rank[e.q], kpq, kqp)
-        });
-        Self::new(diag.to_vec(), couplings, &SHIFTS, options)
-    }
-
-    /// Of the block-sparse symmetric matrix with diagonal blocks `diagonal` and couplings
-    /// `(p, q, A_pq, A_qp)` (several for one pair add up).
-    fn new(
-        mut diagonal: Vec<Matrix6<f64>>,
-        couplings: impl Iterator<Item = (usize, usize, Matrix6<f64>, Matrix6<f64>)>,
-        shifts: &[f64],
-        options: &ExactOptions,
-    ) -> Result<Self, PredictError> {
-        use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-        use faer::sparse::{SparseColMat, Triplet};
-        let dofs = 6 * diagonal.len();
-        // The lower triangle: diagonal blocks (with a contact's coupling to its own image), then each
-        // coupling on the lower side.
-        let mut off = Vec::new();
-        for (p, q, kpq, kqp) in couplings {
-            if p == q {
-                diagonal[p] += kpq + kqp;
-                continue;
-            }
-            let (row, col, block) = if p > q { (p, q, kpq) } else { (q, p, kqp) };
-            for r in 0..6 {
-                for c in 0..6 {
-                    if block[(r, c)] != 0.0 {
-                        off.push(Triplet::new(6 * row + r, 6 * col + c, block[(r, c)]));
-                    }
-                }
-            }
-        }
-        let failed = |residual: f64| PredictError::NotConverged {
-            residual,
-            iterations: 0,
-            target: options.tolerance,
-        };
-        // A dof without stiffness (a rotation at kt = 0, its diagonal rounding noise against its block's
-        // largest, the same 1e-12 as the block pseudo-inverse's) has a zero row of K: pinned, unit diagonal.
-        let pinned: Vec<bool> = diagonal
-            .iter()
-            .flat_map(|d| {
-                let largest = (0..6).map(|k| d[(k, k)]).fold(0.0, f64::max);
-                (0..6).map(move |k| d[(k, k)] <= 1e-12 * largest)
-            })
-            .collect();
-        for &shift in shifts {
-            let mut triplets: Vec<_> = off
-                .iter()
-                .filter(|t| !pinned[t.row] && !pinned[t.col])
-                .copied()
-                .collect();
-            for (i, d) in diagonal.iter().enumerate() {
-                for c in 0..6 {
-                    for r in c..6 {
-                        let (row, col) = (6 * i + r, 6 * i + c);
-                        let v = if pinned[row] || pinned[col] {
-                            if r == c { 1.0 } else { 0.0 }
-                        } else if r == c {
-                            d[(r, r)] * (1.0 + shift)
-                        } else {
-                            d[(r, c)]
-                        };
-                        if v != 0.0 {
-                            triplets.push(Triplet::new(row, col, v));
-                        }
-                    }
-                }
-            }
-            let a = SparseColMat::<usize, f64>::try_new_from_triplets(dofs, dofs, &triplets)
-                .map_err(|_| failed(f64::INFINITY))?;
-            let symbolic = SymbolicLlt::try_new(a.symbolic(), faer::Side::Lower)
-                .map_err(|_| failed(f64::INFINITY))?;
-            if let Ok(llt) = Llt::try_new_with_symbolic(symbolic, a.as_ref(), faer::Side::Lower) {
-                return Ok(Self { llt });
-            }
-        }
-        Err(failed(f64::INFINITY))
-    }
-
-    /// `z = (K + ε diag K)⁻¹ r`, the six probes as six right-hand sides.
-    fn apply(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
-        use faer::linalg::solvers::Solve;
-        let n = r.len();
-        let mut rhs = faer::Mat::<f64>::from_fn(6 * n, 6, |d, c| r[d / 6][(d % 6, c)]);
-        self.llt.solve_in_place(rhs.as_mut());
-        for (i, zi) in z.iter_mut().enumerate() {
-            *zi = Matrix6::from_fn(|row, c| rhs[(6 * i + row, c)]);
-        }
-    }
-}
 
 /// Particles in breadth-first order over the contacts (Cuthill–McKee without the degree sort), every
 /// connected component in turn. Uses the network's incidence lists when `elements` are its contacts.
@@ -1732,7 +1696,7 @@ mod tests {
         let net = fixture("jammed-z4.5-500");
         let elements = contact::elements(&net, &ContactLaw::with_ratio(1e-6));
         let options = ExactOptions {
-            auto_direct_particles: 100,
+            auto_direct_bytes: 1000,
             ..ExactOptions::default()
         };
         let err = solve(&net, &elements, &options).unwrap_err();
@@ -1752,7 +1716,7 @@ mod tests {
         }
         // Within the bound the same run falls back to the direct solve and succeeds.
         let within = ExactOptions {
-            auto_direct_particles: net.len(),
+            auto_direct_bytes: AUTO_DIRECT_BYTES,
             ..options
         };
         assert_eq!(
@@ -1788,7 +1752,10 @@ mod tests {
             let (d, _, _) = stiffness(&net, kt, Solver::Direct, 1e-10);
             assert_eq!(s.solver, Solver::Direct, "kt/kn = {kt}");
             assert!(s.iterations <= 10, "{}", s.iterations);
-            assert_eq!(a, d);
+            // The same solve, but not bit for bit since the nested-dissection order: faer's parallel
+            // supernodal factorisation adds the independent subtrees' updates in scheduling order, so
+            // two factorisations of one matrix differ in the last bits (measured ~1e-16 of the scale).
+            assert!(gap(&a, &d, &net, kt) < 1e-12, "kt/kn = {kt}");
         }
         let (cs, _, _) = stiffness(&net, 0.0, Solver::Cg, 1e-12);
         let (ds, de, d) = stiffness(&net, 0.0, Solver::Direct, 1e-12);
