@@ -144,7 +144,7 @@ impl Analysis {
     /// The bytes the numeric factorisation holds at its peak: `L`'s values, faer's workspace (the
     /// largest supernode's update), and the permuted copy of `K` it factorises.
     pub(super) fn factor_bytes(&self) -> usize {
-        let par = faer::get_global_parallelism();
+        let par = FACTOR_PARALLELISM;
         let scratch = self
             .symbolic
             .factorize_numeric_llt_scratch::<f64>(par, Default::default())
@@ -172,7 +172,7 @@ impl Analysis {
         shifts: &[f64],
         options: &ExactOptions,
     ) -> Result<ShiftedCholesky, PredictError> {
-        let par = faer::get_global_parallelism();
+        let par = FACTOR_PARALLELISM;
         let mut values = Vec::new();
         values
             .try_reserve_exact(self.symbolic.len_val())
@@ -375,7 +375,7 @@ impl ShiftedCholesky {
     /// `z = (K + ε diag K)⁻¹ r`, the six probes as six right-hand sides.
     pub(super) fn apply(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
         let n = r.len();
-        let par = faer::get_global_parallelism();
+        let par = FACTOR_PARALLELISM;
         let mut rhs = faer::Mat::<f64>::from_fn(6 * n, 6, |d, c| r[d / 6][(d % 6, c)]);
         let mut scratch = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(6, par));
         LltRef::<'_, usize, f64>::new(&self.symbolic, &self.values).solve_in_place_with_conj(
@@ -389,6 +389,11 @@ impl ShiftedCholesky {
         }
     }
 }
+
+/// The factorisation and its solves run on one thread: with a nested-dissection tree, faer's parallel
+/// supernodal work may add independent updates in scheduling order, and the direct solve's answer must
+/// be the same bits on every run (the report's cache, `auto` against `--solver direct`).
+const FACTOR_PARALLELISM: faer::Par = faer::Par::Seq;
 
 /// The particles in nested-dissection order (`order[k]` is eliminated k-th) of the graph with the
 /// edges `pairs` (either direction, repeats allowed), by METIS `NodeND`; `None` when METIS fails or

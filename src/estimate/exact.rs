@@ -1752,10 +1752,8 @@ mod tests {
             let (d, _, _) = stiffness(&net, kt, Solver::Direct, 1e-10);
             assert_eq!(s.solver, Solver::Direct, "kt/kn = {kt}");
             assert!(s.iterations <= 10, "{}", s.iterations);
-            // The same solve, but not bit for bit since the nested-dissection order: faer's parallel
-            // supernodal factorisation adds the independent subtrees' updates in scheduling order, so
-            // two factorisations of one matrix differ in the last bits (measured ~1e-16 of the scale).
-            assert!(gap(&a, &d, &net, kt) < 1e-12, "kt/kn = {kt}");
+            // The same solve, bit for bit (the factorisation is sequential, so deterministic).
+            assert_eq!(a, d, "kt/kn = {kt}");
         }
         let (cs, _, _) = stiffness(&net, 0.0, Solver::Cg, 1e-12);
         let (ds, de, d) = stiffness(&net, 0.0, Solver::Direct, 1e-12);
