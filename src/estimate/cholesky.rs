@@ -390,10 +390,13 @@ impl ShiftedCholesky {
     }
 }
 
-/// The factorisation and its solves run on one thread: with a nested-dissection tree, faer's parallel
-/// supernodal work may add independent updates in scheduling order, and the direct solve's answer must
-/// be the same bits on every run (the report's cache, `auto` against `--solver direct`).
+/// The factorisation and its solves run on one thread: the direct solve's answer must be the same bits
+/// on every run (the report's cache, `auto` against `--solver direct`), and faer does not promise that
+/// of its parallel supernodal path; one thread keeps it certain.
 const FACTOR_PARALLELISM: faer::Par = faer::Par::Seq;
+
+/// Serialises the calls into METIS (see [`nested_dissection`]).
+static METIS_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// The particles in nested-dissection order (`order[k]` is eliminated k-th) of the graph with the
 /// edges `pairs` (either direction, repeats allowed), by METIS `NodeND`; `None` when METIS fails or
@@ -422,6 +425,11 @@ pub fn nested_dissection(n: usize, pairs: &[(usize, usize)]) -> Option<Vec<usize
     let mut nvtxs = index(n)?;
     let mut options = [0i32; metis_sys::METIS_NOPTIONS as usize];
     let (mut perm, mut iperm) = (vec![0i32; n], vec![0i32; n]);
+    // METIS reseeds one process-wide random generator at every call: two calls at once (rayon jobs,
+    // concurrent tests, Python threads) would share its stream and give orders that differ run to run.
+    let _only_one = METIS_LOCK
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
     // SAFETY: xadj/adjncy are a valid CSR graph of nvtxs vertices (symmetric, no self-loops), options
     // holds METIS_NOPTIONS entries and perm/iperm nvtxs each; METIS only reads the graph and writes
     // the two permutations.

@@ -296,7 +296,8 @@ fn apply<M: Contact>(
         .for_each(|(i, yi)| *yi = gather(op, &rotations, i, work));
 }
 
-/// `z = M r` for a symmetric block `M` (row `d` of `z` is `Σ_k M_dk` times row `k` of `r`).
+/// `z = M r` of two 6 × 6 blocks (row `d` of `z` is `Σ_k M_dk` times row `k` of `r`): `D⁺ r`, and block
+/// CG's `w C` over the probes.
 #[inline(always)]
 fn block_times(m: &Lanes, r: &Lanes) -> Lanes {
     let mut z = [[0.0; 6]; 6];
@@ -620,20 +621,6 @@ fn block_jacobi_cg_on<M: Contact>(
 /// A 6 × 6 matrix over the probes (row, column = probe), as block CG's coefficients are.
 type Small = [[f64; 6]; 6];
 
-/// `w C`: each dof row of `w` (six probes) times `C`.
-#[inline(always)]
-fn mix(w: &Lanes, c: &Small) -> Lanes {
-    let mut y = [[0.0; 6]; 6];
-    for d in 0..6 {
-        for a in 0..6 {
-            for b in 0..6 {
-                y[d][b] += w[d][a] * c[a][b];
-            }
-        }
-    }
-    y
-}
-
 /// `acc += aᵀ b` over one particle's six dofs.
 #[inline(always)]
 fn gram(acc: &mut Small, a: &Lanes, b: &Lanes) {
@@ -719,7 +706,7 @@ fn block_update_chunk<R: End>(
         .enumerate()
     {
         let kw = gather(op, rotations, first + j, forces);
-        let (dx, dr) = (mix(wi, c), mix(&kw, c));
+        let (dx, dr) = (block_times(wi, c), block_times(&kw, c));
         for d in 0..6 {
             for c in 0..6 {
                 xi[d][c] += dx[d][c];
@@ -919,7 +906,7 @@ fn block_cg_on<M: Contact>(
             .zip(z.par_chunks(PARTICLE_CHUNK))
             .for_each(|(w, z)| {
                 for (wi, zi) in w.iter_mut().zip(z) {
-                    let y = mix(wi, &dmat);
+                    let y = block_times(wi, &dmat);
                     for d in 0..6 {
                         for c in 0..6 {
                             wi[d][c] = zi[d][c] + y[d][c];
