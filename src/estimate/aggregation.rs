@@ -75,8 +75,20 @@ pub(crate) fn aggregate(
         members.push(group);
         count += 1;
     }
-    let mut prolongation = vec![Matrix6::zeros(); n];
-    for group in &members {
+    rigid_maps(of, count, &members, &offset, radii)
+}
+
+/// The aggregates with each particle's rigid-motion map `P_i`, `d_i` taken from the centre of its
+/// aggregate's unwrapped positions `offset`.
+fn rigid_maps(
+    of: Vec<usize>,
+    count: usize,
+    members: &[Vec<usize>],
+    offset: &[Vector3<f64>],
+    radii: &[f64],
+) -> Aggregates {
+    let mut prolongation = vec![Matrix6::zeros(); of.len()];
+    for group in members {
         let centre: Vector3<f64> =
             group.iter().map(|&i| offset[i]).sum::<Vector3<f64>>() / group.len() as f64;
         for &i in group {
@@ -94,6 +106,151 @@ pub(crate) fn aggregate(
         count,
         prolongation,
     }
+}
+
+/// Aggregates from a METIS k-way partition of the contact graph into `parts` parts of about equal size
+/// (compact, few contacts cut), as [`labelled`] splits them. `None` when METIS cannot partition the
+/// graph.
+pub(crate) fn partitioned(
+    n: usize,
+    elements: &[ContactElement],
+    rank: &[usize],
+    radii: &[f64],
+    parts: usize,
+) -> Option<Aggregates> {
+    let ends: Vec<(usize, usize)> = elements.iter().map(|e| (rank[e.p], rank[e.q])).collect();
+    let part = crate::estimate::metis::partition(n, &ends, parts)?;
+    Some(labelled(n, elements, rank, radii, &part))
+}
+
+/// The label of each particle's box in a grid of about `parts` equal boxes of the periodic cell
+/// `cell` (columns are cell vectors; `planar`: one layer, the 2D cell's third vector is a unit
+/// placeholder), from the particles' `positions` wrapped into the cell. `None` for a singular cell.
+pub(crate) fn boxes(
+    positions: &[Vector3<f64>],
+    cell: &nalgebra::Matrix3<f64>,
+    planar: bool,
+    parts: usize,
+) -> Option<Vec<usize>> {
+    let inverse = cell.try_inverse()?;
+    let lengths = [0, 1, 2].map(|k| cell.column(k).norm());
+    let dims = if planar { 2 } else { 3 };
+    let measure: f64 = lengths[..dims].iter().product();
+    let side = (measure / parts.max(1) as f64).powf(1.0 / dims as f64);
+    let counts: [usize; 3] = std::array::from_fn(|k| {
+        if k < dims && side > 0.0 {
+            ((lengths[k] / side).round() as usize).max(1)
+        } else {
+            1
+        }
+    });
+    Some(
+        positions
+            .iter()
+            .map(|x| {
+                let s = inverse * x;
+                let index = |k: usize| {
+                    let f = s[k].rem_euclid(1.0);
+                    ((f * counts[k] as f64) as usize).min(counts[k] - 1)
+                };
+                index(0) + counts[0] * (index(1) + counts[1] * index(2))
+            })
+            .collect(),
+    )
+}
+
+/// Aggregates from a label per particle (solver order): each label's connected components over the
+/// contacts an aggregate of their own (a rigid motion of two pieces that do not touch is not a soft
+/// mode), numbered in order of their first particle; positions unwrapped along the contacts from each
+/// component's first particle.
+pub(crate) fn labelled(
+    n: usize,
+    elements: &[ContactElement],
+    rank: &[usize],
+    radii: &[f64],
+    part: &[usize],
+) -> Aggregates {
+    let ends: Vec<(usize, usize)> = elements.iter().map(|e| (rank[e.p], rank[e.q])).collect();
+    let (start, edges) = crate::model::network::incidence_lists(n, ends.iter().copied());
+    let unassigned = usize::MAX;
+    let mut of = vec![unassigned; n];
+    let mut offset = vec![Vector3::zeros(); n];
+    let mut members: Vec<Vec<usize>> = Vec::new();
+    let mut queue = std::collections::VecDeque::new();
+    for seed in 0..n {
+        if of[seed] != unassigned {
+            continue;
+        }
+        let count = members.len();
+        of[seed] = count;
+        let mut group = vec![seed];
+        queue.push_back(seed);
+        while let Some(i) = queue.pop_front() {
+            for &k in &edges[start[i]..start[i + 1]] {
+                let (p, q) = ends[k];
+                let (j, step) = if p == i {
+                    (q, elements[k].branch)
+                } else {
+                    (p, -elements[k].branch)
+                };
+                if of[j] == unassigned && part[j] == part[seed] {
+                    of[j] = count;
+                    offset[j] = offset[i] + step;
+                    group.push(j);
+                    queue.push_back(j);
+                }
+            }
+        }
+        members.push(group);
+    }
+    let count = members.len();
+    rigid_maps(of, count, &members, &offset, radii)
+}
+
+/// `A_c = P₀ᵀ K P₀` of the tentative prolongation, contact by contact for a symmetric `K = Σ_c Bᵀ S B`
+/// (`W = B`): with `G_p = B_p P_p` and `G_q = B_q P_q` (3 × 6, the contact's relative displacement under
+/// its aggregates' rigid motions), a contact inside one aggregate adds `(G_p + G_q)ᵀ S (G_p + G_q)` (zero
+/// but for rounding and a loop through the periodic boundary) and one between aggregates `a`, `b` adds
+/// `G_pᵀ S G_p`, `G_qᵀ S G_q` and the coupling `G_pᵀ S G_q`. Diagonal blocks and couplings `(a, b, A_ab,
+/// A_ba)` with `a < b`, in a fixed order.
+pub(crate) fn rigid_coarse_operator(
+    aggregates: &Aggregates,
+    elements: &[ContactElement],
+    rank: &[usize],
+) -> (Vec<Matrix6<f64>>, Vec<CoarseCoupling>) {
+    let mut diag = vec![Matrix6::zeros(); aggregates.count];
+    let mut pairs: Vec<(usize, usize, Matrix6<f64>)> = Vec::new();
+    for e in elements {
+        let (p, q) = (rank[e.p], rank[e.q]);
+        let (a, b) = (aggregates.of[p], aggregates.of[q]);
+        let gp = e.bp * aggregates.prolongation[p];
+        let gq = e.bq * aggregates.prolongation[q];
+        if a == b {
+            let g = gp + gq;
+            diag[a] += g.transpose() * e.s * g;
+            continue;
+        }
+        diag[a] += gp.transpose() * e.s * gp;
+        diag[b] += gq.transpose() * e.s * gq;
+        let coupling = gp.transpose() * e.s * gq;
+        if a < b {
+            pairs.push((a, b, coupling));
+        } else {
+            pairs.push((b, a, coupling.transpose()));
+        }
+    }
+    pairs.sort_by_key(|&(a, b, _)| (a, b));
+    let mut couplings: Vec<CoarseCoupling> = Vec::new();
+    for (a, b, m) in pairs {
+        match couplings.last_mut() {
+            Some((la, lb, sum, _)) if (*la, *lb) == (a, b) => *sum += m,
+            _ => couplings.push((a, b, m, Matrix6::zeros())),
+        }
+    }
+    for c in &mut couplings {
+        c.3 = c.2.transpose();
+    }
+    (diag, couplings)
 }
 
 /// A block-sparse prolongation `P` from the aggregates' rigid motions to the particles: row `i` (a
@@ -308,6 +465,47 @@ impl Prolongation {
 mod tests {
     use super::*;
     use crate::model::contact::{self, ContactLaw};
+
+    /// The grid boxes cover the cell evenly (27 boxes of a 500-particle packing: none empty, none holding
+    /// more than three times its share), a 2D cell gets one layer, and the aggregates are each box's
+    /// connected pieces: one label per aggregate, and two touching particles of one box always share
+    /// an aggregate.
+    #[test]
+    fn boxes_are_even_and_aggregates_are_their_connected_pieces() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/jammed-z6-500");
+        let net = crate::model::network::Network::from_assembly(
+            &crate::io::assembly::Assembly::read(&dir).unwrap(),
+        );
+        let label = boxes(&net.position, &net.cell, false, 27).expect("a regular cell");
+        let mut sizes = vec![0usize; 27];
+        for &l in &label {
+            sizes[l] += 1;
+        }
+        let share = net.len() / 27;
+        assert!(sizes.iter().all(|&k| k > 0 && k < 3 * share), "{sizes:?}");
+        let planar = boxes(&net.position, &net.cell, true, 9).unwrap();
+        assert!(planar.iter().all(|&l| l < 9), "one layer of 3 × 3");
+        assert!(boxes(&net.position, &nalgebra::Matrix3::zeros(), false, 8).is_none());
+
+        let elements = contact::elements(&net, &ContactLaw::with_ratio(0.5));
+        let rank: Vec<usize> = (0..net.len()).collect();
+        let agg = labelled(net.len(), &elements, &rank, &net.radius, &label);
+        assert!(
+            agg.count >= 27 && agg.count < net.len() / 4,
+            "{}",
+            agg.count
+        );
+        let mut label_of = vec![usize::MAX; agg.count];
+        for (i, &a) in agg.of.iter().enumerate() {
+            assert!(label_of[a] == usize::MAX || label_of[a] == label[i]);
+            label_of[a] = label[i];
+        }
+        for e in &elements {
+            if label[e.p] == label[e.q] {
+                assert_eq!(agg.of[e.p], agg.of[e.q]);
+            }
+        }
+    }
 
     /// A rigid motion of an aggregate whose contacts all touch (no overlap) strains none of them: `K P`
     /// vanishes on it up to rounding. A simple cubic lattice touches exactly.

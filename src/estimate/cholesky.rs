@@ -13,6 +13,7 @@ use nalgebra::Matrix6;
 
 use crate::estimate::PredictError;
 use crate::estimate::exact::ExactOptions;
+use crate::estimate::metis::nested_dissection;
 use crate::model::contact::ContactElement;
 
 /// Relative shifts `ε` tried in turn for `K + ε diag(K)`: the smallest keeps the preconditioned spectrum
@@ -395,74 +396,6 @@ impl ShiftedCholesky {
 /// of its parallel supernodal path; one thread keeps it certain.
 const FACTOR_PARALLELISM: faer::Par = faer::Par::Seq;
 
-/// Serialises the calls into METIS (see [`nested_dissection`]).
-static METIS_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// The particles in nested-dissection order (`order[k]` is eliminated k-th) of the graph with the
-/// edges `pairs` (either direction, repeats allowed), by METIS `NodeND`; `None` when METIS fails or
-/// the graph is too large for its 32-bit indices (then faer's AMD orders the factor).
-pub fn nested_dissection(n: usize, pairs: &[(usize, usize)]) -> Option<Vec<usize>> {
-    let mut edges: Vec<(usize, usize)> = pairs
-        .iter()
-        .filter(|(p, q)| p != q)
-        .flat_map(|&(p, q)| [(p, q), (q, p)])
-        .collect();
-    edges.sort_unstable();
-    edges.dedup();
-    if n < 2 || edges.is_empty() {
-        return Some((0..n).collect());
-    }
-    let index = |v: usize| i32::try_from(v).ok();
-    index(edges.len())?;
-    let mut xadj = vec![0i32; n + 1];
-    for &(p, _) in &edges {
-        xadj[p + 1] += 1;
-    }
-    for i in 0..n {
-        xadj[i + 1] += xadj[i];
-    }
-    let mut adjncy: Vec<i32> = edges.iter().map(|&(_, q)| q as i32).collect();
-    let mut nvtxs = index(n)?;
-    let mut options = [0i32; metis_sys::METIS_NOPTIONS as usize];
-    let (mut perm, mut iperm) = (vec![0i32; n], vec![0i32; n]);
-    // METIS reseeds one process-wide random generator at every call: two calls at once (rayon jobs,
-    // concurrent tests, Python threads) would share its stream and give orders that differ run to run.
-    let _only_one = METIS_LOCK
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner());
-    // SAFETY: xadj/adjncy are a valid CSR graph of nvtxs vertices (symmetric, no self-loops), options
-    // holds METIS_NOPTIONS entries and perm/iperm nvtxs each; METIS only reads the graph and writes
-    // the two permutations.
-    let status = unsafe {
-        metis_sys::METIS_SetDefaultOptions(options.as_mut_ptr());
-        metis_sys::METIS_NodeND(
-            &mut nvtxs,
-            xadj.as_mut_ptr(),
-            adjncy.as_mut_ptr(),
-            std::ptr::null_mut(),
-            options.as_mut_ptr(),
-            perm.as_mut_ptr(),
-            iperm.as_mut_ptr(),
-        )
-    };
-    if status != metis_sys::rstatus_et_METIS_OK {
-        return None;
-    }
-    // `perm[k]` is the vertex put k-th (METIS's manual has it the other way round; measured: the other
-    // reading more than quadruples the fill of the 1,859-particle fixture); a checked permutation, or
-    // nothing.
-    let order: Vec<usize> = perm.iter().map(|&v| v as usize).collect();
-    is_permutation(&order).then_some(order)
-}
-
-/// Whether `order` holds each of `0..order.len()` once.
-pub fn is_permutation(order: &[usize]) -> bool {
-    let mut seen = vec![false; order.len()];
-    order
-        .iter()
-        .all(|&v| v < seen.len() && !std::mem::replace(&mut seen[v], true))
-}
-
 /// The dof permutation (forward, inverse) of a particle order: the pinned dofs first (decoupled, they
 /// add no fill), then each particle's other dofs together in `order`, so that the factor's supernodes
 /// hold whole particles (interleaved pinned rotations at kt = 0 would split every one of them).
@@ -496,14 +429,7 @@ mod tests {
     }
 
     #[test]
-    fn is_permutation_finds_repeats_and_gaps() {
-        assert!(is_permutation(&[2, 0, 1]));
-        assert!(is_permutation(&[]));
-        assert!(!is_permutation(&[0, 0, 2]));
-        assert!(!is_permutation(&[0, 3, 1]));
-        // Isolated vertices (no edges) keep their place; a graph with one component and an isolated
-        // vertex is ordered whole.
-        assert_eq!(nested_dissection(3, &[]), Some(vec![0, 1, 2]));
+    fn pinned_dofs_go_first_and_each_particle_stays_together() {
         let (fwd, inv) = dof_permutation(
             &[1, 0],
             &[
@@ -512,8 +438,6 @@ mod tests {
         );
         assert_eq!(fwd, [3, 4, 5, 6, 7, 8, 9, 10, 11, 0, 1, 2]);
         assert!(fwd.iter().enumerate().all(|(k, &d)| inv[d] == k));
-        let order = nested_dissection(4, &[(0, 1), (1, 2), (2, 0), (1, 1)]).expect("ordered");
-        assert!(is_permutation(&order) && order.len() == 4, "{order:?}");
     }
 
     /// A factor larger than the memory available is refused with both sizes in the message, one that
@@ -571,7 +495,7 @@ mod tests {
         let pairs: Vec<_> = net.contacts.iter().map(|c| (c.p, c.q)).collect();
         let order = nested_dissection(net.len(), &pairs).expect("METIS orders the fixture");
         assert_eq!(order.len(), net.len());
-        assert!(is_permutation(&order));
+        assert!(crate::estimate::metis::is_permutation(&order));
         let elements = contact::elements(&net, &ContactLaw::with_ratio(0.8));
         let nd = factor_size(net.len(), &elements, FillOrdering::NestedDissection).unwrap();
         let amd = factor_size(net.len(), &elements, FillOrdering::Amd).unwrap();

@@ -12,9 +12,10 @@ use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector6};
 use rayon::prelude::*;
 
 use crate::estimate::PredictError;
-use crate::estimate::aggregation::{self, Prolongation};
+use crate::estimate::aggregation::{self, Aggregates, Prolongation};
 use crate::estimate::budget;
 use crate::estimate::cholesky::{Analysis, Screen, ShiftedCholesky};
+use crate::estimate::coarse::{COARSE_SHIFTS, RigidCoarse};
 use crate::estimate::gauss_seidel::BlockSsor;
 use crate::model::contact::ContactElement;
 use crate::model::field::Field;
@@ -104,7 +105,7 @@ impl Default for ExactOptions {
             tolerance: 1e-10,
             max_iterations: 50_000,
             solver: Solver::Auto,
-            preconditioner: PreconditionerKind::BlockJacobi,
+            preconditioner: PreconditionerKind::Auto,
             auto_direct_bytes: AUTO_DIRECT_BYTES,
         }
     }
@@ -114,11 +115,16 @@ impl Default for ExactOptions {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum PreconditionerKind {
-    /// The pseudo-inverse of each particle's diagonal block.
+    /// Two-level on a large, well-connected 3D network in the contact form (at least
+    /// [`TWO_LEVEL_FROM`] particles, Z ≥ 6, kt/kn ≥ [`TWO_LEVEL_KT`]), where it is measured faster;
+    /// block-Jacobi otherwise.
     #[default]
+    Auto,
+    /// The pseudo-inverse of each particle's diagonal block.
     BlockJacobi,
-    /// Block-Jacobi plus a coarse correction on the six rigid motions of aggregates of ~40 particles
-    /// (additive two-level Schwarz with unsmoothed aggregation).
+    /// Block-Jacobi plus a coarse correction on the six rigid motions of aggregates: boxes of a grid of
+    /// about 1.5 √N cells of the periodic cell, split into their connected pieces (additive two-level
+    /// Schwarz with unsmoothed aggregation).
     TwoLevel,
     /// Block-Jacobi plus the coarse correction on the smoothed rigid motions `(I − ω D⁺ K) P₀` of the
     /// same aggregates, added (additive two-level with smoothed aggregation).
@@ -158,6 +164,8 @@ pub struct ExactSolution {
     /// The solver that produced the field: [`Solver::Cg`] (the Krylov iteration: CG, or BiCGStab for a
     /// non-symmetric `K`) or [`Solver::Direct`] (never `Auto`).
     pub solver: Solver,
+    /// CG's preconditioner as applied (never `Auto`); none for the direct solve.
+    pub preconditioner: Option<PreconditionerKind>,
 }
 
 /// Extreme eigenvalues of the Lanczos tridiagonal built from CG's `α_j`, `β_j` (Saad, Iterative
@@ -503,10 +511,15 @@ pub fn solve(
             zero_block_modes: 0,
             condition_estimate: None,
             solver,
+            preconditioner: (solver == Solver::Cg).then_some(PreconditionerKind::BlockJacobi),
         });
     }
     let mut system = SymmetricSystem::new(network, elements);
     let jacobi = system.block_jacobi();
+    let options = &ExactOptions {
+        preconditioner: system.preconditioner(options.preconditioner, network, elements, jacobi.1),
+        ..*options
+    };
     let auto = options.solver == Solver::Auto;
     if options.solver == Solver::Direct {
         let analysis = system.analyse(elements, options)?;
@@ -528,10 +541,26 @@ pub fn solve(
             Err(bytes) => direct_bound = Some(Err(bytes)),
         }
     }
+    // The additive two-level preconditioner on the contact form runs in the lane CG; the others, and
+    // every one on the block form, in the general CG below.
+    let lane_coarse = match (options.preconditioner, &system.op) {
+        (PreconditionerKind::TwoLevel, SymmetricOperator::Contacts(..)) => {
+            let aggregates = system.aggregates(network, elements);
+            Some(RigidCoarse::new(
+                &aggregates,
+                elements,
+                &system.rank,
+                options,
+            )?)
+        }
+        _ => None,
+    };
     let two_level = match options.preconditioner {
-        PreconditionerKind::BlockJacobi
+        PreconditionerKind::Auto
+        | PreconditionerKind::BlockJacobi
         | PreconditionerKind::Ssor
         | PreconditionerKind::BlockCg => None,
+        PreconditionerKind::TwoLevel if lane_coarse.is_some() => None,
         kind => Some(TwoLevel::new(
             &system, &jacobi.0, network, elements, kind, options,
         )?),
@@ -566,7 +595,13 @@ pub fn solve(
         None if options.preconditioner == PreconditionerKind::BlockCg => {
             system.block_cg(&jacobi.0, limit, options.tolerance, monitor)
         }
-        None => system.cg(&precond, limit, options.tolerance, monitor),
+        None => system.cg(
+            &precond,
+            lane_coarse.as_ref(),
+            limit,
+            options.tolerance,
+            monitor,
+        ),
     };
     if run.stop == Stop::Converged || !auto {
         return system.finish(run, jacobi.1, Solver::Cg, options);
@@ -620,6 +655,17 @@ fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
     // below any kt a user sets.
     network.coordination() < 6.0 && kt_kn > 1e-12 && kt_kn < AUTO_DIRECT_KT
 }
+
+/// [`PreconditionerKind::Auto`] takes the two-level preconditioner from this many particles on (3D,
+/// Z ≥ 6): on the FIRE packings of Z = 6.6 it took 0.66–0.77× block-Jacobi's wall time at 30k and
+/// ~0.6× at 300k (99 against 231, 168 against 428 iterations); below Z = 6 its coarse space does not
+/// hold the slow modes (local mechanisms) and it was slower (reports/bench/README.md).
+pub const TWO_LEVEL_FROM: usize = 20_000;
+
+/// [`PreconditionerKind::Auto`] takes the two-level preconditioner from this kt/kn on: below, the slow
+/// modes are the spins that only the tangential springs resist, local, which the coarse rigid motions
+/// do not hold (FIRE 30k: 276 against 452 iterations at kt/kn = 1e-3, 742 against 716 at 1e-6).
+pub const TWO_LEVEL_KT: f64 = 1e-3;
 
 /// [`Solver::Auto`] solves a network below Z = 6 directly when kt/kn is below this: there CG needs more
 /// than ~5× its iterations at kt/kn = 0.8 (1,133 against 215 at 1e-3 on the Z = 4.95 fixture).
@@ -811,14 +857,19 @@ impl TwoLevel {
         kind: PreconditionerKind,
         options: &ExactOptions,
     ) -> Result<Self, PredictError> {
-        let radii: Vec<f64> = system.order.iter().map(|&i| network.radius[i]).collect();
-        let aggregates = aggregation::aggregate(
-            system.b.len(),
-            elements,
-            &system.rank,
-            &radii,
-            AGGREGATE_RADIUS,
-        );
+        let aggregates = match kind {
+            PreconditionerKind::TwoLevel => system.aggregates(network, elements),
+            _ => {
+                let radii: Vec<f64> = system.order.iter().map(|&i| network.radius[i]).collect();
+                aggregation::aggregate(
+                    system.b.len(),
+                    elements,
+                    &system.rank,
+                    &radii,
+                    AGGREGATE_RADIUS,
+                )
+            }
+        };
         let prolongation = match kind {
             PreconditionerKind::TwoLevel => Prolongation::tentative(&aggregates),
             _ => Prolongation::smoothed(
@@ -930,6 +981,47 @@ impl SymmetricSystem {
         }
     }
 
+    /// `kind`, or for [`PreconditionerKind::Auto`] its choice: two-level on a network of at least
+    /// [`TWO_LEVEL_FROM`] particles in 3D, Z ≥ 6, kt/kn ≥ [`TWO_LEVEL_KT`], with `K` in the contact form
+    /// and no zero modes dropped from the diagonal blocks (at kt = 0 the spins are zero modes, which the
+    /// coarse rigid motions would stir), else block-Jacobi.
+    fn preconditioner(
+        &self,
+        kind: PreconditionerKind,
+        network: &Network,
+        elements: &[ContactElement],
+        zero_block_modes: usize,
+    ) -> PreconditionerKind {
+        if kind != PreconditionerKind::Auto {
+            return kind;
+        }
+        let two_level = self.b.len() >= TWO_LEVEL_FROM
+            && network.dimension == crate::io::assembly::Dimension::Three
+            && network.coordination() >= 6.0
+            && zero_block_modes == 0
+            && stiffness_ratio(elements) >= TWO_LEVEL_KT
+            && matches!(self.op, SymmetricOperator::Contacts(..));
+        if two_level {
+            PreconditionerKind::TwoLevel
+        } else {
+            PreconditionerKind::BlockJacobi
+        }
+    }
+
+    /// The aggregates of the additive two-level preconditioner ([`coarse::aggregates`]).
+    fn aggregates(&self, network: &Network, elements: &[ContactElement]) -> Aggregates {
+        let radii: Vec<f64> = self.order.iter().map(|&i| network.radius[i]).collect();
+        let positions: Vec<_> = self.order.iter().map(|&i| network.position[i]).collect();
+        super::coarse::aggregates(
+            elements,
+            &self.rank,
+            &positions,
+            &radii,
+            &network.cell,
+            network.dimension == crate::io::assembly::Dimension::Two,
+        )
+    }
+
     /// The block-Jacobi preconditioner and the number of zero modes it dropped.
     fn block_jacobi(&self) -> (Vec<Matrix6<f64>>, usize) {
         let mut dropped = 0;
@@ -951,6 +1043,7 @@ impl SymmetricSystem {
     fn cg(
         &mut self,
         precond: &Preconditioner,
+        coarse: Option<&RigidCoarse>,
         limit: usize,
         tolerance: f64,
         mut too_slow: Option<&mut CgMonitor>,
@@ -971,6 +1064,7 @@ impl SymmetricSystem {
                 limit,
                 tolerance,
                 too_slow,
+                coarse,
             );
         }
         let mut x = vec![Matrix6::zeros(); n];
@@ -1055,6 +1149,7 @@ impl SymmetricSystem {
             }
             _ => self.cg(
                 &Preconditioner::BlockJacobi(jacobi),
+                None,
                 limit,
                 tolerance,
                 too_slow,
@@ -1218,6 +1313,7 @@ impl SymmetricSystem {
                 _ => lanczos_condition(&alphas, &betas),
             },
             solver,
+            preconditioner: (solver != Solver::Direct).then_some(options.preconditioner),
         })
     }
 
@@ -1415,12 +1511,6 @@ impl Preconditioner<'_> {
 /// The direct solve's refinement iterations: with the 1e-12 shift each reduces the error by ≳ 1e2 even at
 /// kt/kn = 1e-9, so a tolerance of 1e-12 needs a handful; more means the factorisation failed.
 const DIRECT_ITERATION_LIMIT: usize = 200;
-
-/// The shifts of the two-level preconditioners' coarse factor: a preconditioner needs no 1e-12, and
-/// zero modes of `A_c` other than the translations (a small aggregate spinning at kt = 0) would bring
-/// rounding of ~1e-16 ‖b‖ amplified by 1/ε into `rᵀz`: with 1e-6 that stays ~1e-26 ‖b‖², below the
-/// ~1e-24 ‖b‖² of a residual at the tolerance 1e-12.
-const COARSE_SHIFTS: [f64; 2] = [1e-6, 1e-3];
 
 /// Particles in breadth-first order over the contacts (Cuthill–McKee without the degree sort), every
 /// connected component in turn. Uses the network's incidence lists when `elements` are its contacts.
@@ -1685,6 +1775,124 @@ mod tests {
                 "{name} kt/kn {kt}: block CG {bi}, block-Jacobi {ji}"
             );
         }
+    }
+
+    /// The lane two-level preconditioner solves the same problem as block-Jacobi at the extremes of the
+    /// stability table's sweep (kt/kn 0 to 10 on the rigid Z = 6 fixture) and at kt = 0 on the floppy
+    /// one (its rotation blocks singular): moduli within 1e-9 of the uniform scale at a residual of
+    /// 1e-12. On the larger rigid fixture (2,000 particles) its coarse rigid motions take the long
+    /// waves: fewer iterations than block-Jacobi (90 against 133 when measured; on 500 particles there
+    /// are too few long waves for a gain: 79–357 against 93–354 over the sweep).
+    #[test]
+    fn two_level_agrees_with_block_jacobi_at_the_extremes() {
+        let cases = crate::studies::stability::STIFFNESS_RATIOS
+            .iter()
+            .map(|&kt| ("jammed-z6-500", kt))
+            .chain([("jammed-z4.5-500", 0.0), ("jammed-z6-2000", 0.8)]);
+        for (name, kt) in cases {
+            let net = fixture(name);
+            let elements = contact::elements(&net, &ContactLaw::with_ratio(kt));
+            let run = |preconditioner| {
+                let options = ExactOptions {
+                    tolerance: 1e-12,
+                    solver: Solver::Cg,
+                    preconditioner,
+                    ..ExactOptions::default()
+                };
+                let s = solve(&net, &elements, &options)
+                    .unwrap_or_else(|e| panic!("{name} kt/kn {kt} {preconditioner:?}: {e}"));
+                assert!(s.residual <= 1e-11, "{name} kt/kn {kt}: {}", s.residual);
+                assert_eq!(s.preconditioner, Some(preconditioner));
+                let pair = field::evaluate(&elements, Some(&s.field), net.volume);
+                (pair.stress, pair.energy, s.iterations)
+            };
+            let (js, je, ji) = run(PreconditionerKind::BlockJacobi);
+            let (ts, te, ti) = run(PreconditionerKind::TwoLevel);
+            for (a, b) in [(js, ts), (je, te)] {
+                let g = gap(&a, &b, &net, kt);
+                assert!(g < 1e-9, "{name} kt/kn {kt}: {g:e}");
+            }
+            if name == "jammed-z6-2000" {
+                assert!(
+                    ti < ji,
+                    "{name} kt/kn {kt}: two-level {ti}, block-Jacobi {ji}"
+                );
+            }
+        }
+    }
+
+    /// Auto's preconditioner: block-Jacobi on the fixtures (fewer than [`TWO_LEVEL_FROM`] particles),
+    /// the same answer bit for bit as asking for it; two-level on a rigid (Z ≥ 6) network of more, a
+    /// replica of the Z = 6 fixture, whose answer equals block-Jacobi's to 1e-9 in fewer iterations;
+    /// block-Jacobi again on that replica at kt = 0 and 1e-6 (its spins zero or nearly zero modes) and
+    /// on a large network below Z = 6.
+    #[test]
+    fn auto_takes_two_level_on_large_rigid_networks_only() {
+        let small = fixture("jammed-z6-2000");
+        let elements = contact::elements(&small, &ContactLaw::with_ratio(0.8));
+        let options = ExactOptions::default();
+        assert_eq!(options.preconditioner, PreconditionerKind::Auto);
+        let auto = solve(&small, &elements, &options).unwrap();
+        let jacobi = solve(
+            &small,
+            &elements,
+            &ExactOptions {
+                preconditioner: PreconditionerKind::BlockJacobi,
+                ..options
+            },
+        )
+        .unwrap();
+        assert_eq!(auto.preconditioner, Some(PreconditionerKind::BlockJacobi));
+        assert_eq!(auto.field, jacobi.field);
+
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/jammed-z6-2000");
+        let assembly =
+            crate::model::transform::replicate(&Assembly::read(&dir).unwrap(), [3, 3, 2]);
+        let large = Network::from_assembly(&assembly);
+        assert!(large.len() >= TWO_LEVEL_FROM && large.coordination() >= 6.0);
+        let elements = contact::elements(&large, &ContactLaw::with_ratio(0.8));
+        let auto = solve(&large, &elements, &options).unwrap();
+        assert_eq!(auto.preconditioner, Some(PreconditionerKind::TwoLevel));
+        let jacobi = solve(
+            &large,
+            &elements,
+            &ExactOptions {
+                preconditioner: PreconditionerKind::BlockJacobi,
+                ..options
+            },
+        )
+        .unwrap();
+        let stress =
+            |s: &ExactSolution| field::evaluate(&elements, Some(&s.field), large.volume).stress;
+        let g = gap(&stress(&auto), &stress(&jacobi), &large, 0.8);
+        assert!(g < 1e-9, "{g:e}");
+        assert!(
+            auto.iterations < jacobi.iterations,
+            "{} {}",
+            auto.iterations,
+            jacobi.iterations
+        );
+
+        // At kt = 0 (spins are zero modes) and at kt/kn = 1e-6 (spins nearly so), block-Jacobi.
+        for kt in [0.0, 1e-6] {
+            let elements = contact::elements(&large, &ContactLaw::with_ratio(kt));
+            let system = SymmetricSystem::new(&large, &elements);
+            let jacobi = system.block_jacobi().1;
+            let kind = system.preconditioner(PreconditionerKind::Auto, &large, &elements, jacobi);
+            assert_eq!(kind, PreconditionerKind::BlockJacobi, "kt/kn {kt}");
+        }
+
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/jammed-z4.5-500");
+        let floppy = Network::from_assembly(&crate::model::transform::replicate(
+            &Assembly::read(&dir).unwrap(),
+            [4, 4, 4],
+        ));
+        assert!(floppy.len() >= TWO_LEVEL_FROM && floppy.coordination() < 6.0);
+        let elements = contact::elements(&floppy, &ContactLaw::with_ratio(0.8));
+        let system = SymmetricSystem::new(&floppy, &elements);
+        let jacobi = system.block_jacobi().1;
+        let kind = system.preconditioner(PreconditionerKind::Auto, &floppy, &elements, jacobi);
+        assert_eq!(kind, PreconditionerKind::BlockJacobi);
     }
 
     /// Beyond the particles up to which auto may factorise, a CG run its Lanczos estimate predicts slow is

@@ -12,6 +12,7 @@
 use nalgebra::{Matrix6, Vector6};
 use rayon::prelude::*;
 
+use crate::estimate::coarse::RigidCoarse;
 use crate::estimate::cpu::Avx2Fma;
 use crate::estimate::exact::{CgMonitor, CgRun, ContactOperator, Stop, limit_reached};
 
@@ -445,7 +446,8 @@ impl Kernels {
     }
 }
 
-/// The particle pass of one step over every chunk.
+/// The particle pass of one step over every chunk, with the coarse restriction `Pᵀ r` of each chunk
+/// taken while it is in cache.
 #[allow(clippy::too_many_arguments)]
 fn update<R: End>(
     op: &ContactOperator,
@@ -458,8 +460,10 @@ fn update<R: End>(
     m: &[Lanes],
     alpha: &[f64; 6],
     kernels: Kernels,
-) -> ([f64; 6], [f64; 6]) {
-    let parts: Vec<([f64; 6], [f64; 6])> = x
+    coarse: Option<&RigidCoarse>,
+) -> ([f64; 6], [f64; 6], Option<Vec<Lanes>>) {
+    type Part = (([f64; 6], [f64; 6]), Option<Vec<(usize, Lanes)>>);
+    let parts: Vec<Part> = x
         .par_chunks_mut(PARTICLE_CHUNK)
         .zip(r.par_chunks_mut(PARTICLE_CHUNK))
         .zip(z.par_chunks_mut(PARTICLE_CHUNK))
@@ -469,7 +473,7 @@ fn update<R: End>(
         )
         .enumerate()
         .map(|(chunk, (((x, r), z), (p, m)))| {
-            kernels.update_chunk(
+            let dots = kernels.update_chunk(
                 op,
                 rotations,
                 chunk * PARTICLE_CHUNK,
@@ -480,11 +484,17 @@ fn update<R: End>(
                 p,
                 m,
                 alpha,
+            );
+            (
+                dots,
+                coarse.map(|c| c.chunk_sums(chunk * PARTICLE_CHUNK, r)),
             )
         })
         .collect();
-    let (rz, rr): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
-    (sum(rz), sum(rr))
+    let (dots, sums): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
+    let (rz, rr): (Vec<_>, Vec<_>) = dots.into_iter().unzip();
+    let rc = coarse.map(|c| c.merge(sums.into_iter().flatten()));
+    (sum(rz), sum(rr), rc)
 }
 
 /// `rᵀz` and `rᵀr` per probe.
@@ -521,15 +531,56 @@ pub(super) fn block_jacobi_cg(
     limit: usize,
     tolerance: f64,
     too_slow: Option<&mut CgMonitor>,
+    coarse: Option<&RigidCoarse>,
 ) -> CgRun {
     match compact(op) {
         Some(mats) => block_jacobi_cg_on(
-            op, &mats, b, jacobi, active, reference, limit, tolerance, too_slow,
+            op, &mats, b, jacobi, active, reference, limit, tolerance, too_slow, coarse,
         ),
         None => block_jacobi_cg_on(
-            op, &op.mats, b, jacobi, active, reference, limit, tolerance, too_slow,
+            op, &op.mats, b, jacobi, active, reference, limit, tolerance, too_slow, coarse,
         ),
     }
+}
+
+/// `rᵀz += rᵀ P z_c`, the coarse correction's share of `rᵀ M r`.
+fn add_coarse(rz: &mut [f64; 6], dots: &[f64; 6]) {
+    for c in 0..6 {
+        rz[c] += dots[c];
+    }
+}
+
+/// `p = z + β p`, plus `P z_c` with a coarse correction.
+fn next_direction(
+    p: &mut [Lanes],
+    z: &[Lanes],
+    beta: &[f64; 6],
+    coarse: Option<(&RigidCoarse, &[Lanes])>,
+) {
+    p.par_chunks_mut(PARTICLE_CHUNK)
+        .zip(z.par_chunks(PARTICLE_CHUNK))
+        .enumerate()
+        .for_each(|(chunk, (p, z))| {
+            for (j, (pi, zi)) in p.iter_mut().zip(z).enumerate() {
+                match coarse {
+                    None => {
+                        for d in 0..6 {
+                            for c in 0..6 {
+                                pi[d][c] = zi[d][c] + pi[d][c] * beta[c];
+                            }
+                        }
+                    }
+                    Some((coarse, zc)) => {
+                        let pz = coarse.at(chunk * PARTICLE_CHUNK + j, zc);
+                        for d in 0..6 {
+                            for c in 0..6 {
+                                pi[d][c] = (zi[d][c] + pz[d][c]) + pi[d][c] * beta[c];
+                            }
+                        }
+                    }
+                }
+            }
+        });
 }
 
 /// Every contact in [`Compact`] form, if each has one.
@@ -549,6 +600,7 @@ fn block_jacobi_cg_on<M: Contact>(
     limit: usize,
     tolerance: f64,
     mut too_slow: Option<&mut CgMonitor>,
+    coarse: Option<&RigidCoarse>,
 ) -> CgRun {
     let n = b.len();
     let kernels = Kernels::detect();
@@ -561,9 +613,14 @@ fn block_jacobi_cg_on<M: Contact>(
         .zip(m.par_iter())
         .map(|(r, m)| block_times(m, r))
         .collect();
-    let mut p = z.clone();
     let mut work = vec![[[0.0; 6]; 3]; op.ends.len()];
     let (mut rz, mut rr) = particle_dots(&r, &z);
+    let mut p = z.clone();
+    if let Some(coarse) = coarse {
+        let (zc, dots) = coarse.solve(&r);
+        add_coarse(&mut rz, &dots);
+        next_direction(&mut p, &z, &[0.0; 6], Some((coarse, &zc)));
+    }
     let mut iterations = 0;
     let watched = active.iter().position(|&a| a);
     let (mut alphas, mut betas) = (Vec::new(), Vec::new());
@@ -586,26 +643,21 @@ fn block_jacobi_cg_on<M: Contact>(
                 0.0
             }
         });
-        let (rz_new, rr_new) = update(
-            op, &rotations, &work, &mut x, &mut r, &mut z, &p, &m, &alpha, kernels,
+        let (mut rz_new, rr_new, rc) = update(
+            op, &rotations, &work, &mut x, &mut r, &mut z, &p, &m, &alpha, kernels, coarse,
         );
+        let zc = coarse.zip(rc).map(|(coarse, rc)| {
+            let (zc, dots) = coarse.solve_restricted(rc);
+            add_coarse(&mut rz_new, &dots);
+            zc
+        });
         let beta: [f64; 6] =
             std::array::from_fn(|a| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
         if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
             alphas.push(alpha[w]);
             betas.push(beta[w]);
         }
-        p.par_chunks_mut(PARTICLE_CHUNK)
-            .zip(z.par_chunks(PARTICLE_CHUNK))
-            .for_each(|(p, z)| {
-                for (pi, zi) in p.iter_mut().zip(z) {
-                    for d in 0..6 {
-                        for c in 0..6 {
-                            pi[d][c] = zi[d][c] + pi[d][c] * beta[c];
-                        }
-                    }
-                }
-            });
+        next_direction(&mut p, &z, &beta, coarse.zip(zc.as_deref()));
         rz = rz_new;
         rr = rr_new;
     };

@@ -7,7 +7,7 @@ use nalgebra::{Matrix6, Vector3};
 use serde::Serialize;
 
 use crate::estimate::PredictError;
-use crate::estimate::exact::{self, ExactOptions, Solver};
+use crate::estimate::exact::{self, ExactOptions, PreconditionerKind, Solver};
 use crate::estimate::laf::{self, ShellStats};
 use crate::estimate::method::{Basis, Method};
 use crate::estimate::prestress::{self, LeverArm, ReferenceForces, ReferenceForcesError};
@@ -157,6 +157,14 @@ pub struct ExactReport {
     /// of a CG solve is what it always was.
     #[serde(skip_serializing_if = "is_cg")]
     pub solver: Solver,
+    /// CG's preconditioner; absent for block-Jacobi (and the direct solve), so that the JSON of a
+    /// block-Jacobi CG solve is what it always was.
+    #[serde(skip_serializing_if = "is_block_jacobi")]
+    pub preconditioner: Option<PreconditionerKind>,
+}
+
+fn is_block_jacobi(kind: &Option<PreconditionerKind>) -> bool {
+    matches!(kind, None | Some(PreconditionerKind::BlockJacobi))
 }
 
 fn is_cg(solver: &Solver) -> bool {
@@ -351,6 +359,7 @@ fn run(
             condition_estimate: solution.condition_estimate,
             seconds,
             solver: solution.solver,
+            preconditioner: solution.preconditioner,
         });
     }
 
@@ -529,8 +538,9 @@ pub fn table(prediction: &Prediction, with_time: bool) -> String {
             "exact: relative residual {:.2e} after {} {} iterations, {} zero block modes, condition ≈ {}",
             x.residual,
             x.iterations,
-            match x.solver {
-                Solver::Direct => "direct (Cholesky refinement)",
+            match (x.solver, x.preconditioner) {
+                (Solver::Direct, _) => "direct (Cholesky refinement)",
+                (_, Some(PreconditionerKind::TwoLevel)) => "two-level CG",
                 _ => "CG",
             },
             x.zero_block_modes,

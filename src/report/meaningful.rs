@@ -237,6 +237,7 @@ mod tests {
                 condition_estimate: None,
                 seconds: 0.0,
                 solver: crate::estimate::exact::Solver::Cg,
+                preconditioner: None,
             }),
         }
     }

@@ -156,10 +156,10 @@ pub fn run(
             let elements = contact::elements(network, &law);
             exact::solve(network, &elements, options).map(|s| {
                 let pair = field::evaluate(&elements, Some(&s.field), network.volume);
-                (s.iterations, s.solver, s.residual, pair)
+                (s.iterations, s.solver, s.preconditioner, s.residual, pair)
             })
         });
-        let (iterations, used, residual, pair) = solution?;
+        let (iterations, used, preconditioner, residual, pair) = solution?;
         let x = moduli(&pair.stress);
         let reference = *exact_moduli.get_or_insert(x);
         rows.push(BenchRow {
@@ -169,9 +169,11 @@ pub fn run(
             wall_seconds: wall,
             cpu_seconds: cpu,
             peak_rss_mib: rss,
-            work: match (used, options.preconditioner) {
+            work: match (used, preconditioner.unwrap_or(options.preconditioner)) {
                 (Solver::Direct, _) => format!("{iterations} chol it."),
-                (_, PreconditionerKind::BlockJacobi) => format!("{iterations} CG it."),
+                (_, PreconditionerKind::BlockJacobi | PreconditionerKind::Auto) => {
+                    format!("{iterations} CG it.")
+                }
                 (_, PreconditionerKind::TwoLevel) => format!("{iterations} 2L it."),
                 (_, PreconditionerKind::Smoothed) => format!("{iterations} SA it."),
                 (_, PreconditionerKind::VCycle) => format!("{iterations} MG it."),
