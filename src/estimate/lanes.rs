@@ -4,7 +4,9 @@
 //! times a row of six probes, which the compiler turns into packed multiplies and adds. One step is three
 //! passes over memory: the contact forces (with `pᵀKp = Σ_c d_cᵀ S d_c` summed on the way, so no
 //! `K p` vector is stored), then per particle the gathered `K p` fused with the updates of `x`, `r`,
-//! `z = D⁺ r` and the dots `rᵀz`, `rᵀr`, then `p = z + β p`.
+//! `z = D⁺ r` and the dots `rᵀz`, `rᵀr`, then `p = z + β p`. With the two-level preconditioner
+//! (`estimate::coarse`) the particle pass also sums each chunk's share of the restriction `Pᵀ r`, one
+//! small coarse solve follows, and the last pass adds its prolongation: `p = z + P z_c + β p`.
 //!
 //! Every sum is taken in fixed chunks and added in chunk order: the result does not depend on the
 //! thread count or on scheduling.
@@ -520,7 +522,9 @@ fn particle_dots(r: &[Lanes], z: &[Lanes]) -> ([f64; 6], [f64; 6]) {
 
 /// Block-Jacobi preconditioned CG from zero on the contact operator for the six probes at once, the same
 /// iteration as `SymmetricSystem::cg` (same stop rule, same coefficients up to the order of sums):
-/// `b` is the masked right-hand side, `jacobi` the blocks of `D⁺`, both in solver order.
+/// `b` is the masked right-hand side, `jacobi` the blocks of `D⁺`, both in solver order; with `coarse`,
+/// the additive two-level preconditioner `D⁺ + P Π A_c⁻¹ Π Pᵀ` (the same iteration as the general CG's
+/// `TwoLevel`, up to the order of sums and the aggregates).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn block_jacobi_cg(
     op: &ContactOperator,
