@@ -516,8 +516,9 @@ pub fn solve(
     }
     let mut system = SymmetricSystem::new(network, elements);
     let jacobi = system.block_jacobi();
+    let asked = options.preconditioner;
     let options = &ExactOptions {
-        preconditioner: system.preconditioner(options.preconditioner, network, elements, jacobi.1),
+        preconditioner: system.preconditioner(asked, network, elements, jacobi.1),
         ..*options
     };
     let auto = options.solver == Solver::Auto;
@@ -543,18 +544,25 @@ pub fn solve(
     }
     // The additive two-level preconditioner on the contact form runs in the lane CG; the others, and
     // every one on the block form, in the general CG below.
-    let lane_coarse = match (options.preconditioner, &system.op) {
+    let (options, lane_coarse) = match (options.preconditioner, &system.op) {
         (PreconditionerKind::TwoLevel, SymmetricOperator::Contacts(..)) => {
             let aggregates = system.aggregates(network, elements);
-            Some(RigidCoarse::new(
-                &aggregates,
-                elements,
-                &system.rank,
-                options,
-            )?)
+            match RigidCoarse::new(&aggregates, elements, &system.rank, options) {
+                Ok(coarse) => (*options, Some(coarse)),
+                // Auto's choice is a speed-up only: without a coarse factor, block-Jacobi answers.
+                Err(_) if asked == PreconditionerKind::Auto => (
+                    ExactOptions {
+                        preconditioner: PreconditionerKind::BlockJacobi,
+                        ..*options
+                    },
+                    None,
+                ),
+                Err(e) => return Err(e),
+            }
         }
-        _ => None,
+        _ => (*options, None),
     };
+    let options = &options;
     let two_level = match options.preconditioner {
         PreconditionerKind::Auto
         | PreconditionerKind::BlockJacobi
