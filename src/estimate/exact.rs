@@ -665,9 +665,11 @@ fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
 }
 
 /// [`PreconditionerKind::Auto`] takes the two-level preconditioner from this many particles on (3D,
-/// Z ≥ 6): on the FIRE packings of Z = 6.6 it took 0.66–0.77× block-Jacobi's wall time at 30k and
-/// ~0.6× at 300k (99 against 231, 168 against 428 iterations); below Z = 6 its coarse space does not
-/// hold the slow modes (local mechanisms) and it was slower (reports/bench/README.md).
+/// Z ≥ 6): on the FIRE packings of Z = 6.6 it took 0.65–0.84× block-Jacobi's wall time at 30k, 0.65×
+/// at 300k and 0.50× at 1M (99 against 231, 168 against 428, 232 against 604 iterations); below Z = 6
+/// its coarse space does not hold the slow modes (local mechanisms) and it was slower
+/// (reports/bench/README.md). The bound is where the gain was measured, not where it starts: on 2,000
+/// particles it already saved iterations (90 against 133), and every bundled fixture stays below it.
 pub const TWO_LEVEL_FROM: usize = 20_000;
 
 /// [`PreconditionerKind::Auto`] takes the two-level preconditioner from this kt/kn on: below, the slow
