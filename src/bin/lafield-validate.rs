@@ -80,7 +80,7 @@ enum Command {
         #[arg(long, default_value_t = ExactOptions::default().max_iterations)]
         max_iterations: usize,
         /// Also the exact solution with the two-level preconditioner in CG (block-Jacobi plus the rigid
-        /// motions of aggregates; same `--solver`), measured after the block-Jacobi row in the same run.
+        /// motions of aggregates; same `--solver`), measured after the `--solver` row in the same run.
         #[arg(long)]
         two_level: bool,
         /// Also the exact solution with each of these CG preconditioners (comma-separated: block-jacobi,
@@ -190,9 +190,13 @@ struct PredictArgs {
     #[arg(long, default_value_t = 1e-10)]
     tolerance: f64,
     /// Solver of the exact solution: auto (CG, giving way to direct when its Lanczos estimate predicts
-    /// it slow), cg (block-Jacobi CG only) or direct (sparse Cholesky, any conditioning).
+    /// it slow), cg (CG only) or direct (sparse Cholesky, any conditioning).
     #[arg(long, value_enum, default_value = "auto")]
     solver: Solver,
+    /// CG's preconditioner: auto (two-level on 3D networks of at least 20,000 particles with Z ≥ 6 and
+    /// kt/kn ≥ 1e-3, else block-Jacobi), or one of them (or another of bench's) whatever the network.
+    #[arg(long, value_enum, default_value = "auto")]
+    preconditioner: PreconditionerKind,
     /// CG's iteration limit (reaching it is an error; auto stops at 5,000 whatever this says).
     #[arg(long, default_value_t = ExactOptions::default().max_iterations)]
     max_iterations: usize,
@@ -832,6 +836,7 @@ fn run_predict(args: &PredictArgs) -> Result<()> {
         options.exact = !args.no_exact;
         options.exact_options.tolerance = args.tolerance;
         options.exact_options.solver = args.solver;
+        options.exact_options.preconditioner = args.preconditioner;
         options.exact_options.max_iterations = args.max_iterations;
         options.convention = convention;
         options.prestress = prestress.clone();

@@ -66,6 +66,63 @@ fn several_stiffness_ratios_in_one_call() {
     assert_eq!(p[1]["kt_kn"], 1.0);
 }
 
+/// `--preconditioner` overrides auto's choice: two-level on a fixture where auto takes block-Jacobi,
+/// named in the JSON (absent for block-Jacobi, so the default JSON is unchanged), with the same exact
+/// moduli to 1e-9 relative (both solves reach a residual of 1e-10 on K and G of order kn / R).
+#[test]
+fn the_preconditioner_can_be_chosen_and_is_named() {
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let out = bin()
+            .args(["predict", "--kt-kn", "0.8", "--shells", "none", "--json"])
+            .args(extra)
+            .arg("--assembly")
+            .arg(fixture_dir("jammed-z6-2000"))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let default = run(&[]);
+    let two_level = run(&["--preconditioner", "two-level"]);
+    assert!(
+        default["exact"].get("preconditioner").is_none(),
+        "{}",
+        default["exact"]
+    );
+    assert_eq!(two_level["exact"]["preconditioner"], "two-level");
+    assert!(
+        two_level["exact"]["iterations"].as_u64() < default["exact"]["iterations"].as_u64(),
+        "{} against {}",
+        two_level["exact"],
+        default["exact"]
+    );
+    let exact = |v: &serde_json::Value, key: &str| -> f64 {
+        v["estimates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["method"] == "exact" && e["basis"] == "stress")
+            .unwrap()[key]
+            .as_f64()
+            .unwrap()
+    };
+    for key in ["k", "g"] {
+        let (a, b) = (exact(&default, key), exact(&two_level, key));
+        assert!((a - b).abs() <= 1e-9 * a.abs(), "{key}: {a} against {b}");
+    }
+    let out = bin()
+        .args(["predict", "--preconditioner", "bogus", "--assembly"])
+        .arg(fixture_dir("jammed-z6-2000"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("block-jacobi"));
+}
+
 #[test]
 fn human_table_and_stats() {
     let out = bin()
