@@ -1,8 +1,9 @@
 //! The coarse level of the two-level preconditioner on lanes: the six rigid motions of each aggregate as
 //! coarse unknowns, `M = D⁺ + P Π A_c⁻¹ Π Pᵀ` with `A_c = Pᵀ K P` factorised once. The restriction
 //! `Pᵀ r` and the prolongation `P z_c` are written out from each particle's arm `d_i` (from its
-//! aggregate's centre) and radius, so the lane CG pays per step one read of `r`, a small sparse solve,
-//! and a few multiply-adds in its last pass; `rᵀ M r` needs no extra pass, since `rᵀ P z_c = (Pᵀ r)ᵀ z_c`.
+//! aggregate's centre) and radius, so the lane CG pays per step a few multiply-adds in its particle pass
+//! (the restriction of each chunk while it is in cache), a small sparse solve, and a few in its last
+//! pass; `rᵀ M r` needs no extra pass, since `rᵀ P z_c = (Pᵀ r)ᵀ z_c`.
 //!
 //! `Π` removes the coarse mean translation on both sides: every aggregate translating alike is the
 //! periodic problem's zero mode, which `A_c`'s shifted factor would amplify from rounding.
