@@ -56,12 +56,7 @@ pub(crate) fn aggregate(
             let mut next = Vec::new();
             for &i in &frontier {
                 for &k in &edges[start[i]..start[i + 1]] {
-                    let (p, q) = ends[k];
-                    let (j, step) = if p == i {
-                        (q, elements[k].branch)
-                    } else {
-                        (p, -elements[k].branch)
-                    };
+                    let (j, step) = across(ends[k], elements[k].branch, i);
                     if of[j] == unassigned {
                         of[j] = count;
                         offset[j] = offset[i] + step;
@@ -76,6 +71,11 @@ pub(crate) fn aggregate(
         count += 1;
     }
     rigid_maps(of, count, &members, &offset, radii)
+}
+
+/// The particle across contact `(p, q)` (branch vector p to q) from its end `i`, and the step to it.
+fn across((p, q): (usize, usize), branch: Vector3<f64>, i: usize) -> (usize, Vector3<f64>) {
+    if p == i { (q, branch) } else { (p, -branch) }
 }
 
 /// The aggregates with each particle's rigid-motion map `P_i`, `d_i` taken from the centre of its
@@ -187,12 +187,7 @@ pub(crate) fn labelled(
         queue.push_back(seed);
         while let Some(i) = queue.pop_front() {
             for &k in &edges[start[i]..start[i + 1]] {
-                let (p, q) = ends[k];
-                let (j, step) = if p == i {
-                    (q, elements[k].branch)
-                } else {
-                    (p, -elements[k].branch)
-                };
+                let (j, step) = across(ends[k], elements[k].branch, i);
                 if of[j] == unassigned && part[j] == part[seed] {
                     of[j] = count;
                     offset[j] = offset[i] + step;

@@ -1626,6 +1626,31 @@ mod tests {
         Network::from_assembly(&Assembly::read(&dir).expect("fixture"))
     }
 
+    /// CG under `preconditioner` to a residual of 1e-12 (checked on the final field): the stress- and
+    /// energy-based stiffness and the solution; `case` names the run in a failure.
+    fn tight_cg(
+        network: &Network,
+        elements: &[ContactElement],
+        preconditioner: PreconditionerKind,
+        case: &str,
+    ) -> (Matrix6<f64>, Matrix6<f64>, ExactSolution) {
+        let options = ExactOptions {
+            tolerance: 1e-12,
+            solver: Solver::Cg,
+            preconditioner,
+            ..ExactOptions::default()
+        };
+        let s = solve(network, elements, &options)
+            .unwrap_or_else(|e| panic!("{case} {preconditioner:?}: {e}"));
+        assert!(
+            s.residual <= 1e-11,
+            "{case} {preconditioner:?}: {}",
+            s.residual
+        );
+        let pair = field::evaluate(elements, Some(&s.field), network.volume);
+        (pair.stress, pair.energy, s)
+    }
+
     /// The stress- and energy-based stiffness of the exact field under `solver`, and how it was solved.
     fn stiffness(
         network: &Network,
@@ -1712,18 +1737,10 @@ mod tests {
             let net = fixture(name);
             let law = ContactLaw::with_ratio(kt);
             let elements = contact::elements(&net, &law);
+            let case = format!("{name} kt/kn {kt}");
             let run = |preconditioner| {
-                let options = ExactOptions {
-                    tolerance: 1e-12,
-                    solver: Solver::Cg,
-                    preconditioner,
-                    ..ExactOptions::default()
-                };
-                let s = solve(&net, &elements, &options)
-                    .unwrap_or_else(|e| panic!("{name} kt/kn {kt} {preconditioner:?}: {e}"));
-                assert!(s.residual <= 1e-11, "{name}: {}", s.residual);
-                let pair = field::evaluate(&elements, Some(&s.field), net.volume);
-                (pair.stress, pair.energy)
+                let (stress, energy, _) = tight_cg(&net, &elements, preconditioner, &case);
+                (stress, energy)
             };
             let (js, je) = run(PreconditionerKind::BlockJacobi);
             for kind in [
@@ -1757,18 +1774,10 @@ mod tests {
         for (name, kt) in cases {
             let net = fixture(name);
             let elements = contact::elements(&net, &ContactLaw::with_ratio(kt));
+            let case = format!("{name} kt/kn {kt}");
             let run = |preconditioner| {
-                let options = ExactOptions {
-                    tolerance: 1e-12,
-                    solver: Solver::Cg,
-                    preconditioner,
-                    ..ExactOptions::default()
-                };
-                let s = solve(&net, &elements, &options)
-                    .unwrap_or_else(|e| panic!("{name} kt/kn {kt} {preconditioner:?}: {e}"));
-                assert!(s.residual <= 1e-11, "{name} kt/kn {kt}: {}", s.residual);
-                let pair = field::evaluate(&elements, Some(&s.field), net.volume);
-                (pair.stress, pair.energy, s.iterations)
+                let (stress, energy, s) = tight_cg(&net, &elements, preconditioner, &case);
+                (stress, energy, s.iterations)
             };
             let (js, je, ji) = run(PreconditionerKind::BlockJacobi);
             let (ss, se, si) = run(PreconditionerKind::Ssor);
@@ -1802,19 +1811,11 @@ mod tests {
         for (name, kt) in cases {
             let net = fixture(name);
             let elements = contact::elements(&net, &ContactLaw::with_ratio(kt));
+            let case = format!("{name} kt/kn {kt}");
             let run = |preconditioner| {
-                let options = ExactOptions {
-                    tolerance: 1e-12,
-                    solver: Solver::Cg,
-                    preconditioner,
-                    ..ExactOptions::default()
-                };
-                let s = solve(&net, &elements, &options)
-                    .unwrap_or_else(|e| panic!("{name} kt/kn {kt} {preconditioner:?}: {e}"));
-                assert!(s.residual <= 1e-11, "{name} kt/kn {kt}: {}", s.residual);
+                let (stress, energy, s) = tight_cg(&net, &elements, preconditioner, &case);
                 assert_eq!(s.preconditioner, Some(preconditioner));
-                let pair = field::evaluate(&elements, Some(&s.field), net.volume);
-                (pair.stress, pair.energy, s.iterations)
+                (stress, energy, s.iterations)
             };
             let (js, je, ji) = run(PreconditionerKind::BlockJacobi);
             let (ts, te, ti) = run(PreconditionerKind::TwoLevel);
