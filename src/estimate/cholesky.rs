@@ -376,24 +376,36 @@ impl ShiftedCholesky {
     /// `z = (K + ε diag K)⁻¹ r`, the six probes as six right-hand sides.
     pub(super) fn apply(&self, r: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
         let n = r.len();
-        let par = FACTOR_PARALLELISM;
-        let mut rhs = faer::Mat::<f64>::from_fn(6 * n, 6, |d, c| r[d / 6][(d % 6, c)]);
-        let mut scratch = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(6, par));
-        LltRef::<'_, usize, f64>::new(&self.symbolic, &self.values).solve_in_place_with_conj(
-            faer::Conj::No,
-            rhs.as_mut(),
-            par,
-            MemStack::new(&mut scratch),
-        );
+        // Two fixed halves of the probes, each on one thread: the halves do not depend on the thread
+        // count, so neither do the bits.
+        let half = |first: usize| {
+            let par = FACTOR_PARALLELISM;
+            let mut rhs = faer::Mat::<f64>::from_fn(6 * n, 3, |d, c| r[d / 6][(d % 6, first + c)]);
+            let mut scratch = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(3, par));
+            LltRef::<'_, usize, f64>::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+                faer::Conj::No,
+                rhs.as_mut(),
+                par,
+                MemStack::new(&mut scratch),
+            );
+            rhs
+        };
+        let (low, high) = rayon::join(|| half(0), || half(3));
         for (i, zi) in z.iter_mut().enumerate() {
-            *zi = Matrix6::from_fn(|row, c| rhs[(6 * i + row, c)]);
+            *zi = Matrix6::from_fn(|row, c| {
+                if c < 3 {
+                    low[(6 * i + row, c)]
+                } else {
+                    high[(6 * i + row, c - 3)]
+                }
+            });
         }
     }
 }
 
-/// The factorisation and its solves run on one thread: the direct solve's answer must be the same bits
-/// on every run (the report's cache, `auto` against `--solver direct`), and faer does not promise that
-/// of its parallel supernodal path; one thread keeps it certain.
+/// The factorisation and each of its solves run on one thread: the direct solve's answer must be the
+/// same bits on every run (the report's cache, `auto` against `--solver direct`), and faer does not
+/// promise that of its parallel supernodal path; one thread keeps it certain.
 const FACTOR_PARALLELISM: faer::Par = faer::Par::Seq;
 
 /// The dof permutation (forward, inverse) of a particle order: the pinned dofs first (decoupled, they

@@ -310,8 +310,11 @@ impl ContactOperator {
         // Contacts in the order of their first end, so that the force pass sweeps x almost in order.
         let mut order: Vec<usize> = (0..elements.len()).collect();
         order.sort_by_key(|&c| rank[elements[c].p].min(rank[elements[c].q]));
-        for e in order.iter().map(|&c| &elements[c]) {
-            let (rp, rq) = e.rotation_parts()?;
+        let parts: Option<Vec<_>> = order
+            .par_iter()
+            .map(|&c| elements[c].rotation_parts())
+            .collect();
+        for (e, (rp, rq)) in order.iter().map(|&c| &elements[c]).zip(parts?) {
             ends.push((rank[e.p], rank[e.q]));
             mats.push([row_major(&e.s), row_major(&rp), row_major(&rq)]);
         }
@@ -434,10 +437,46 @@ pub(super) fn column_dots(a: &[Matrix6<f64>], b: &[Matrix6<f64>]) -> Vector6<f64
 /// Right-hand side `b = −Σ_c Bᵀ S Δ̄` of Eq. 22 for the six probes, and the per-contact force scale
 /// `√Σ_c ‖Bᵀ S Δ̄‖²` used to recognise a right-hand side that is zero up to rounding.
 pub fn right_hand_side(network: &Network, elements: &[ContactElement]) -> (Field, Vector6<f64>) {
-    rhs_from_loads(
+    let loads = per_particle(
         network.len(),
-        elements.iter().map(|e| (e.p, e.q, e.mean_forces())),
+        elements,
+        (Matrix6::zeros(), Vector6::zeros()),
+        |(b, squares), e, at_q| {
+            let f = e.mean_force(at_q);
+            *b += f;
+            *squares += f.component_mul(&f).row_sum().transpose();
+        },
+    );
+    let scale = loads.iter().fold(Vector6::zeros(), |s, (_, v)| s + v);
+    (
+        loads.into_iter().map(|(b, _)| b).collect(),
+        scale.map(f64::sqrt),
     )
+}
+
+/// Per particle, `add(sum, c, at_q)` from `zero` over its contacts `c` in contact order (`at_q`: which
+/// end it is): the bits of a serial loop over the contacts adding to both ends, the particles in
+/// parallel.
+fn per_particle<T: Clone + Send + Sync>(
+    n: usize,
+    elements: &[ContactElement],
+    zero: T,
+    add: impl Fn(&mut T, &ContactElement, bool) + Sync,
+) -> Vec<T> {
+    let (start, edges) = incidence_lists(n, elements.iter().map(|e| (e.p, e.q)));
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let list = &edges[start[i]..start[i + 1]];
+            let mut sum = zero.clone();
+            for (slot, &k) in list.iter().enumerate() {
+                // A contact of a particle with its own image is listed twice in a row, its p end first.
+                let at_q = elements[k].p != i || (slot > 0 && list[slot - 1] == k);
+                add(&mut sum, &elements[k], at_q);
+            }
+            sum
+        })
+        .collect()
 }
 
 pub(super) fn rhs_from_loads(
@@ -963,12 +1002,10 @@ impl SymmetricSystem {
         for (k, &i) in order.iter().enumerate() {
             rank[i] = k;
         }
-        let mut diag = vec![Matrix6::<f64>::zeros(); n];
-        for e in elements {
-            let [kpp, _, _, kqq] = e.blocks();
-            diag[rank[e.p]] += kpp;
-            diag[rank[e.q]] += kqq;
-        }
+        let diag = per_particle(n, elements, Matrix6::zeros(), |d, e, at_q| {
+            *d += e.diagonal_block(at_q);
+        });
+        let diag = order.iter().map(|&i| diag[i]).collect();
         let op = match ContactOperator::new(n, elements, &rank) {
             Some(op) => SymmetricOperator::Contacts(op, Vec::new()),
             None => SymmetricOperator::Blocks(BlockOperator::new(
@@ -1034,17 +1071,9 @@ impl SymmetricSystem {
 
     /// The block-Jacobi preconditioner and the number of zero modes it dropped.
     fn block_jacobi(&self) -> (Vec<Matrix6<f64>>, usize) {
-        let mut dropped = 0;
-        let precond = self
-            .diag
-            .iter()
-            .map(|d| {
-                let (inv, zero) = block_pseudo_inverse(d);
-                dropped += zero;
-                inv
-            })
-            .collect();
-        (precond, dropped)
+        let (precond, zeros): (Vec<Matrix6<f64>>, Vec<usize>) =
+            self.diag.par_iter().map(block_pseudo_inverse).unzip();
+        (precond, zeros.iter().sum())
     }
 
     /// Preconditioned CG from zero for the six probes at once, until every loaded probe meets
@@ -2040,6 +2069,42 @@ mod tests {
             assert_eq!(sorted, (0..net.len()).collect::<Vec<_>>());
         }
         assert_eq!(own[0], 0);
+    }
+
+    /// The parallel per-particle sums of the diagonal blocks and loads have the bits of the serial loop
+    /// over the contacts, a contact of a particle with its own periodic image included.
+    #[test]
+    fn per_particle_sums_are_the_serial_loops_bits() {
+        let net = fixture("jammed-z6-500");
+        let law = ContactLaw::with_ratio(0.5);
+        let mut elements = contact::elements(&net, &law);
+        let cell_x = net.cell.column(0).into_owned();
+        elements.push(ContactElement::with_convention(
+            7,
+            7,
+            cell_x,
+            (net.radius[7], net.radius[7]),
+            &law,
+            contact::Convention::Paper,
+        ));
+        let n = net.len();
+        let (mut diag, mut loads) = (vec![Matrix6::zeros(); n], vec![Matrix6::zeros(); n]);
+        for e in &elements {
+            let [kpp, _, _, kqq] = e.blocks();
+            diag[e.p] += kpp;
+            diag[e.q] += kqq;
+            let (fp, fq) = e.mean_forces();
+            loads[e.p] += fp;
+            loads[e.q] += fq;
+        }
+        let parallel = per_particle(n, &elements, Matrix6::zeros(), |d, e, at_q| {
+            *d += e.diagonal_block(at_q);
+        });
+        assert_eq!(parallel, diag);
+        assert_eq!(right_hand_side(&net, &elements).0, loads);
+        // The image contact's ends differ (its loads are not zero), so the test sees their order.
+        let (fp, fq) = elements.last().map(|e| e.mean_forces()).unwrap();
+        assert!(fp.norm() > 0.0 && (fp - fq).norm() > 0.0);
     }
 
     #[test]

@@ -3,10 +3,12 @@
 //! transpose of the solver's `Matrix6` columns): each kernel line is then one scalar of `S`, `R` or `D⁺`
 //! times a row of six probes, which the compiler turns into packed multiplies and adds. One step is three
 //! passes over memory: the contact forces (with `pᵀKp = Σ_c d_cᵀ S d_c` summed on the way, so no
-//! `K p` vector is stored), then per particle the gathered `K p` fused with the updates of `x`, `r`,
-//! `z = D⁺ r` and the dots `rᵀz`, `rᵀr`, then `p = z + β p`. With the two-level preconditioner
-//! (`estimate::coarse`) the particle pass also sums each chunk's share of the restriction `Pᵀ r`, one
-//! small coarse solve follows, and the last pass adds its prolongation: `p = z + P z_c + β p`.
+//! `K p` vector is stored), then per particle the gathered `K p` fused with the update of `r` and the
+//! dots `rᵀz`, `rᵀr` (`z = D⁺ r`), then the direction pass `x += α p`, `p = z + β p`, which makes `z`
+//! again from `r`: no `z` vector is stored, and `p` is read once for both updates. With the two-level
+//! preconditioner (`estimate::coarse`) the particle pass also sums each chunk's share of the
+//! restriction `Pᵀ r`, one small coarse solve follows, and the last pass adds its prolongation:
+//! `p = z + P z_c + β p`.
 //!
 //! Every sum is taken in fixed chunks and added in chunk order: the result does not depend on the
 //! thread count or on scheduling.
@@ -326,39 +328,29 @@ fn dots(a: &Lanes, b: &Lanes) -> [f64; 6] {
     s
 }
 
-/// One chunk of the particle pass, its first particle `first`: `K p` gathered, `x += p α`,
-/// `r −= K p α`, `z = D⁺ r`, and the chunk's `rᵀz`, `rᵀr`.
-#[allow(clippy::too_many_arguments)]
+/// One chunk of the particle pass, its first particle `first`: `K p` gathered, `r −= K p α`, and the
+/// chunk's `rᵀz`, `rᵀr` with `z = D⁺ r` (not stored: the direction pass makes it again from `r`, which
+/// reads less memory than a stored `z` written here).
 #[inline(always)]
 fn update_chunk<R: End>(
     op: &ContactOperator,
     rotations: &[R],
     first: usize,
     forces: &[Force],
-    x: &mut [Lanes],
     r: &mut [Lanes],
-    z: &mut [Lanes],
-    p: &[Lanes],
     m: &[Lanes],
     alpha: &[f64; 6],
 ) -> ([f64; 6], [f64; 6]) {
     let (mut rz, mut rr) = ([0.0; 6], [0.0; 6]);
-    for (j, (((xi, ri), zi), (pi, mi))) in x
-        .iter_mut()
-        .zip(r.iter_mut())
-        .zip(z.iter_mut())
-        .zip(p.iter().zip(m))
-        .enumerate()
-    {
+    for (j, (ri, mi)) in r.iter_mut().zip(m).enumerate() {
         let kp = gather(op, rotations, first + j, forces);
         for d in 0..6 {
             for c in 0..6 {
-                xi[d][c] += pi[d][c] * alpha[c];
                 ri[d][c] -= kp[d][c] * alpha[c];
             }
         }
-        *zi = block_times(mi, ri);
-        let (a, b) = (dots(ri, zi), dots(ri, ri));
+        let zi = block_times(mi, ri);
+        let (a, b) = (dots(ri, &zi), dots(ri, ri));
         for c in 0..6 {
             rz[c] += a[c];
             rr[c] += b[c];
@@ -370,20 +362,82 @@ fn update_chunk<R: End>(
 /// [`update_chunk`] compiled for AVX2 (the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
 fn update_chunk_avx2<R: End>(
     op: &ContactOperator,
     rotations: &[R],
     first: usize,
     forces: &[Force],
-    x: &mut [Lanes],
     r: &mut [Lanes],
-    z: &mut [Lanes],
-    p: &[Lanes],
     m: &[Lanes],
     alpha: &[f64; 6],
 ) -> ([f64; 6], [f64; 6]) {
-    update_chunk(op, rotations, first, forces, x, r, z, p, m, alpha)
+    update_chunk(op, rotations, first, forces, r, m, alpha)
+}
+
+/// One chunk of the direction pass, its first particle `first`: `x += p α` with the step's `p`, then
+/// `p = z + P z_c + β p` with `z = D⁺ r` (`P z_c` with a coarse correction).
+#[inline(always)]
+fn direction_chunk(
+    first: usize,
+    x: &mut [Lanes],
+    p: &mut [Lanes],
+    r: &[Lanes],
+    m: &[Lanes],
+    step: &Step,
+    coarse: Option<(&RigidCoarse, &[Lanes])>,
+) {
+    let (alpha, beta) = (&step.alpha, &step.beta);
+    for (j, ((xi, pi), (ri, mi))) in x
+        .iter_mut()
+        .zip(p.iter_mut())
+        .zip(r.iter().zip(m))
+        .enumerate()
+    {
+        for d in 0..6 {
+            for c in 0..6 {
+                xi[d][c] += pi[d][c] * alpha[c];
+            }
+        }
+        let zi = block_times(mi, ri);
+        match coarse {
+            None => {
+                for d in 0..6 {
+                    for c in 0..6 {
+                        pi[d][c] = zi[d][c] + pi[d][c] * beta[c];
+                    }
+                }
+            }
+            Some((coarse, zc)) => {
+                let pz = coarse.at(first + j, zc);
+                for d in 0..6 {
+                    for c in 0..6 {
+                        pi[d][c] = (zi[d][c] + pz[d][c]) + pi[d][c] * beta[c];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`direction_chunk`] compiled for AVX2 (the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn direction_chunk_avx2(
+    first: usize,
+    x: &mut [Lanes],
+    p: &mut [Lanes],
+    r: &[Lanes],
+    m: &[Lanes],
+    step: &Step,
+    coarse: Option<(&RigidCoarse, &[Lanes])>,
+) {
+    direction_chunk(first, x, p, r, m, step, coarse)
+}
+
+/// A CG step's coefficients per probe.
+struct Step {
+    alpha: [f64; 6],
+    beta: [f64; 6],
 }
 
 /// The kernels of a run: compiled for AVX2 where runtime detection found it (the default target has
@@ -430,21 +484,35 @@ impl Kernels {
         rotations: &[R],
         first: usize,
         forces: &[Force],
-        x: &mut [Lanes],
         r: &mut [Lanes],
-        z: &mut [Lanes],
-        p: &[Lanes],
         m: &[Lanes],
         alpha: &[f64; 6],
     ) -> ([f64; 6], [f64; 6]) {
         #[cfg(target_arch = "x86_64")]
         if self.avx2.is_some() {
             // SAFETY: as in `force_chunk`.
-            return unsafe {
-                update_chunk_avx2(op, rotations, first, forces, x, r, z, p, m, alpha)
-            };
+            return unsafe { update_chunk_avx2(op, rotations, first, forces, r, m, alpha) };
         }
-        update_chunk(op, rotations, first, forces, x, r, z, p, m, alpha)
+        update_chunk(op, rotations, first, forces, r, m, alpha)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn direction_chunk(
+        self,
+        first: usize,
+        x: &mut [Lanes],
+        p: &mut [Lanes],
+        r: &[Lanes],
+        m: &[Lanes],
+        step: &Step,
+        coarse: Option<(&RigidCoarse, &[Lanes])>,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2.is_some() {
+            // SAFETY: as in `force_chunk`.
+            return unsafe { direction_chunk_avx2(first, x, p, r, m, step, coarse) };
+        }
+        direction_chunk(first, x, p, r, m, step, coarse)
     }
 }
 
@@ -455,42 +523,21 @@ fn update<R: End>(
     op: &ContactOperator,
     rotations: &[R],
     forces: &[Force],
-    x: &mut [Lanes],
     r: &mut [Lanes],
-    z: &mut [Lanes],
-    p: &[Lanes],
     m: &[Lanes],
     alpha: &[f64; 6],
     kernels: Kernels,
     coarse: Option<&RigidCoarse>,
 ) -> ([f64; 6], [f64; 6], Option<Vec<Lanes>>) {
     type Part = (([f64; 6], [f64; 6]), Option<Vec<(usize, Lanes)>>);
-    let parts: Vec<Part> = x
+    let parts: Vec<Part> = r
         .par_chunks_mut(PARTICLE_CHUNK)
-        .zip(r.par_chunks_mut(PARTICLE_CHUNK))
-        .zip(z.par_chunks_mut(PARTICLE_CHUNK))
-        .zip(
-            p.par_chunks(PARTICLE_CHUNK)
-                .zip(m.par_chunks(PARTICLE_CHUNK)),
-        )
+        .zip(m.par_chunks(PARTICLE_CHUNK))
         .enumerate()
-        .map(|(chunk, (((x, r), z), (p, m)))| {
-            let dots = kernels.update_chunk(
-                op,
-                rotations,
-                chunk * PARTICLE_CHUNK,
-                forces,
-                x,
-                r,
-                z,
-                p,
-                m,
-                alpha,
-            );
-            (
-                dots,
-                coarse.map(|c| c.chunk_sums(chunk * PARTICLE_CHUNK, r)),
-            )
+        .map(|(chunk, (r, m))| {
+            let first = chunk * PARTICLE_CHUNK;
+            let dots = kernels.update_chunk(op, rotations, first, forces, r, m, alpha);
+            (dots, coarse.map(|c| c.chunk_sums(first, r)))
         })
         .collect();
     let (dots, sums): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
@@ -499,15 +546,16 @@ fn update<R: End>(
     (sum(rz), sum(rr), rc)
 }
 
-/// `rᵀz` and `rᵀr` per probe.
-fn particle_dots(r: &[Lanes], z: &[Lanes]) -> ([f64; 6], [f64; 6]) {
+/// `rᵀz` and `rᵀr` per probe, `z = M r` with the blocks `m` of `M` (`None`: `z = r`).
+fn particle_dots(r: &[Lanes], m: Option<&[Lanes]>) -> ([f64; 6], [f64; 6]) {
     let parts: Vec<([f64; 6], [f64; 6])> = r
         .par_chunks(PARTICLE_CHUNK)
-        .zip(z.par_chunks(PARTICLE_CHUNK))
-        .map(|(r, z)| {
+        .enumerate()
+        .map(|(chunk, r)| {
             let (mut rz, mut rr) = ([0.0; 6], [0.0; 6]);
-            for (ri, zi) in r.iter().zip(z) {
-                let (a, b) = (dots(ri, zi), dots(ri, ri));
+            for (j, ri) in r.iter().enumerate() {
+                let zi = m.map_or(*ri, |m| block_times(&m[chunk * PARTICLE_CHUNK + j], ri));
+                let (a, b) = (dots(ri, &zi), dots(ri, ri));
                 for c in 0..6 {
                     rz[c] += a[c];
                     rr[c] += b[c];
@@ -554,36 +602,25 @@ fn add_coarse(rz: &mut [f64; 6], dots: &[f64; 6]) {
     }
 }
 
-/// `p = z + β p`, plus `P z_c` with a coarse correction.
+/// The direction pass: `x += p α`, then `p = D⁺ r + β p`, plus `P z_c` with a coarse correction.
 fn next_direction(
+    x: &mut [Lanes],
     p: &mut [Lanes],
-    z: &[Lanes],
-    beta: &[f64; 6],
+    r: &[Lanes],
+    m: &[Lanes],
+    step: &Step,
     coarse: Option<(&RigidCoarse, &[Lanes])>,
+    kernels: Kernels,
 ) {
-    p.par_chunks_mut(PARTICLE_CHUNK)
-        .zip(z.par_chunks(PARTICLE_CHUNK))
+    x.par_chunks_mut(PARTICLE_CHUNK)
+        .zip(p.par_chunks_mut(PARTICLE_CHUNK))
+        .zip(
+            r.par_chunks(PARTICLE_CHUNK)
+                .zip(m.par_chunks(PARTICLE_CHUNK)),
+        )
         .enumerate()
-        .for_each(|(chunk, (p, z))| {
-            for (j, (pi, zi)) in p.iter_mut().zip(z).enumerate() {
-                match coarse {
-                    None => {
-                        for d in 0..6 {
-                            for c in 0..6 {
-                                pi[d][c] = zi[d][c] + pi[d][c] * beta[c];
-                            }
-                        }
-                    }
-                    Some((coarse, zc)) => {
-                        let pz = coarse.at(chunk * PARTICLE_CHUNK + j, zc);
-                        for d in 0..6 {
-                            for c in 0..6 {
-                                pi[d][c] = (zi[d][c] + pz[d][c]) + pi[d][c] * beta[c];
-                            }
-                        }
-                    }
-                }
-            }
+        .for_each(|(chunk, ((x, p), (r, m)))| {
+            kernels.direction_chunk(chunk * PARTICLE_CHUNK, x, p, r, m, step, coarse);
         });
 }
 
@@ -612,19 +649,27 @@ fn block_jacobi_cg_on<M: Contact>(
     let m: Vec<Lanes> = jacobi.par_iter().map(to_lanes).collect();
     let mut r: Vec<Lanes> = b.par_iter().map(to_lanes).collect();
     let mut x = vec![[[0.0; 6]; 6]; n];
-    let mut z: Vec<Lanes> = r
-        .par_iter()
-        .zip(m.par_iter())
-        .map(|(r, m)| block_times(m, r))
-        .collect();
+    let mut p = vec![[[0.0; 6]; 6]; n];
     let mut work = vec![[[0.0; 6]; 3]; op.ends.len()];
-    let (mut rz, mut rr) = particle_dots(&r, &z);
-    let mut p = z.clone();
-    if let Some(coarse) = coarse {
+    let (mut rz, mut rr) = particle_dots(&r, Some(&m));
+    let first = Step {
+        alpha: [0.0; 6],
+        beta: [0.0; 6],
+    };
+    let zc = coarse.map(|coarse| {
         let (zc, dots) = coarse.solve(&r);
         add_coarse(&mut rz, &dots);
-        next_direction(&mut p, &z, &[0.0; 6], Some((coarse, &zc)));
-    }
+        zc
+    });
+    next_direction(
+        &mut x,
+        &mut p,
+        &r,
+        &m,
+        &first,
+        coarse.zip(zc.as_deref()),
+        kernels,
+    );
     let mut iterations = 0;
     let watched = active.iter().position(|&a| a);
     let (mut alphas, mut betas) = (Vec::new(), Vec::new());
@@ -647,9 +692,8 @@ fn block_jacobi_cg_on<M: Contact>(
                 0.0
             }
         });
-        let (mut rz_new, rr_new, rc) = update(
-            op, &rotations, &work, &mut x, &mut r, &mut z, &p, &m, &alpha, kernels, coarse,
-        );
+        let (mut rz_new, rr_new, rc) =
+            update(op, &rotations, &work, &mut r, &m, &alpha, kernels, coarse);
         let zc = coarse.zip(rc).map(|(coarse, rc)| {
             let (zc, dots) = coarse.solve_restricted(rc);
             add_coarse(&mut rz_new, &dots);
@@ -661,7 +705,16 @@ fn block_jacobi_cg_on<M: Contact>(
             alphas.push(alpha[w]);
             betas.push(beta[w]);
         }
-        next_direction(&mut p, &z, &beta, coarse.zip(zc.as_deref()));
+        let step = Step { alpha, beta };
+        next_direction(
+            &mut x,
+            &mut p,
+            &r,
+            &m,
+            &step,
+            coarse.zip(zc.as_deref()),
+            kernels,
+        );
         rz = rz_new;
         rr = rr_new;
     };
@@ -895,7 +948,7 @@ fn block_cg_on<M: Contact>(
             })
             .collect::<Vec<_>>(),
     );
-    let mut rr = particle_dots(&r, &r).1;
+    let mut rr = particle_dots(&r, None).1;
     let mut iterations = 0;
     let converged =
         |rr: &[f64; 6]| (0..6).all(|a| !active[a] || rr[a].sqrt() <= tolerance * reference[a]);

@@ -1,6 +1,7 @@
 //! Contact mechanics of frozen linear contacts (Eqs. 5–14): kinematics `Δ = B U`, stiffness `f = S Δ`.
 
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3};
+use rayon::prelude::*;
 
 use crate::io::assembly::Dimension;
 use crate::model::mandel;
@@ -202,6 +203,16 @@ impl ContactElement {
         ]
     }
 
+    /// The diagonal block `W_pᵀ S B_p` (or at `q`, `W_qᵀ S B_q`) of [`ContactElement::blocks`], with the
+    /// same bits.
+    pub fn diagonal_block(&self, at_q: bool) -> Matrix6<f64> {
+        if at_q {
+            self.wq.transpose() * (self.s * self.bq)
+        } else {
+            self.wp.transpose() * (self.s * self.bp)
+        }
+    }
+
     /// The element of a 2D (planar) network: `S` projected onto the plane, `P S P` with `P = diag(1, 1, 0)`.
     ///
     /// With `n_z = 0` exactly the operators already decouple, entry by entry, into in-plane dofs
@@ -218,6 +229,14 @@ impl ContactElement {
     pub fn mean_forces(&self) -> (Matrix6<f64>, Matrix6<f64>) {
         let sm = self.s * self.mean;
         (-(self.wp.transpose() * sm), -(self.wq.transpose() * sm))
+    }
+
+    /// One end's right-hand side of [`ContactElement::mean_forces`] (`at_q`: the `q` end's), with the same
+    /// bits.
+    pub fn mean_force(&self, at_q: bool) -> Matrix6<f64> {
+        let sm = self.s * self.mean;
+        let w = if at_q { &self.wq } else { &self.wp };
+        -(w.transpose() * sm)
     }
 
     /// Relative displacement `Δ = Δ̄ + B U'` for the six probes, given the ends' fluctuations (6 × probe).
@@ -240,7 +259,7 @@ pub fn elements_with(
     let planar = network.dimension == Dimension::Two;
     network
         .contacts
-        .iter()
+        .par_iter()
         .map(|c| {
             let radii = (network.radius[c.p], network.radius[c.q]);
             let e = ContactElement::with_convention(c.p, c.q, c.branch, radii, law, convention);
