@@ -237,18 +237,6 @@ fn force_chunk<M: Contact>(
     dots
 }
 
-/// [`force_chunk`] compiled for AVX2 (the same operations in the same order: the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn force_chunk_avx2<M: Contact>(
-    x: &[Lanes],
-    f: &mut [Force],
-    ends: &[(usize, usize)],
-    mats: &[M],
-) -> [f64; 6] {
-    force_chunk(x, f, ends, mats)
-}
-
 /// The rotation part `R` of each contact end, in the order of the incidence lists: the particle pass
 /// reads them in turn, where the contacts' own (in contact order) would be a scattered read.
 fn incidence_rotations<M: Contact>(op: &ContactOperator, mats: &[M]) -> Vec<M::End> {
@@ -359,21 +347,6 @@ fn update_chunk<R: End>(
     (rz, rr)
 }
 
-/// [`update_chunk`] compiled for AVX2 (the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn update_chunk_avx2<R: End>(
-    op: &ContactOperator,
-    rotations: &[R],
-    first: usize,
-    forces: &[Force],
-    r: &mut [Lanes],
-    m: &[Lanes],
-    alpha: &[f64; 6],
-) -> ([f64; 6], [f64; 6]) {
-    update_chunk(op, rotations, first, forces, r, m, alpha)
-}
-
 /// One chunk of the direction pass, its first particle `first`: `x += p α` with the step's `p`, then
 /// `p = z + P z_c + β p` with `z = D⁺ r` (`P z_c` with a coarse correction).
 #[inline(always)]
@@ -419,21 +392,6 @@ fn direction_chunk(
     }
 }
 
-/// [`direction_chunk`] compiled for AVX2 (the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn direction_chunk_avx2(
-    first: usize,
-    x: &mut [Lanes],
-    p: &mut [Lanes],
-    r: &[Lanes],
-    m: &[Lanes],
-    step: &Step,
-    coarse: Option<(&RigidCoarse, &[Lanes])>,
-) {
-    direction_chunk(first, x, p, r, m, step, coarse)
-}
-
 /// A CG step's coefficients per probe.
 struct Step {
     alpha: [f64; 6],
@@ -460,60 +418,57 @@ impl Kernels {
     fn plain() -> Self {
         Self { avx2: None }
     }
+}
 
-    fn force_chunk<M: Contact>(
-        self,
-        x: &[Lanes],
-        f: &mut [Force],
-        ends: &[(usize, usize)],
-        mats: &[M],
-    ) -> [f64; 6] {
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2.is_some() {
-            // SAFETY: `force_chunk_avx2` needs AVX2 and FMA; the token exists only where runtime
-            // detection found both.
-            return unsafe { force_chunk_avx2(x, f, ends, mats) };
+/// For each kernel `plain`: its `twin` compiled for AVX2 + FMA (the same operations in the same order:
+/// the same bits), and the method of [`Kernels`] that runs the twin where runtime detection found both
+/// features, else `plain`.
+macro_rules! dispatched {
+    ($($plain:ident, $twin:ident $(<$g:ident: $bound:ident>)? ($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty;)*) => {
+        $(
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            #[allow(clippy::too_many_arguments, clippy::unused_unit)]
+            fn $twin $(<$g: $bound>)? ($($arg: $ty),*) -> $ret {
+                $plain($($arg),*)
+            }
+        )*
+        impl Kernels {
+            $(
+                #[allow(clippy::too_many_arguments, clippy::unused_unit)]
+                fn $plain $(<$g: $bound>)? (self, $($arg: $ty),*) -> $ret {
+                    #[cfg(target_arch = "x86_64")]
+                    if self.avx2.is_some() {
+                        // SAFETY: the twin needs AVX2 and FMA; the token exists only where runtime
+                        // detection found both.
+                        return unsafe { $twin($($arg),*) };
+                    }
+                    $plain($($arg),*)
+                }
+            )*
         }
-        force_chunk(x, f, ends, mats)
-    }
+    };
+}
 
-    #[allow(clippy::too_many_arguments)]
-    fn update_chunk<R: End>(
-        self,
-        op: &ContactOperator,
-        rotations: &[R],
-        first: usize,
-        forces: &[Force],
-        r: &mut [Lanes],
-        m: &[Lanes],
-        alpha: &[f64; 6],
-    ) -> ([f64; 6], [f64; 6]) {
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2.is_some() {
-            // SAFETY: as in `force_chunk`.
-            return unsafe { update_chunk_avx2(op, rotations, first, forces, r, m, alpha) };
-        }
-        update_chunk(op, rotations, first, forces, r, m, alpha)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn direction_chunk(
-        self,
-        first: usize,
-        x: &mut [Lanes],
-        p: &mut [Lanes],
-        r: &[Lanes],
-        m: &[Lanes],
-        step: &Step,
+dispatched! {
+    force_chunk, force_chunk_avx2<M: Contact>(
+        x: &[Lanes], f: &mut [Force], ends: &[(usize, usize)], mats: &[M],
+    ) -> [f64; 6];
+    update_chunk, update_chunk_avx2<R: End>(
+        op: &ContactOperator, rotations: &[R], first: usize, forces: &[Force], r: &mut [Lanes],
+        m: &[Lanes], alpha: &[f64; 6],
+    ) -> ([f64; 6], [f64; 6]);
+    direction_chunk, direction_chunk_avx2(
+        first: usize, x: &mut [Lanes], p: &mut [Lanes], r: &[Lanes], m: &[Lanes], step: &Step,
         coarse: Option<(&RigidCoarse, &[Lanes])>,
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2.is_some() {
-            // SAFETY: as in `force_chunk`.
-            return unsafe { direction_chunk_avx2(first, x, p, r, m, step, coarse) };
-        }
-        direction_chunk(first, x, p, r, m, step, coarse)
-    }
+    ) -> ();
+    force_gram_chunk, force_gram_chunk_avx2<M: Contact>(
+        x: &[Lanes], f: &mut [Force], ends: &[(usize, usize)], mats: &[M],
+    ) -> Small;
+    block_update_chunk, block_update_chunk_avx2<R: End>(
+        op: &ContactOperator, rotations: &[R], first: usize, forces: &[Force], x: &mut [Lanes],
+        r: &mut [Lanes], z: &mut [Lanes], w: &[Lanes], m: &[Lanes], c: &Small,
+    ) -> BlockSums;
 }
 
 /// The particle pass of one step over every chunk, with the coarse restriction `Pᵀ r` of each chunk
@@ -776,18 +731,6 @@ fn force_gram_chunk<M: Contact>(
     g
 }
 
-/// [`force_gram_chunk`] compiled for AVX2 (the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn force_gram_chunk_avx2<M: Contact>(
-    x: &[Lanes],
-    f: &mut [Force],
-    ends: &[(usize, usize)],
-    mats: &[M],
-) -> Small {
-    force_gram_chunk(x, f, ends, mats)
-}
-
 /// What block CG's particle pass sums: `zᵀr`, `rᵀr`'s diagonal and `(K w)ᵀ z`.
 type BlockSums = (Small, [f64; 6], Small);
 
@@ -831,25 +774,6 @@ fn block_update_chunk<R: End>(
         }
     }
     (zr, rr, kwz)
-}
-
-/// [`block_update_chunk`] compiled for AVX2 (the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn block_update_chunk_avx2<R: End>(
-    op: &ContactOperator,
-    rotations: &[R],
-    first: usize,
-    forces: &[Force],
-    x: &mut [Lanes],
-    r: &mut [Lanes],
-    z: &mut [Lanes],
-    w: &[Lanes],
-    m: &[Lanes],
-    c: &Small,
-) -> BlockSums {
-    block_update_chunk(op, rotations, first, forces, x, r, z, w, m, c)
 }
 
 /// Directions of the search block whose share of `wᵀ K w`, once each column is scaled to 1, falls below
@@ -964,14 +888,7 @@ fn block_cg_on<M: Contact>(
             work.par_chunks_mut(CONTACT_CHUNK)
                 .zip(op.ends.par_chunks(CONTACT_CHUNK))
                 .zip(mats.par_chunks(CONTACT_CHUNK))
-                .map(|((f, ends), mats)| {
-                    #[cfg(target_arch = "x86_64")]
-                    if kernels.avx2.is_some() {
-                        // SAFETY: `force_gram_chunk_avx2` needs AVX2 and FMA, which detection found.
-                        return unsafe { force_gram_chunk_avx2(&w, f, ends, mats) };
-                    }
-                    force_gram_chunk(&w, f, ends, mats)
-                })
+                .map(|((f, ends), mats)| kernels.force_gram_chunk(&w, f, ends, mats))
                 .collect::<Vec<_>>(),
         );
         let g_inv = deflated_inverse(&g);
@@ -988,14 +905,7 @@ fn block_cg_on<M: Contact>(
             .enumerate()
             .map(|(chunk, (((x, r), z), (w, m)))| {
                 let first = chunk * PARTICLE_CHUNK;
-                #[cfg(target_arch = "x86_64")]
-                if kernels.avx2.is_some() {
-                    // SAFETY: `block_update_chunk_avx2` needs AVX2 and FMA, which detection found.
-                    return unsafe {
-                        block_update_chunk_avx2(op, &rotations, first, forces, x, r, z, w, m, &c)
-                    };
-                }
-                block_update_chunk(op, &rotations, first, forces, x, r, z, w, m, &c)
+                kernels.block_update_chunk(op, &rotations, first, forces, x, r, z, w, m, &c)
             })
             .collect();
         let mut kwz_parts = Vec::with_capacity(parts.len());
