@@ -494,6 +494,23 @@ pub(super) fn rhs_from_loads(
     (b, scale.map(f64::sqrt))
 }
 
+/// CG's step length per probe, `α = rᵀz / pᵀKp`; zero for a probe whose `rᵀz` or `pᵀKp` is not
+/// positive (converged or inactive: its search direction may vanish).
+pub(super) fn step_length(rz: &[f64], pkp: &[f64]) -> [f64; 6] {
+    std::array::from_fn(|a| {
+        if pkp[a] > 0.0 && rz[a] > 0.0 {
+            rz[a] / pkp[a]
+        } else {
+            0.0
+        }
+    })
+}
+
+/// CG's direction update per probe, `β = r_newᵀz_new / rᵀz`; zero where `rᵀz` is not positive.
+pub(super) fn direction_ratio(rz_new: &[f64], rz: &[f64]) -> [f64; 6] {
+    std::array::from_fn(|a| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 })
+}
+
 /// Watches CG's Lanczos coefficients (alphas, betas) and says when the run is too slow to go on.
 pub(super) type CgMonitor<'a> = dyn FnMut(&[f64], &[f64]) -> bool + 'a;
 
@@ -1130,14 +1147,7 @@ impl SymmetricSystem {
             }
             iterations += 1;
             let pkp = self.op.apply(&p, &mut kp);
-            // Probes already converged (or inactive) keep alpha = 0: their search directions may vanish.
-            let alpha = Vector6::from_fn(|a, _| {
-                if pkp[a] > 0.0 && rz[a] > 0.0 {
-                    rz[a] / pkp[a]
-                } else {
-                    0.0
-                }
-            });
+            let alpha = Vector6::from(step_length(rz.as_slice(), pkp.as_slice()));
             let (rz_new, rr_new) = step(
                 &mut x,
                 &mut r,
@@ -1148,7 +1158,7 @@ impl SymmetricSystem {
                 precond,
                 &mut self.op,
             );
-            let beta = Vector6::from_fn(|a, _| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
+            let beta = Vector6::from(direction_ratio(rz_new.as_slice(), rz.as_slice()));
             if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
                 alphas.push(alpha[w]);
                 betas.push(beta[w]);
@@ -1251,13 +1261,7 @@ impl SymmetricSystem {
             iterations += 1;
             ssor.transformed_apply(&p, &mut ap, &mut t, &mut u);
             let pap = column_dots(&p, &ap);
-            let alpha = Vector6::from_fn(|a, _| {
-                if pap[a] > 0.0 && rz[a] > 0.0 {
-                    rz[a] / pap[a]
-                } else {
-                    0.0
-                }
-            });
+            let alpha = Vector6::from(step_length(rz.as_slice(), pap.as_slice()));
             let da = Matrix6::from_diagonal(&alpha);
             let rz_new = xh
                 .par_iter_mut()
@@ -1275,7 +1279,7 @@ impl SymmetricSystem {
                 .collect::<Vec<_>>()
                 .into_iter()
                 .fold(Vector6::zeros(), |s, v| s + v);
-            let beta = Vector6::from_fn(|a, _| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
+            let beta = Vector6::from(direction_ratio(rz_new.as_slice(), rz.as_slice()));
             if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
                 alphas.push(alpha[w]);
                 betas.push(beta[w]);
@@ -2069,6 +2073,44 @@ mod tests {
             assert_eq!(sorted, (0..net.len()).collect::<Vec<_>>());
         }
         assert_eq!(own[0], 0);
+    }
+
+    /// The exact solve's bits do not depend on the thread count (docs/METHOD.md, Kernels): the lane CG
+    /// with block-Jacobi and with the two-level coarse level, and the direct solve, on one thread and on
+    /// three.
+    #[test]
+    fn the_answer_does_not_depend_on_the_thread_count() {
+        let net = fixture("jammed-z6-2000");
+        let elements = contact::elements(&net, &ContactLaw::with_ratio(0.5));
+        let kinds = [
+            (Solver::Cg, PreconditionerKind::BlockJacobi),
+            (Solver::Cg, PreconditionerKind::TwoLevel),
+            (Solver::Direct, PreconditionerKind::Auto),
+        ];
+        for (solver, preconditioner) in kinds {
+            let options = ExactOptions {
+                solver,
+                preconditioner,
+                ..ExactOptions::default()
+            };
+            let on = |threads| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .expect("a thread pool");
+                pool.install(|| solve(&net, &elements, &options).expect("solved"))
+            };
+            let (one, three) = (on(1), on(3));
+            assert!(
+                one.residual <= options.tolerance,
+                "{solver:?} {preconditioner:?}"
+            );
+            assert_eq!(
+                one.iterations, three.iterations,
+                "{solver:?} {preconditioner:?}"
+            );
+            assert_eq!(one.field, three.field, "{solver:?} {preconditioner:?}");
+        }
     }
 
     /// The parallel per-particle sums of the diagonal blocks and loads have the bits of the serial loop

@@ -18,7 +18,9 @@ use rayon::prelude::*;
 
 use crate::estimate::coarse::RigidCoarse;
 use crate::estimate::cpu::Avx2Fma;
-use crate::estimate::exact::{CgMonitor, CgRun, ContactOperator, Stop, limit_reached};
+use crate::estimate::exact::{
+    CgMonitor, CgRun, ContactOperator, Stop, direction_ratio, limit_reached, step_length,
+};
 
 /// One particle's six dofs (rows) for the six probes (lanes).
 pub(super) type Lanes = [[f64; 6]; 6];
@@ -639,14 +641,7 @@ fn block_jacobi_cg_on<M: Contact>(
         }
         iterations += 1;
         let pkp = forces(op, mats, &p, &mut work, kernels);
-        // Probes already converged (or inactive) keep alpha = 0: their search directions may vanish.
-        let alpha: [f64; 6] = std::array::from_fn(|a| {
-            if pkp[a] > 0.0 && rz[a] > 0.0 {
-                rz[a] / pkp[a]
-            } else {
-                0.0
-            }
-        });
+        let alpha = step_length(&rz, &pkp);
         let (mut rz_new, rr_new, rc) =
             update(op, &rotations, &work, &mut r, &m, &alpha, kernels, coarse);
         let zc = coarse.zip(rc).map(|(coarse, rc)| {
@@ -654,8 +649,7 @@ fn block_jacobi_cg_on<M: Contact>(
             add_coarse(&mut rz_new, &dots);
             zc
         });
-        let beta: [f64; 6] =
-            std::array::from_fn(|a| if rz[a] > 0.0 { rz_new[a] / rz[a] } else { 0.0 });
+        let beta = direction_ratio(&rz_new, &rz);
         if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
             alphas.push(alpha[w]);
             betas.push(beta[w]);
