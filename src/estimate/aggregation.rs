@@ -34,8 +34,7 @@ pub(crate) fn aggregate(
     radii: &[f64],
     radius: usize,
 ) -> Aggregates {
-    let ends: Vec<(usize, usize)> = elements.iter().map(|e| (rank[e.p], rank[e.q])).collect();
-    let (start, edges) = crate::model::network::incidence_lists(n, ends.iter().copied());
+    let (ends, start, edges) = contact_graph(n, elements, rank);
     let unassigned = usize::MAX;
     let mut of = vec![unassigned; n];
     // Positions relative to the aggregate's seed, unwrapped along the contacts that reached them.
@@ -71,6 +70,22 @@ pub(crate) fn aggregate(
         count += 1;
     }
     rigid_maps(of, count, &members, &offset, radii)
+}
+
+/// The contacts' ends in the solver order (`rank`-mapped).
+fn ranked_ends(elements: &[ContactElement], rank: &[usize]) -> Vec<(usize, usize)> {
+    elements.iter().map(|e| (rank[e.p], rank[e.q])).collect()
+}
+
+/// The contacts' ends in the solver order and the incidence lists over particles `0..n`.
+fn contact_graph(
+    n: usize,
+    elements: &[ContactElement],
+    rank: &[usize],
+) -> (Vec<(usize, usize)>, Vec<usize>, Vec<usize>) {
+    let ends = ranked_ends(elements, rank);
+    let (start, edges) = crate::model::network::incidence_lists(n, ends.iter().copied());
+    (ends, start, edges)
 }
 
 /// The particle across contact `(p, q)` (branch vector p to q) from its end `i`, and the step to it.
@@ -118,7 +133,7 @@ pub(crate) fn partitioned(
     radii: &[f64],
     parts: usize,
 ) -> Option<Aggregates> {
-    let ends: Vec<(usize, usize)> = elements.iter().map(|e| (rank[e.p], rank[e.q])).collect();
+    let ends = ranked_ends(elements, rank);
     let part = crate::estimate::metis::partition(n, &ends, parts)?;
     Some(labelled(n, elements, rank, radii, &part))
 }
@@ -170,8 +185,7 @@ pub(crate) fn labelled(
     radii: &[f64],
     part: &[usize],
 ) -> Aggregates {
-    let ends: Vec<(usize, usize)> = elements.iter().map(|e| (rank[e.p], rank[e.q])).collect();
-    let (start, edges) = crate::model::network::incidence_lists(n, ends.iter().copied());
+    let (ends, start, edges) = contact_graph(n, elements, rank);
     let unassigned = usize::MAX;
     let mut of = vec![unassigned; n];
     let mut offset = vec![Vector3::zeros(); n];

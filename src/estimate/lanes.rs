@@ -318,6 +318,16 @@ fn dots(a: &Lanes, b: &Lanes) -> [f64; 6] {
     s
 }
 
+/// `rz += rᵀz`, `rr += rᵀr` lane-wise over one particle.
+#[inline(always)]
+fn add_dots(rz: &mut [f64; 6], rr: &mut [f64; 6], r: &Lanes, z: &Lanes) {
+    let (a, b) = (dots(r, z), dots(r, r));
+    for c in 0..6 {
+        rz[c] += a[c];
+        rr[c] += b[c];
+    }
+}
+
 /// One chunk of the particle pass, its first particle `first`: `K p` gathered, `r −= K p α`, and the
 /// chunk's `rᵀz`, `rᵀr` with `z = D⁺ r` (not stored: the direction pass makes it again from `r`, which
 /// reads less memory than a stored `z` written here).
@@ -339,12 +349,7 @@ fn update_chunk<R: End>(
                 ri[d][c] -= kp[d][c] * alpha[c];
             }
         }
-        let zi = block_times(mi, ri);
-        let (a, b) = (dots(ri, &zi), dots(ri, ri));
-        for c in 0..6 {
-            rz[c] += a[c];
-            rr[c] += b[c];
-        }
+        add_dots(&mut rz, &mut rr, ri, &block_times(mi, ri));
     }
     (rz, rr)
 }
@@ -512,11 +517,7 @@ fn particle_dots(r: &[Lanes], m: Option<&[Lanes]>) -> ([f64; 6], [f64; 6]) {
             let (mut rz, mut rr) = ([0.0; 6], [0.0; 6]);
             for (j, ri) in r.iter().enumerate() {
                 let zi = m.map_or(*ri, |m| block_times(&m[chunk * PARTICLE_CHUNK + j], ri));
-                let (a, b) = (dots(ri, &zi), dots(ri, ri));
-                for c in 0..6 {
-                    rz[c] += a[c];
-                    rr[c] += b[c];
-                }
+                add_dots(&mut rz, &mut rr, ri, &zi);
             }
             (rz, rr)
         })
