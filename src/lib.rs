@@ -6,6 +6,7 @@
 
 pub mod dem;
 pub mod estimate;
+pub mod huge_pages;
 pub mod io;
 pub mod model;
 pub mod progress;

@@ -25,6 +25,10 @@ use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueEr
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
+/// Transparent huge pages for the solvers' large vectors, as in `lafield-validate` (`lafield::huge_pages`).
+#[global_allocator]
+static ALLOCATOR: lafield::huge_pages::HugePages = lafield::huge_pages::HugePages;
+
 /// An assembly error as a Python exception: files that cannot be read or written are `OSError`,
 /// everything else is bad input, `ValueError`, with the library's message (file or array, line or row, id).
 fn assembly_err(e: AssemblyError) -> PyErr {

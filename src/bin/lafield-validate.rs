@@ -22,6 +22,10 @@ use lafield::report;
 use lafield::report::meaningful;
 use lafield::report::scene::Scene;
 
+/// Transparent huge pages for the solvers' large vectors (`lafield::huge_pages`).
+#[global_allocator]
+static ALLOCATOR: lafield::huge_pages::HugePages = lafield::huge_pages::HugePages;
+
 #[derive(Parser)]
 #[command(
     version,

@@ -305,19 +305,29 @@ fn contact_force(m: &[[f64; 9]; 3], xp: &[f64], xq: &[f64], f: &mut [f64; 18]) {
 impl ContactOperator {
     /// `None` when some contact's translation blocks are not exactly `∓I`. Particle `i` is `rank[i]` here.
     pub(super) fn new(n: usize, elements: &[ContactElement], rank: &[usize]) -> Option<Self> {
-        let mut ends = Vec::with_capacity(elements.len());
-        let mut mats = Vec::with_capacity(elements.len());
+        let (ends, mats): (Vec<_>, Vec<[[f64; 9]; 3]>);
         // Contacts in the order of their first end, so that the force pass sweeps x almost in order.
+        // The keys are read once: a sort reading them from the elements would scatter over ~1 kB each.
+        // Ties in contact order, as a stable sort leaves them.
+        let first: Vec<usize> = elements
+            .par_iter()
+            .map(|e| rank[e.p].min(rank[e.q]))
+            .collect();
         let mut order: Vec<usize> = (0..elements.len()).collect();
-        order.sort_by_key(|&c| rank[elements[c].p].min(rank[elements[c].q]));
+        order.par_sort_unstable_by_key(|&c| (first[c], c));
         let parts: Option<Vec<_>> = order
             .par_iter()
-            .map(|&c| elements[c].rotation_parts())
+            .map(|&c| {
+                let e = &elements[c];
+                e.rotation_parts().map(|(rp, rq)| {
+                    (
+                        (rank[e.p], rank[e.q]),
+                        [row_major(&e.s), row_major(&rp), row_major(&rq)],
+                    )
+                })
+            })
             .collect();
-        for (e, (rp, rq)) in order.iter().map(|&c| &elements[c]).zip(parts?) {
-            ends.push((rank[e.p], rank[e.q]));
-            mats.push([row_major(&e.s), row_major(&rp), row_major(&rq)]);
-        }
+        (ends, mats) = parts?.into_par_iter().unzip();
         // The shared incidence lists, with each contact's end in the low bit. A contact of a particle with
         // its own image is listed twice in a row, its p end first.
         let (start, edges) = incidence_lists(n, ends.iter().copied());
@@ -441,17 +451,31 @@ pub fn right_hand_side(network: &Network, elements: &[ContactElement]) -> (Field
         network.len(),
         elements,
         (Matrix6::zeros(), Vector6::zeros()),
-        |(b, squares), e, at_q| {
-            let f = e.mean_force(at_q);
-            *b += f;
-            *squares += f.component_mul(&f).row_sum().transpose();
-        },
+        add_mean_force,
     );
-    let scale = loads.iter().fold(Vector6::zeros(), |s, (_, v)| s + v);
-    (
-        loads.into_iter().map(|(b, _)| b).collect(),
-        scale.map(f64::sqrt),
-    )
+    loads_and_scale(loads.into_iter())
+}
+
+/// Adds one contact end's mean-field load to a particle's `(b, Σ squares)`.
+fn add_mean_force((b, squares): &mut (Matrix6<f64>, Vector6<f64>), e: &ContactElement, at_q: bool) {
+    let f = e.mean_force(at_q);
+    *b += f;
+    *squares += f.component_mul(&f).row_sum().transpose();
+}
+
+/// The loads `b` and the force scale `√Σ squares` from each particle's `(b, Σ squares)`, in particle
+/// order.
+fn loads_and_scale(
+    loads: impl Iterator<Item = (Matrix6<f64>, Vector6<f64>)>,
+) -> (Field, Vector6<f64>) {
+    let mut scale = Vector6::zeros();
+    let b = loads
+        .map(|(b, squares)| {
+            scale += squares;
+            b
+        })
+        .collect();
+    (b, scale.map(f64::sqrt))
 }
 
 /// Per particle, `add(sum, c, at_q)` from `zero` over its contacts `c` in contact order (`at_q`: which
@@ -1019,10 +1043,13 @@ impl SymmetricSystem {
         for (k, &i) in order.iter().enumerate() {
             rank[i] = k;
         }
-        let diag = per_particle(n, elements, Matrix6::zeros(), |d, e, at_q| {
+        // One sweep over each particle's contacts for its diagonal block and its load.
+        let zero = (Matrix6::zeros(), (Matrix6::zeros(), Vector6::zeros()));
+        let blocks_and_loads = per_particle(n, elements, zero, |(d, load), e, at_q| {
             *d += e.diagonal_block(at_q);
+            add_mean_force(load, e, at_q);
         });
-        let diag = order.iter().map(|&i| diag[i]).collect();
+        let diag = order.iter().map(|&i| blocks_and_loads[i].0).collect();
         let op = match ContactOperator::new(n, elements, &rank) {
             Some(op) => SymmetricOperator::Contacts(op, Vec::new()),
             None => SymmetricOperator::Blocks(BlockOperator::new(
@@ -1030,7 +1057,7 @@ impl SymmetricSystem {
                 elements.iter().map(|e| (rank[e.p], rank[e.q], e.blocks())),
             )),
         };
-        let (b, scale) = right_hand_side(network, elements);
+        let (b, scale) = loads_and_scale(blocks_and_loads.into_iter().map(|(_, load)| load));
         let b: Field = order.iter().map(|&i| b[i]).collect();
         let (active, reference) = loaded_probes(&b, &scale);
         Self {
