@@ -10,6 +10,7 @@
 //! block-Jacobi CG resolves slowly; the coarse operator is `A_c = Pᵀ K P`, block by block.
 
 use nalgebra::{Matrix3, Matrix6, Vector3};
+use rayon::prelude::*;
 
 use crate::model::contact::ContactElement;
 
@@ -227,37 +228,61 @@ pub(crate) fn rigid_coarse_operator(
     elements: &[ContactElement],
     rank: &[usize],
 ) -> (Vec<Matrix6<f64>>, Vec<CoarseCoupling>) {
-    let mut diag = vec![Matrix6::zeros(); aggregates.count];
-    let mut pairs: Vec<(usize, usize, Matrix6<f64>)> = Vec::new();
-    for e in elements {
-        let (p, q) = (rank[e.p], rank[e.q]);
-        let (a, b) = (aggregates.of[p], aggregates.of[q]);
-        let gp = e.bp * aggregates.prolongation[p];
-        let gq = e.bq * aggregates.prolongation[q];
-        if a == b {
-            let g = gp + gq;
-            diag[a] += g.transpose() * e.s * g;
-            continue;
-        }
-        diag[a] += gp.transpose() * e.s * gp;
-        diag[b] += gq.transpose() * e.s * gq;
-        let coupling = gp.transpose() * e.s * gq;
-        if a < b {
-            pairs.push((a, b, coupling));
-        } else {
-            pairs.push((b, a, coupling.transpose()));
+    // Each aggregate's contacts in contact order (a contact between two aggregates in both lists), so
+    // the aggregates run in parallel with the bits of a serial loop over the contacts.
+    let mut contacts: Vec<Vec<usize>> = vec![Vec::new(); aggregates.count];
+    for (k, e) in elements.iter().enumerate() {
+        let (a, b) = (aggregates.of[rank[e.p]], aggregates.of[rank[e.q]]);
+        contacts[a].push(k);
+        if b != a {
+            contacts[b].push(k);
         }
     }
-    pairs.sort_by_key(|&(a, b, _)| (a, b));
+    let per_aggregate: Vec<(Matrix6<f64>, Row)> = contacts
+        .par_iter()
+        .enumerate()
+        .map(|(own, list)| {
+            let mut diag = Matrix6::zeros();
+            // The couplings `A_ab` with `b > a = own`, summed in contact order.
+            let mut couplings = Row::new();
+            for &k in list {
+                let e = &elements[k];
+                let (p, q) = (rank[e.p], rank[e.q]);
+                let (a, b) = (aggregates.of[p], aggregates.of[q]);
+                let gp = e.bp * aggregates.prolongation[p];
+                let gq = e.bq * aggregates.prolongation[q];
+                if a == b {
+                    let g = gp + gq;
+                    diag += g.transpose() * e.s * g;
+                    continue;
+                }
+                if own == a {
+                    diag += gp.transpose() * e.s * gp;
+                } else {
+                    diag += gq.transpose() * e.s * gq;
+                }
+                if own == a.min(b) {
+                    let coupling = gp.transpose() * e.s * gq;
+                    let (other, block) = if a < b {
+                        (b, coupling)
+                    } else {
+                        (a, coupling.transpose())
+                    };
+                    match couplings.iter_mut().find(|(c, _)| *c == other) {
+                        Some((_, sum)) => *sum += block,
+                        None => couplings.push((other, block)),
+                    }
+                }
+            }
+            couplings.sort_by_key(|&(b, _)| b);
+            (diag, couplings)
+        })
+        .collect();
+    let mut diag = Vec::with_capacity(aggregates.count);
     let mut couplings: Vec<CoarseCoupling> = Vec::new();
-    for (a, b, m) in pairs {
-        match couplings.last_mut() {
-            Some((la, lb, sum, _)) if (*la, *lb) == (a, b) => *sum += m,
-            _ => couplings.push((a, b, m, Matrix6::zeros())),
-        }
-    }
-    for c in &mut couplings {
-        c.3 = c.2.transpose();
+    for (a, (d, row)) in per_aggregate.into_iter().enumerate() {
+        diag.push(d);
+        couplings.extend(row.into_iter().map(|(b, m)| (a, b, m, m.transpose())));
     }
     (diag, couplings)
 }
@@ -281,7 +306,10 @@ pub(crate) struct Prolongation {
 }
 
 /// Per row, `(aggregate, block)` pairs, several for one aggregate adding up.
-type Rows = Vec<Vec<(usize, Matrix6<f64>)>>;
+type Rows = Vec<Row>;
+
+/// One row's `(aggregate, block)` pairs.
+type Row = Vec<(usize, Matrix6<f64>)>;
 
 /// Adds `block` at column `a` of a row kept short (a handful of aggregates).
 fn add_to_row(row: &mut Vec<(usize, Matrix6<f64>)>, a: usize, block: Matrix6<f64>) {
@@ -442,7 +470,6 @@ impl Prolongation {
 
     /// `Pᵀ r`, per aggregate in parallel.
     pub fn restrict(&self, r: &[Matrix6<f64>]) -> Vec<Matrix6<f64>> {
-        use rayon::prelude::*;
         (0..self.count)
             .into_par_iter()
             .with_min_len(64)
@@ -458,7 +485,6 @@ impl Prolongation {
 
     /// `z += P zc`.
     pub fn prolong_add(&self, zc: &[Matrix6<f64>], z: &mut [Matrix6<f64>]) {
-        use rayon::prelude::*;
         z.par_iter_mut()
             .enumerate()
             .with_min_len(1024)

@@ -401,6 +401,14 @@ impl ContactOperator {
 
 /// Moore–Penrose inverse of a symmetric PSD 6×6 block, dropping eigenvalues below `1e-12 · λ_max`.
 pub(super) fn block_pseudo_inverse(d: &Matrix6<f64>) -> (Matrix6<f64>, usize) {
+    // A block with `‖D‖_F ‖D⁻¹‖_F < 1e12` has `κ₂ < 1e12`, so no eigenvalue to drop: its inverse is the
+    // pseudo-inverse, and Cholesky gives it at a fraction of the eigendecomposition's cost.
+    if let Some(cholesky) = d.cholesky() {
+        let inverse = cholesky.inverse();
+        if d.norm() * inverse.norm() < 1e12 {
+            return (inverse, 0);
+        }
+    }
     let eig = SymmetricEigen::new(*d);
     let lmax = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
     let mut inv = Vector6::zeros();
@@ -2174,6 +2182,35 @@ mod tests {
         // The image contact's ends differ (its loads are not zero), so the test sees their order.
         let (fp, fq) = elements.last().map(|e| e.mean_forces()).unwrap();
         assert!(fp.norm() > 0.0 && (fp - fq).norm() > 0.0);
+    }
+
+    /// The Cholesky shortcut of a well-conditioned block is the eigendecomposition's pseudo-inverse, and
+    /// a block beyond its condition bound still loses its small eigenvalue.
+    #[test]
+    fn pseudo_inverse_takes_the_inverse_of_well_conditioned_blocks_only() {
+        let v = SymmetricEigen::new(
+            Matrix6::from_fn(|r, c| ((r * 7 + c * 3) % 5) as f64 + (r == c) as u8 as f64 * 4.0)
+                + Matrix6::from_fn(|r, c| ((c * 7 + r * 3) % 5) as f64),
+        )
+        .eigenvectors;
+        let block = |spectrum: [f64; 6]| {
+            let d = v * Matrix6::from_diagonal(&Vector6::from(spectrum)) * v.transpose();
+            (d + d.transpose()) * 0.5
+        };
+        let d = block([1.0, 2.0, 5.0, 1e3, 1e4, 3e4]);
+        let (inv, dropped) = block_pseudo_inverse(&d);
+        assert_eq!(dropped, 0);
+        let exact = v
+            * Matrix6::from_diagonal(&Vector6::from([1.0, 0.5, 0.2, 1e-3, 1e-4, 1.0 / 3e4]))
+            * v.transpose();
+        assert!((inv - exact).norm() <= 1e-12 * exact.norm());
+        let (inv, dropped) = block_pseudo_inverse(&block([1e-9, 2.0, 5.0, 1e3, 1e4, 3e4]));
+        assert_eq!(dropped, 1);
+        assert!(
+            inv.norm() < 1.0,
+            "the 1e-9 eigenvalue is dropped: ‖D⁺‖ = {}",
+            inv.norm()
+        );
     }
 
     #[test]
