@@ -2203,7 +2203,8 @@ mod tests {
         let exact = v
             * Matrix6::from_diagonal(&Vector6::from([1.0, 0.5, 0.2, 1e-3, 1e-4, 1.0 / 3e4]))
             * v.transpose();
-        assert!((inv - exact).norm() <= 1e-12 * exact.norm());
+        // The inverse of a block with κ = 3e4 is good to ~κ ε relative; ten times that.
+        assert!((inv - exact).norm() <= 10.0 * 3e4 * f64::EPSILON * exact.norm());
         let (inv, dropped) = block_pseudo_inverse(&block([1e-9, 2.0, 5.0, 1e3, 1e4, 3e4]));
         assert_eq!(dropped, 1);
         assert!(
