@@ -268,10 +268,7 @@ pub(crate) fn rigid_coarse_operator(
                     } else {
                         (a, coupling.transpose())
                     };
-                    match couplings.iter_mut().find(|(c, _)| *c == other) {
-                        Some((_, sum)) => *sum += block,
-                        None => couplings.push((other, block)),
-                    }
+                    add_to_row(&mut couplings, other, block);
                 }
             }
             couplings.sort_by_key(|&(b, _)| b);
