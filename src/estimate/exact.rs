@@ -305,7 +305,6 @@ fn contact_force(m: &[[f64; 9]; 3], xp: &[f64], xq: &[f64], f: &mut [f64; 18]) {
 impl ContactOperator {
     /// `None` when some contact's translation blocks are not exactly `∓I`. Particle `i` is `rank[i]` here.
     pub(super) fn new(n: usize, elements: &[ContactElement], rank: &[usize]) -> Option<Self> {
-        let (ends, mats): (Vec<_>, Vec<[[f64; 9]; 3]>);
         // Contacts in the order of their first end, so that the force pass sweeps x almost in order.
         // The keys are read once: a sort reading them from the elements would scatter over ~1 kB each.
         // Ties in contact order, as a stable sort leaves them.
@@ -327,7 +326,7 @@ impl ContactOperator {
                 })
             })
             .collect();
-        (ends, mats) = parts?.into_par_iter().unzip();
+        let (ends, mats): (Vec<_>, Vec<_>) = parts?.into_par_iter().unzip();
         // The shared incidence lists, with each contact's end in the low bit. A contact of a particle with
         // its own image is listed twice in a row, its p end first.
         let (start, edges) = incidence_lists(n, ends.iter().copied());
