@@ -249,8 +249,8 @@ pub(crate) fn rigid_coarse_operator(
                 let e = &elements[k];
                 let (p, q) = (rank[e.p], rank[e.q]);
                 let (a, b) = (aggregates.of[p], aggregates.of[q]);
-                let gp = e.bp * aggregates.prolongation[p];
-                let gq = e.bq * aggregates.prolongation[q];
+                let gp = e.bp() * aggregates.prolongation[p];
+                let gq = e.bq() * aggregates.prolongation[q];
                 if a == b {
                     let g = gp + gq;
                     diag += g.transpose() * e.s * g;
@@ -565,7 +565,7 @@ mod tests {
                 continue;
             }
             // Δ = B_p P_p + B_q P_q applied to each of the six rigid motions.
-            let delta = e.bp * agg.prolongation[i] + e.bq * agg.prolongation[j];
+            let delta = e.bp() * agg.prolongation[i] + e.bq() * agg.prolongation[j];
             assert!(delta.norm() < 1e-12, "{delta}");
             rigid += 1;
         }

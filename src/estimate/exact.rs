@@ -576,7 +576,7 @@ pub fn solve(
     elements: &[ContactElement],
     options: &ExactOptions,
 ) -> Result<ExactSolution, PredictError> {
-    if !elements.iter().all(|e| e.wp == e.bp && e.wq == e.bq) {
+    if !elements.par_iter().all(ContactElement::is_symmetric) {
         let general: Vec<GeneralElement> = elements.iter().map(GeneralElement::from).collect();
         let n = network.len();
         let iterative = match options.solver {

@@ -43,12 +43,12 @@ impl CompactElement {
     /// The compact form of a symmetric-convention element (`W = B`, translation parts `∓I`): the
     /// only ones LAF is run with (`predict` refuses YADE's convention for shells).
     pub(crate) fn new(e: &ContactElement) -> Self {
-        debug_assert!(e.wp == e.bp && e.wq == e.bq);
+        debug_assert!(e.is_symmetric());
         let (np, nq) = e
             .rotation_parts()
             .expect("shells are solved under a symmetric convention");
         let (tp, tq) = (e.s * np, e.s * nq);
-        let s_mean = e.s * e.mean;
+        let s_mean = e.s * e.mean();
         Self {
             s: e.s,
             tp,

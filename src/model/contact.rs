@@ -83,8 +83,11 @@ impl Convention {
     }
 }
 
-/// One contact ready for assembly: the blocks of the kinematic operator `B_Δ = [B_p B_q]` and of the static
-/// one `B_F = [W_p W_q]` (equal under the paper's convention), `S`, and the six probes' mean field.
+/// One contact ready for assembly: `S` and the parts of the kinematic operator `B_Δ = [B_p B_q]` and the
+/// static one `B_F = [W_p W_q]` (equal under the symmetric conventions) that differ between contacts.
+/// The 3×6 blocks and the six probes' mean field are made on demand from them, with the bits they had
+/// when they were stored: ~270 bytes per contact where the stored blocks took ~1 kB, which every pass
+/// of an assembly over its contacts reads.
 #[derive(Clone, Debug)]
 pub struct ContactElement {
     pub p: usize,
@@ -92,18 +95,20 @@ pub struct ContactElement {
     pub branch: Vector3<f64>,
     /// `S` (Eq. 7).
     pub s: Matrix3<f64>,
-    /// `B_p = [−I N]`: Δ's dependence on `U_p = [u_p; R_p ω_p]` (Eq. 13).
-    pub bp: Matrix3x6<f64>,
-    /// `B_q = [I N]` (Eq. 13).
-    pub bq: Matrix3x6<f64>,
-    /// Generalised force on p is `−W_pᵀ f` (Eq. 8: `W_p = B_p` under the paper's convention).
-    pub wp: Matrix3x6<f64>,
-    /// Generalised force on q is `−W_qᵀ f`.
-    pub wq: Matrix3x6<f64>,
-    /// Column a: the mean-field relative displacement `Δ̄` of the a-th Mandel unit strain (Eq. 18: `E_a l`).
-    pub mean: Matrix3x6<f64>,
-    /// Column a: `E_a l`, which projects `f ⊗ l` onto the a-th probe in the stress (Eq. 4).
-    pub probe: Matrix3x6<f64>,
+    /// The rotation parts `N_p`, `N_q` of `B_p = [−T N_p]`, `B_q = [T N_q]` (Eq. 13; `T = I` but under
+    /// YADE's convention).
+    rotation: [Matrix3<f64>; 2],
+    /// What YADE's convention adds; `None` for a symmetric one (`T = I`, `W = B`, `Δ̄ = E l`).
+    yade: Option<Box<YadeParts>>,
+}
+
+/// The parts of an element under YADE's convention that the symmetric ones do not have.
+#[derive(Clone, Debug)]
+struct YadeParts {
+    /// `T = n nᵀ + α (I − n nᵀ)`, the translation part of `B_p = [−T N_p]` and `B_q = [T N_q]`.
+    translation: Matrix3<f64>,
+    /// The rotation parts of `W_p = [−I M_p]`, `W_q = [I M_q]` (torque arms `(R − δ/2) n`).
+    torque: [Matrix3<f64>; 2],
 }
 
 /// The 3×6 block `[translation | rotation]` that maps one end's `U = [u; R θ]` to a displacement.
@@ -133,34 +138,25 @@ impl ContactElement {
         let n = branch / length;
         let nx = cross_matrix(&n);
         let eye = Matrix3::identity();
-        let probe = mandel::mean_relative_displacements(&branch);
         let overlap = radii.0 + radii.1 - length;
         // β = (R − δ/2)/R: the mid-overlap arm over the radius that scales the rotation unknowns.
         let beta = (
             1.0 - overlap / (2.0 * radii.0),
             1.0 - overlap / (2.0 * radii.1),
         );
-        let torque = (
-            kinematic_block(-eye, nx * beta.0),
-            kinematic_block(eye, nx * beta.1),
-        );
-        let (bp, bq, wp, wq, mean) = match convention {
-            Convention::Paper => {
-                let (bp, bq) = (kinematic_block(-eye, nx), kinematic_block(eye, nx));
-                (bp, bq, bp, bq, probe)
-            }
-            Convention::MidOverlap => (torque.0, torque.1, torque.0, torque.1, probe),
+        let (rotation, yade) = match convention {
+            Convention::Paper => ([nx, nx], None),
+            Convention::MidOverlap => ([nx * beta.0, nx * beta.1], None),
             Convention::Yade => {
                 let alpha = (radii.0 + radii.1) / length;
                 let nn = n * n.transpose();
-                let a = nn + (eye - nn) * alpha;
-                (
-                    kinematic_block(-a, nx),
-                    kinematic_block(a, nx),
-                    torque.0,
-                    torque.1,
-                    a * probe,
-                )
+                let translation = nn + (eye - nn) * alpha;
+                let torque = [nx * beta.0, nx * beta.1];
+                let parts = YadeParts {
+                    translation,
+                    torque,
+                };
+                ([nx, nx], Some(Box::new(parts)))
             }
         };
         Self {
@@ -168,38 +164,84 @@ impl ContactElement {
             q,
             branch,
             s: stiffness(&n, law),
-            bp,
-            bq,
-            wp,
-            wq,
-            mean,
-            probe,
+            rotation,
+            yade,
         }
+    }
+
+    /// `B_p = [−T N_p]`: Δ's dependence on `U_p = [u_p; R_p ω_p]` (Eq. 13).
+    pub fn bp(&self) -> Matrix3x6<f64> {
+        let eye = Matrix3::identity();
+        match &self.yade {
+            None => kinematic_block(-eye, self.rotation[0]),
+            Some(y) => kinematic_block(-y.translation, self.rotation[0]),
+        }
+    }
+
+    /// `B_q = [T N_q]` (Eq. 13).
+    pub fn bq(&self) -> Matrix3x6<f64> {
+        let eye = Matrix3::identity();
+        match &self.yade {
+            None => kinematic_block(eye, self.rotation[1]),
+            Some(y) => kinematic_block(y.translation, self.rotation[1]),
+        }
+    }
+
+    /// `W_p`: the generalised force on p is `−W_pᵀ f` (Eq. 8: `W_p = B_p` under the paper's convention).
+    pub fn wp(&self) -> Matrix3x6<f64> {
+        match &self.yade {
+            None => self.bp(),
+            Some(y) => kinematic_block(-Matrix3::identity(), y.torque[0]),
+        }
+    }
+
+    /// `W_q`: the generalised force on q is `−W_qᵀ f`.
+    pub fn wq(&self) -> Matrix3x6<f64> {
+        match &self.yade {
+            None => self.bq(),
+            Some(y) => kinematic_block(Matrix3::identity(), y.torque[1]),
+        }
+    }
+
+    /// Column a: `E_a l`, which projects `f ⊗ l` onto the a-th probe in the stress (Eq. 4).
+    pub fn probe(&self) -> Matrix3x6<f64> {
+        mandel::mean_relative_displacements(&self.branch)
+    }
+
+    /// Column a: the mean-field relative displacement `Δ̄` of the a-th Mandel unit strain (Eq. 18: `E_a l`;
+    /// `T E_a l` under YADE's convention).
+    pub fn mean(&self) -> Matrix3x6<f64> {
+        match &self.yade {
+            None => self.probe(),
+            Some(y) => y.translation * self.probe(),
+        }
+    }
+
+    /// Whether `W = B` (`K = Σ B_Fᵀ S B_Δ` symmetric): always under the symmetric conventions.
+    pub fn is_symmetric(&self) -> bool {
+        self.yade.is_none() || (self.wp() == self.bp() && self.wq() == self.bq())
     }
 
     /// The rotation parts `(R_p, R_q)` of `B_p = [−I R_p]` and `B_q = [I R_q]` (Eq. 13), or `None` when
     /// the translation parts are not exactly `∓I` (YADE's convention).
     pub fn rotation_parts(&self) -> Option<(Matrix3<f64>, Matrix3<f64>)> {
-        let eye = Matrix3::identity();
-        (self.bp.fixed_view::<3, 3>(0, 0) == -eye && self.bq.fixed_view::<3, 3>(0, 0) == eye).then(
-            || {
-                (
-                    self.bp.fixed_view::<3, 3>(0, 3).into_owned(),
-                    self.bq.fixed_view::<3, 3>(0, 3).into_owned(),
-                )
-            },
-        )
+        let exact = match &self.yade {
+            None => true,
+            Some(y) => y.translation == Matrix3::identity(),
+        };
+        exact.then_some((self.rotation[0], self.rotation[1]))
     }
 
     /// Element blocks `(W_pᵀ S B_p, W_pᵀ S B_q, W_qᵀ S B_p, W_qᵀ S B_q)` of `B_Fᵀ S B_Δ` (Eq. 14).
     pub fn blocks(&self) -> [Matrix6<f64>; 4] {
-        let sbp = self.s * self.bp;
-        let sbq = self.s * self.bq;
+        let (wp, wq) = (self.wp(), self.wq());
+        let sbp = self.s * self.bp();
+        let sbq = self.s * self.bq();
         [
-            self.wp.transpose() * sbp,
-            self.wp.transpose() * sbq,
-            self.wq.transpose() * sbp,
-            self.wq.transpose() * sbq,
+            wp.transpose() * sbp,
+            wp.transpose() * sbq,
+            wq.transpose() * sbp,
+            wq.transpose() * sbq,
         ]
     }
 
@@ -207,9 +249,9 @@ impl ContactElement {
     /// same bits.
     pub fn diagonal_block(&self, at_q: bool) -> Matrix6<f64> {
         if at_q {
-            self.wq.transpose() * (self.s * self.bq)
+            self.wq().transpose() * (self.s * self.bq())
         } else {
-            self.wp.transpose() * (self.s * self.bp)
+            self.wp().transpose() * (self.s * self.bp())
         }
     }
 
@@ -227,21 +269,21 @@ impl ContactElement {
 
     /// Right-hand sides `(−W_pᵀ S Δ̄, −W_qᵀ S Δ̄)` of Eq. 22 for the six probes (columns).
     pub fn mean_forces(&self) -> (Matrix6<f64>, Matrix6<f64>) {
-        let sm = self.s * self.mean;
-        (-(self.wp.transpose() * sm), -(self.wq.transpose() * sm))
+        let sm = self.s * self.mean();
+        (-(self.wp().transpose() * sm), -(self.wq().transpose() * sm))
     }
 
     /// One end's right-hand side of [`ContactElement::mean_forces`] (`at_q`: the `q` end's), with the same
     /// bits.
     pub fn mean_force(&self, at_q: bool) -> Matrix6<f64> {
-        let sm = self.s * self.mean;
-        let w = if at_q { &self.wq } else { &self.wp };
+        let sm = self.s * self.mean();
+        let w = if at_q { self.wq() } else { self.wp() };
         -(w.transpose() * sm)
     }
 
     /// Relative displacement `Δ = Δ̄ + B U'` for the six probes, given the ends' fluctuations (6 × probe).
     pub fn relative_displacement(&self, up: &Matrix6<f64>, uq: &Matrix6<f64>) -> Matrix3x6<f64> {
-        self.mean + self.bp * up + self.bq * uq
+        self.mean() + self.bp() * up + self.bq() * uq
     }
 }
 
@@ -294,7 +336,7 @@ mod tests {
         let (uq, wq) = (Vector3::new(-0.2, 0.05, 0.6), Vector3::new(0.3, -0.1, 0.7));
         let gp = Vector6::new(up.x, up.y, up.z, rp * wp.x, rp * wp.y, rp * wp.z);
         let gq = Vector6::new(uq.x, uq.y, uq.z, rq * wq.x, rq * wq.y, rq * wq.z);
-        let d = e.bp * gp + e.bq * gq;
+        let d = e.bp() * gp + e.bq() * gq;
         let want = delta_eq5(n, rp, rq, (up, wp), (uq, wq));
         assert!((d - want).norm() < 1e-14 * want.norm());
     }
@@ -307,10 +349,62 @@ mod tests {
         let n = l.normalize();
         let e = ContactElement::new(0, 1, l, &ContactLaw::with_ratio(0.3));
         let f = Vector3::new(0.7, -0.2, 0.9);
-        let g = -(e.bp.transpose() * f);
+        let g = -(e.bp().transpose() * f);
         let moment = n.cross(&f);
         let want = Vector6::new(f.x, f.y, f.z, moment.x, moment.y, moment.z);
         assert!((g - want).norm() < 1e-15);
+    }
+
+    /// The blocks made on demand are those of the formulas (Eq. 13 with each convention's arms), bit for
+    /// bit, and the element stays lean: it is read by every pass over the contacts.
+    #[test]
+    fn blocks_on_demand_are_the_formulas_bits_under_every_convention() {
+        let l = Vector3::new(0.31, -1.07, 1.66);
+        let radii = (1.02, 0.97);
+        let law = ContactLaw::with_ratio(0.4);
+        let (length, eye) = (l.norm(), Matrix3::identity());
+        let n = l / length;
+        let nx = cross_matrix(&n);
+        let overlap = radii.0 + radii.1 - length;
+        let beta = [
+            1.0 - overlap / (2.0 * radii.0),
+            1.0 - overlap / (2.0 * radii.1),
+        ];
+        let block = |t: Matrix3<f64>, r: Matrix3<f64>| {
+            let mut b = Matrix3x6::zeros();
+            b.fixed_view_mut::<3, 3>(0, 0).copy_from(&t);
+            b.fixed_view_mut::<3, 3>(0, 3).copy_from(&r);
+            b
+        };
+        let probe = mandel::mean_relative_displacements(&l);
+        let nn = n * n.transpose();
+        let a = nn + (eye - nn) * ((radii.0 + radii.1) / length);
+        let torque = (block(-eye, nx * beta[0]), block(eye, nx * beta[1]));
+        let cases = [
+            (
+                Convention::Paper,
+                (block(-eye, nx), block(eye, nx)),
+                None,
+                probe,
+            ),
+            (Convention::MidOverlap, torque, None, probe),
+            (
+                Convention::Yade,
+                (block(-a, nx), block(a, nx)),
+                Some(torque),
+                a * probe,
+            ),
+        ];
+        for (convention, (bp, bq), w, mean) in cases {
+            let e = ContactElement::with_convention(0, 1, l, radii, &law, convention);
+            let (wp, wq) = w.unwrap_or((bp, bq));
+            assert_eq!((e.bp(), e.bq()), (bp, bq), "{convention:?}");
+            assert_eq!((e.wp(), e.wq()), (wp, wq), "{convention:?}");
+            assert_eq!((e.mean(), e.probe()), (mean, probe), "{convention:?}");
+            assert_eq!(e.is_symmetric(), w.is_none(), "{convention:?}");
+            assert_eq!(e.rotation_parts().is_some(), w.is_none(), "{convention:?}");
+        }
+        assert!(std::mem::size_of::<ContactElement>() <= 280);
     }
 
     #[test]
@@ -333,9 +427,9 @@ mod tests {
             &ContactLaw::with_ratio(0.0),
         );
         let t = Vector6::new(0.3, -0.7, 1.1, 0.0, 0.0, 0.0);
-        assert!((e.bp * t + e.bq * t).norm() < 1e-15);
+        assert!((e.bp() * t + e.bq() * t).norm() < 1e-15);
         // With kt = 0 a particle's rotation only moves the contact point tangentially.
         let w = Vector6::new(0.0, 0.0, 0.0, 0.4, -1.0, 2.0);
-        assert!((e.s * (e.bp * w)).norm() < 1e-15);
+        assert!((e.s * (e.bp() * w)).norm() < 1e-15);
     }
 }

@@ -38,7 +38,7 @@ pub fn evaluate(
                     None => e.relative_displacement(&zero, &zero),
                 };
                 let f = e.s * delta;
-                stress += e.probe.transpose() * f;
+                stress += e.probe().transpose() * f;
                 energy += delta.transpose() * f;
             }
             (stress, energy)
@@ -70,8 +70,8 @@ pub fn residual_forces(
             None => e.relative_displacement(&zero, &zero),
         };
         let f = e.s * delta;
-        r[e.p] -= e.wp.transpose() * f;
-        r[e.q] -= e.wq.transpose() * f;
+        r[e.p] -= e.wp().transpose() * f;
+        r[e.q] -= e.wq().transpose() * f;
     }
     r
 }
