@@ -314,19 +314,20 @@ impl ContactOperator {
             .collect();
         let mut order: Vec<usize> = (0..elements.len()).collect();
         order.par_sort_unstable_by_key(|&c| (first[c], c));
-        let parts: Option<Vec<_>> = order
+        if !elements.par_iter().all(|e| e.rotation_parts().is_some()) {
+            return None;
+        }
+        let (ends, mats): (Vec<_>, Vec<_>) = order
             .par_iter()
             .map(|&c| {
                 let e = &elements[c];
-                e.rotation_parts().map(|(rp, rq)| {
-                    (
-                        (rank[e.p], rank[e.q]),
-                        [row_major(&e.s), row_major(&rp), row_major(&rq)],
-                    )
-                })
+                let (rp, rq) = e.rotation_parts().unwrap_or_default();
+                (
+                    (rank[e.p], rank[e.q]),
+                    [row_major(&e.s), row_major(&rp), row_major(&rq)],
+                )
             })
-            .collect();
-        let (ends, mats): (Vec<_>, Vec<_>) = parts?.into_par_iter().unzip();
+            .unzip();
         // The shared incidence lists, with each contact's end in the low bit. A contact of a particle with
         // its own image is listed twice in a row, its p end first.
         let (start, edges) = incidence_lists(n, ends.iter().copied());
@@ -454,12 +455,14 @@ pub(super) fn column_dots(a: &[Matrix6<f64>], b: &[Matrix6<f64>]) -> Vector6<f64
 /// Right-hand side `b = −Σ_c Bᵀ S Δ̄` of Eq. 22 for the six probes, and the per-contact force scale
 /// `√Σ_c ‖Bᵀ S Δ̄‖²` used to recognise a right-hand side that is zero up to rounding.
 pub fn right_hand_side(network: &Network, elements: &[ContactElement]) -> (Field, Vector6<f64>) {
+    let particles: Vec<usize> = (0..network.len()).collect();
     let loads = per_particle(
-        network.len(),
+        &particles,
         elements,
         (Matrix6::zeros(), Vector6::zeros()),
         add_mean_force,
-    );
+    )
+    .collect::<Vec<_>>();
     loads_and_scale(loads.into_iter())
 }
 
@@ -485,29 +488,29 @@ fn loads_and_scale(
     (b, scale.map(f64::sqrt))
 }
 
-/// Per particle, `add(sum, c, at_q)` from `zero` over its contacts `c` in contact order (`at_q`: which
-/// end it is): the bits of a serial loop over the contacts adding to both ends, the particles in
-/// parallel.
-fn per_particle<T: Clone + Send + Sync>(
-    n: usize,
-    elements: &[ContactElement],
+/// For each of `particles` (a permutation of all of them) in turn, `add(sum, c, at_q)` from `zero` over
+/// its contacts `c` in contact order (`at_q`: which end it is): the bits of a serial loop over the
+/// contacts adding to both ends, the particles in parallel.
+fn per_particle<'a, T: Clone + Send + Sync>(
+    particles: &'a [usize],
+    elements: &'a [ContactElement],
     zero: T,
-    add: impl Fn(&mut T, &ContactElement, bool) + Sync,
-) -> Vec<T> {
-    let (start, edges) = incidence_lists(n, elements.iter().map(|e| (e.p, e.q)));
-    (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let list = &edges[start[i]..start[i + 1]];
-            let mut sum = zero.clone();
-            for (slot, &k) in list.iter().enumerate() {
-                // A contact of a particle with its own image is listed twice in a row, its p end first.
-                let at_q = elements[k].p != i || (slot > 0 && list[slot - 1] == k);
-                add(&mut sum, &elements[k], at_q);
-            }
-            sum
-        })
-        .collect()
+    add: impl Fn(&mut T, &ContactElement, bool) + Sync + Send + 'a,
+) -> impl IndexedParallelIterator<Item = T> + 'a
+where
+    T: 'a,
+{
+    let (start, edges) = incidence_lists(particles.len(), elements.iter().map(|e| (e.p, e.q)));
+    particles.par_iter().map(move |&i| {
+        let list = &edges[start[i]..start[i + 1]];
+        let mut sum = zero.clone();
+        for (slot, &k) in list.iter().enumerate() {
+            // A contact of a particle with its own image is listed twice in a row, its p end first.
+            let at_q = elements[k].p != i || (slot > 0 && list[slot - 1] == k);
+            add(&mut sum, &elements[k], at_q);
+        }
+        sum
+    })
 }
 
 pub(super) fn rhs_from_loads(
@@ -1050,13 +1053,14 @@ impl SymmetricSystem {
         for (k, &i) in order.iter().enumerate() {
             rank[i] = k;
         }
-        // One sweep over each particle's contacts for its diagonal block and its load.
+        // One sweep over each particle's contacts for its diagonal block and its load, in solver order.
         let zero = (Matrix6::zeros(), (Matrix6::zeros(), Vector6::zeros()));
-        let blocks_and_loads = per_particle(n, elements, zero, |(d, load), e, at_q| {
-            *d += e.diagonal_block(at_q);
-            add_mean_force(load, e, at_q);
-        });
-        let diag = order.iter().map(|&i| blocks_and_loads[i].0).collect();
+        let (diag, loads): (Vec<_>, Vec<_>) =
+            per_particle(&order, elements, zero, |(d, load), e, at_q| {
+                *d += e.diagonal_block(at_q);
+                add_mean_force(load, e, at_q);
+            })
+            .unzip();
         let op = match ContactOperator::new(n, elements, &rank) {
             Some(op) => SymmetricOperator::Contacts(op, Vec::new()),
             None => SymmetricOperator::Blocks(BlockOperator::new(
@@ -1064,8 +1068,9 @@ impl SymmetricSystem {
                 elements.iter().map(|e| (rank[e.p], rank[e.q], e.blocks())),
             )),
         };
-        let (b, scale) = loads_and_scale(blocks_and_loads.into_iter().map(|(_, load)| load));
-        let b: Field = order.iter().map(|&i| b[i]).collect();
+        // The force scale summed in particle order, as `right_hand_side` sums it.
+        let (_, scale) = loads_and_scale(rank.iter().map(|&k| loads[k]));
+        let b: Field = loads.into_iter().map(|(b, _)| b).collect();
         let (active, reference) = loaded_probes(&b, &scale);
         Self {
             order,
@@ -2173,10 +2178,16 @@ mod tests {
             loads[e.p] += fp;
             loads[e.q] += fq;
         }
-        let parallel = per_particle(n, &elements, Matrix6::zeros(), |d, e, at_q| {
-            *d += e.diagonal_block(at_q);
-        });
+        let block = |d: &mut Matrix6<f64>, e: &ContactElement, at_q| *d += e.diagonal_block(at_q);
+        let particles: Vec<usize> = (0..n).collect();
+        let parallel: Vec<_> =
+            per_particle(&particles, &elements, Matrix6::zeros(), block).collect();
         assert_eq!(parallel, diag);
+        // In another order, each particle's sum is the same bits.
+        let reversed: Vec<usize> = particles.iter().rev().copied().collect();
+        let permuted: Vec<_> =
+            per_particle(&reversed, &elements, Matrix6::zeros(), block).collect();
+        assert!(reversed.iter().zip(&permuted).all(|(&i, d)| *d == diag[i]));
         assert_eq!(right_hand_side(&net, &elements).0, loads);
         // The image contact's ends differ (its loads are not zero), so the test sees their order.
         let (fp, fq) = elements.last().map(|e| e.mean_forces()).unwrap();
