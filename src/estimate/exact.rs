@@ -1069,7 +1069,10 @@ impl SymmetricSystem {
             )),
         };
         // The force scale summed in particle order, as `right_hand_side` sums it.
-        let (_, scale) = loads_and_scale(rank.iter().map(|&k| loads[k]));
+        let squares = rank
+            .iter()
+            .fold(Vector6::zeros(), |sum, &k| sum + loads[k].1);
+        let scale = squares.map(f64::sqrt);
         let b: Field = loads.into_iter().map(|(b, _)| b).collect();
         let (active, reference) = loaded_probes(&b, &scale);
         Self {
