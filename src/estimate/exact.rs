@@ -491,15 +491,12 @@ fn loads_and_scale(
 /// For each of `particles` (a permutation of all of them) in turn, `add(sum, c, at_q)` from `zero` over
 /// its contacts `c` in contact order (`at_q`: which end it is): the bits of a serial loop over the
 /// contacts adding to both ends, the particles in parallel.
-fn per_particle<'a, T: Clone + Send + Sync>(
+fn per_particle<'a, T: Clone + Send + Sync + 'a>(
     particles: &'a [usize],
     elements: &'a [ContactElement],
     zero: T,
     add: impl Fn(&mut T, &ContactElement, bool) + Sync + Send + 'a,
-) -> impl IndexedParallelIterator<Item = T> + 'a
-where
-    T: 'a,
-{
+) -> impl IndexedParallelIterator<Item = T> + 'a {
     let (start, edges) = incidence_lists(particles.len(), elements.iter().map(|e| (e.p, e.q)));
     particles.par_iter().map(move |&i| {
         let list = &edges[start[i]..start[i + 1]];
