@@ -169,22 +169,21 @@ impl ContactElement {
         }
     }
 
+    /// The translation part `T` of `B_q = [T N_q]`: `I` but under YADE's convention.
+    fn translation(&self) -> Matrix3<f64> {
+        self.yade
+            .as_ref()
+            .map_or_else(Matrix3::identity, |y| y.translation)
+    }
+
     /// `B_p = [−T N_p]`: Δ's dependence on `U_p = [u_p; R_p ω_p]` (Eq. 13).
     pub fn bp(&self) -> Matrix3x6<f64> {
-        let eye = Matrix3::identity();
-        match &self.yade {
-            None => kinematic_block(-eye, self.rotation[0]),
-            Some(y) => kinematic_block(-y.translation, self.rotation[0]),
-        }
+        kinematic_block(-self.translation(), self.rotation[0])
     }
 
     /// `B_q = [T N_q]` (Eq. 13).
     pub fn bq(&self) -> Matrix3x6<f64> {
-        let eye = Matrix3::identity();
-        match &self.yade {
-            None => kinematic_block(eye, self.rotation[1]),
-            Some(y) => kinematic_block(y.translation, self.rotation[1]),
-        }
+        kinematic_block(self.translation(), self.rotation[1])
     }
 
     /// `W_p`: the generalised force on p is `−W_pᵀ f` (Eq. 8: `W_p = B_p` under the paper's convention).
@@ -225,11 +224,7 @@ impl ContactElement {
     /// The rotation parts `(R_p, R_q)` of `B_p = [−I R_p]` and `B_q = [I R_q]` (Eq. 13), or `None` when
     /// the translation parts are not exactly `∓I` (YADE's convention).
     pub fn rotation_parts(&self) -> Option<(Matrix3<f64>, Matrix3<f64>)> {
-        let exact = match &self.yade {
-            None => true,
-            Some(y) => y.translation == Matrix3::identity(),
-        };
-        exact.then_some((self.rotation[0], self.rotation[1]))
+        (self.translation() == Matrix3::identity()).then_some((self.rotation[0], self.rotation[1]))
     }
 
     /// Element blocks `(W_pᵀ S B_p, W_pᵀ S B_q, W_qᵀ S B_p, W_qᵀ S B_q)` of `B_Fᵀ S B_Δ` (Eq. 14).
@@ -370,12 +365,7 @@ mod tests {
             1.0 - overlap / (2.0 * radii.0),
             1.0 - overlap / (2.0 * radii.1),
         ];
-        let block = |t: Matrix3<f64>, r: Matrix3<f64>| {
-            let mut b = Matrix3x6::zeros();
-            b.fixed_view_mut::<3, 3>(0, 0).copy_from(&t);
-            b.fixed_view_mut::<3, 3>(0, 3).copy_from(&r);
-            b
-        };
+        let block = kinematic_block;
         let probe = mandel::mean_relative_displacements(&l);
         let nn = n * n.transpose();
         let a = nn + (eye - nn) * ((radii.0 + radii.1) / length);
