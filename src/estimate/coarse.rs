@@ -16,6 +16,7 @@ use crate::estimate::aggregation::{self, Aggregates};
 use crate::estimate::cholesky::ShiftedCholesky;
 use crate::estimate::exact::{ExactOptions, remove_mean_translation};
 use crate::estimate::lanes::{Lanes, from_lanes, to_lanes};
+use crate::estimate::soft_clusters::SoftClusters;
 use crate::model::contact::ContactElement;
 
 /// The shifts of the coarse factor (`A_c + ε diag A_c`): a preconditioner needs no 1e-12, and zero modes
@@ -32,14 +33,18 @@ pub(super) struct RigidCoarse {
     arm: Vec<[f64; 4]>,
     count: usize,
     factor: ShiftedCholesky,
+    /// The smoother's soft clusters.
+    pub(super) soft: SoftClusters,
 }
 
 impl RigidCoarse {
-    /// Of `aggregates` on the symmetric `K = Σ_c Bᵀ S B` of `elements` (particles `rank`-mapped).
+    /// Of `aggregates` on the symmetric `K = Σ_c Bᵀ S B` of `elements` (particles `rank`-mapped), with
+    /// the smoother's `soft` clusters.
     pub(super) fn new(
         aggregates: &Aggregates,
         elements: &[ContactElement],
         rank: &[usize],
+        soft: SoftClusters,
         options: &ExactOptions,
     ) -> Result<Self, PredictError> {
         let (diag, couplings) = aggregation::rigid_coarse_operator(aggregates, elements, rank);
@@ -55,6 +60,7 @@ impl RigidCoarse {
             arm,
             count: aggregates.count,
             factor,
+            soft,
         })
     }
 
@@ -209,7 +215,14 @@ mod tests {
         let agg = aggregation::partitioned(net.len(), &elements, &rank, &net.radius, 8)
             .expect("METIS partitions the fixture");
         assert!(agg.count >= 8 && agg.count < net.len() / 4, "{}", agg.count);
-        let coarse = RigidCoarse::new(&agg, &elements, &rank, &ExactOptions::default()).unwrap();
+        let coarse = RigidCoarse::new(
+            &agg,
+            &elements,
+            &rank,
+            SoftClusters::default(),
+            &ExactOptions::default(),
+        )
+        .unwrap();
         let r: Vec<Lanes> = (0..net.len())
             .map(|i| {
                 std::array::from_fn(|d| {

@@ -17,6 +17,7 @@ use crate::estimate::budget;
 use crate::estimate::cholesky::{Analysis, Screen, ShiftedCholesky};
 use crate::estimate::coarse::{COARSE_SHIFTS, RigidCoarse};
 use crate::estimate::gauss_seidel::BlockSsor;
+use crate::estimate::soft_clusters::SoftClusters;
 use crate::model::contact::ContactElement;
 use crate::model::field::Field;
 use crate::model::network::{Network, incidence_lists};
@@ -634,7 +635,8 @@ pub fn solve(
     let (options, lane_coarse) = match (options.preconditioner, &system.op) {
         (PreconditionerKind::TwoLevel, SymmetricOperator::Contacts(..)) => {
             let aggregates = system.aggregates(network, elements);
-            match RigidCoarse::new(&aggregates, elements, &system.rank, options) {
+            let soft = SoftClusters::new(elements, &system.rank, &system.diag, &jacobi.0);
+            match RigidCoarse::new(&aggregates, elements, &system.rank, soft, options) {
                 Ok(coarse) => (*options, Some(coarse)),
                 // Auto's choice is a speed-up only: without a coarse factor, block-Jacobi answers.
                 Err(_) if asked == PreconditionerKind::Auto => (
@@ -753,7 +755,8 @@ fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
 
 /// [`PreconditionerKind::Auto`] takes the two-level preconditioner from this many particles on (3D,
 /// Z ≥ 6): on the FIRE packings of Z = 6.6 it took 0.65–0.84× block-Jacobi's wall time at 30k, 0.65×
-/// at 300k and 0.50× at 1M (99 against 231, 168 against 428, 232 against 604 iterations); below Z = 6
+/// at 300k and 0.50× at 1M (99 against 231, 168 against 428, 232 against 604 iterations; with the soft
+/// clusters of `estimate::soft_clusters`, 133 at 300k and 155 at 1M); below Z = 6
 /// its coarse space does not hold the slow modes (local mechanisms) and it was slower
 /// (reports/bench/README.md). The bound is where the gain was measured, not where it starts: on 2,000
 /// particles it already saved iterations (90 against 133), and every bundled fixture stays below it.
@@ -1902,6 +1905,37 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Soft clusters forced onto the contacts softer than 0.5 (the fixtures hold no pair below the
+    /// code's threshold): the lane CG with them in its smoother gives block-Jacobi's answer to 1e-9, in
+    /// fewer iterations than without them.
+    #[test]
+    fn two_level_with_soft_clusters_gives_block_jacobis_answer() {
+        let net = fixture("jammed-z6-2000");
+        let elements = contact::elements(&net, &ContactLaw::with_ratio(0.8));
+        let options = |preconditioner| ExactOptions {
+            solver: Solver::Cg,
+            preconditioner,
+            ..ExactOptions::default()
+        };
+        let jacobi = solve(&net, &elements, &options(PreconditionerKind::BlockJacobi)).unwrap();
+        let plain = solve(&net, &elements, &options(PreconditionerKind::TwoLevel)).unwrap();
+        use crate::estimate::soft_clusters::{SOFT_PAIR, TEST_THRESHOLD};
+        TEST_THRESHOLD.with(|t| t.set(0.5));
+        let soft = solve(&net, &elements, &options(PreconditionerKind::TwoLevel));
+        TEST_THRESHOLD.with(|t| t.set(SOFT_PAIR));
+        let soft = soft.unwrap();
+        let stress =
+            |s: &ExactSolution| field::evaluate(&elements, Some(&s.field), net.volume).stress;
+        let g = gap(&stress(&soft), &stress(&jacobi), &net, 0.8);
+        assert!(g < 1e-9, "{g:e}");
+        assert!(
+            soft.iterations < plain.iterations,
+            "{} {}",
+            soft.iterations,
+            plain.iterations
+        );
     }
 
     /// Auto's preconditioner: block-Jacobi on the fixtures (fewer than [`TWO_LEVEL_FROM`] particles),

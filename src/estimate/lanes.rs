@@ -560,6 +560,25 @@ fn add_coarse(rz: &mut [f64; 6], dots: &[f64; 6]) {
     }
 }
 
+/// The soft clusters' share of `z = M r` ([`SoftClusters::correct`]), its `rᵀ z` added to `rz`.
+fn soft_correction(coarse: Option<&RigidCoarse>, r: &[Lanes], rz: &mut [f64; 6]) -> Vec<Lanes> {
+    match coarse {
+        Some(coarse) if coarse.soft.len() > 0 => {
+            let (w, dots) = coarse.soft.correct(r);
+            add_coarse(rz, &dots);
+            w
+        }
+        _ => Vec::new(),
+    }
+}
+
+/// `p += w` on the soft clusters' particles.
+fn add_soft(coarse: Option<&RigidCoarse>, w: &[Lanes], p: &mut [Lanes]) {
+    if let Some(coarse) = coarse {
+        coarse.soft.add(w, p);
+    }
+}
+
 /// The direction pass: `x += p α`, then `p = D⁺ r + β p`, plus `P z_c` with a coarse correction.
 fn next_direction(
     x: &mut [Lanes],
@@ -619,6 +638,7 @@ fn block_jacobi_cg_on<M: Contact>(
         add_coarse(&mut rz, &dots);
         zc
     });
+    let w = soft_correction(coarse, &r, &mut rz);
     next_direction(
         &mut x,
         &mut p,
@@ -628,6 +648,7 @@ fn block_jacobi_cg_on<M: Contact>(
         coarse.zip(zc.as_deref()),
         kernels,
     );
+    add_soft(coarse, &w, &mut p);
     let mut iterations = 0;
     let watched = active.iter().position(|&a| a);
     let (mut alphas, mut betas) = (Vec::new(), Vec::new());
@@ -650,6 +671,7 @@ fn block_jacobi_cg_on<M: Contact>(
             add_coarse(&mut rz_new, &dots);
             zc
         });
+        let w = soft_correction(coarse, &r, &mut rz_new);
         let beta = direction_ratio(&rz_new, &rz);
         if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
             alphas.push(alpha[w]);
@@ -665,6 +687,7 @@ fn block_jacobi_cg_on<M: Contact>(
             coarse.zip(zc.as_deref()),
             kernels,
         );
+        add_soft(coarse, &w, &mut p);
         rz = rz_new;
         rr = rr_new;
     };

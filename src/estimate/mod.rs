@@ -23,6 +23,7 @@ pub mod prestress;
 pub mod shell;
 mod shell_factor;
 pub mod shell_orders;
+mod soft_clusters;
 pub mod uniform;
 
 /// Why a prediction could not be made.
