@@ -21,8 +21,10 @@ use crate::estimate::lanes::Lanes;
 use crate::model::contact::ContactElement;
 
 /// Pairs softer than this under block-Jacobi (`s = 1 − σ_max(C)`) are joined. The bulk of the
-/// two-level spectrum starts near 1e-2 of its top (~3) on FIRE packings of 30k–1M particles, that is
-/// ~0.03 in `s`; pairs below it would each leave an eigenvalue under the bulk.
+/// two-level spectrum starts at 4.5e-3–1.2e-2 of its top (at most 3: `ρ(D⁺K) ≤ 2` and the coarse
+/// projection's 1) on FIRE packings of 30k–1M particles, so at most ~0.03 in `s`, and a pair below it
+/// leaves an eigenvalue of about its `s` under the bulk. At 1M, 0.03 and 0.1 gave the same iterations
+/// (9 and 25 pairs).
 pub(super) const SOFT_PAIR: f64 = 0.03;
 
 /// Largest cluster, in particles: its dense block (6 dofs a particle) is applied every CG step.
@@ -191,30 +193,44 @@ impl SoftClusters {
     /// `w = (K_c⁻¹ − D_c⁺) r_c` for every cluster (in `members` order) and `rᵀ w` per probe: the
     /// clusters' share of `z = M r` and of `rᵀ z`.
     pub(super) fn correct(&self, r: &[Lanes]) -> (Vec<Lanes>, [f64; 6]) {
-        let mut w = vec![[[0.0; 6]; 6]; self.members.len()];
-        let mut dots = [0.0; 6];
-        for (k, correction) in self.corrections.iter().enumerate() {
-            let members = &self.members[self.start[k]..self.start[k + 1]];
-            let out = &mut w[self.start[k]..self.start[k + 1]];
-            for (a, wa) in out.iter_mut().enumerate() {
-                for (b, &j) in members.iter().enumerate() {
-                    let rj = &r[j];
-                    for d in 0..6 {
-                        for e in 0..6 {
-                            let m = correction[(6 * a + d, 6 * b + e)];
-                            for c in 0..6 {
-                                wa[d][c] += m * rj[e][c];
+        let parts: Vec<(Vec<Lanes>, [f64; 6])> = self
+            .corrections
+            .par_iter()
+            .enumerate()
+            .map(|(k, correction)| {
+                let members = &self.members[self.start[k]..self.start[k + 1]];
+                let mut out = vec![[[0.0; 6]; 6]; members.len()];
+                for (a, wa) in out.iter_mut().enumerate() {
+                    for (b, &j) in members.iter().enumerate() {
+                        let rj = &r[j];
+                        for d in 0..6 {
+                            for e in 0..6 {
+                                let m = correction[(6 * a + d, 6 * b + e)];
+                                for c in 0..6 {
+                                    wa[d][c] += m * rj[e][c];
+                                }
                             }
                         }
                     }
                 }
-            }
-            for (wa, &i) in out.iter().zip(members) {
-                for d in 0..6 {
-                    for (c, dot) in dots.iter_mut().enumerate() {
-                        *dot += r[i][d][c] * wa[d][c];
+                let mut dots = [0.0; 6];
+                for (wa, &i) in out.iter().zip(members) {
+                    for d in 0..6 {
+                        for (c, dot) in dots.iter_mut().enumerate() {
+                            *dot += r[i][d][c] * wa[d][c];
+                        }
                     }
                 }
+                (out, dots)
+            })
+            .collect();
+        // Summed in cluster order: the same bits on any thread count.
+        let mut dots = [0.0; 6];
+        let mut w = Vec::with_capacity(self.members.len());
+        for (out, part) in parts {
+            w.extend(out);
+            for c in 0..6 {
+                dots[c] += part[c];
             }
         }
         (w, dots)
