@@ -197,7 +197,7 @@ struct PredictArgs {
     /// it slow), cg (CG only) or direct (sparse Cholesky, any conditioning).
     #[arg(long, value_enum, default_value = "auto")]
     solver: Solver,
-    /// CG's preconditioner: auto (two-level on 3D networks of at least 20,000 particles with Z ≥ 6 and
+    /// CG's preconditioner: auto (two-level on 3D networks of at least 20,000 particles with Z ≥ 5 and
     /// kt/kn ≥ 1e-3, else block-Jacobi), or one of them (or another of bench's) whatever the network.
     #[arg(long, value_enum, default_value = "auto")]
     preconditioner: PreconditionerKind,

@@ -117,7 +117,7 @@ impl Default for ExactOptions {
 #[serde(rename_all = "kebab-case")]
 pub enum PreconditionerKind {
     /// Two-level on a large, well-connected 3D network in the contact form (at least
-    /// [`TWO_LEVEL_FROM`] particles, Z ≥ 6, kt/kn ≥ [`TWO_LEVEL_KT`]), where it is measured faster;
+    /// [`TWO_LEVEL_FROM`] particles, Z ≥ [`TWO_LEVEL_Z`], kt/kn ≥ [`TWO_LEVEL_KT`]), where it is measured faster;
     /// block-Jacobi otherwise.
     #[default]
     Auto,
@@ -754,11 +754,10 @@ fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
 }
 
 /// [`PreconditionerKind::Auto`] takes the two-level preconditioner from this many particles on (3D,
-/// Z ≥ 6): on the FIRE packings of Z = 6.6 it took 0.65–0.84× block-Jacobi's wall time at 30k, 0.65×
-/// at 300k and 0.50× at 1M (99 against 231, 168 against 428, 232 against 604 iterations; with the soft
-/// clusters of `estimate::soft_clusters`, 133 at 300k and 155 at 1M); below Z = 6
-/// its coarse space does not hold the slow modes (local mechanisms) and it was slower
-/// (reports/bench/README.md). The bound is where the gain was measured, not where it starts: on 2,000
+/// Z ≥ [`TWO_LEVEL_Z`]): on the FIRE packings of Z = 6.6 it took 0.65–0.84× block-Jacobi's wall time at
+/// 30k, 0.65× at 300k and 0.50× at 1M (99 against 231, 168 against 428, 232 against 604 iterations; with
+/// the soft clusters of `estimate::soft_clusters`, 133 at 300k and 155 at 1M) (reports/bench/README.md).
+/// The bound is where the gain was measured, not where it starts: on 2,000
 /// particles it already saved iterations (90 against 133), and every bundled fixture stays below it.
 pub const TWO_LEVEL_FROM: usize = 20_000;
 
@@ -766,6 +765,15 @@ pub const TWO_LEVEL_FROM: usize = 20_000;
 /// modes are the spins that only the tangential springs resist, local, which the coarse rigid motions
 /// do not hold (FIRE 30k: 276 against 452 iterations at kt/kn = 1e-3, 742 against 716 at 1e-6).
 pub const TWO_LEVEL_KT: f64 = 1e-3;
+
+/// [`PreconditionerKind::Auto`] takes the two-level preconditioner from this coordination number on.
+/// Below Z = 6 the slow modes are local (pairs of particles that lean on each other, and larger), which
+/// the rigid coarse space alone did not hold (slower than block-Jacobi on the FIRE networks thinned to
+/// Z = 5.5, and on the loosest 30k YADE packing, Z = 4.99); with the soft clusters of
+/// `estimate::soft_clusters` in its smoother it took fewer iterations and less time than block-Jacobi on
+/// the FIRE networks thinned to Z = 5.5 and 5.0 at 30k and 300k (reports/bench/README.md). Below 5 it was
+/// not measured with them, and block-Jacobi stays.
+pub const TWO_LEVEL_Z: f64 = 5.0;
 
 /// [`Solver::Auto`] solves a network below Z = 6 directly when kt/kn is below this: there CG needs more
 /// than ~5× its iterations at kt/kn = 0.8 (1,133 against 215 at 1e-3 on the Z = 4.95 fixture).
@@ -1088,7 +1096,7 @@ impl SymmetricSystem {
     }
 
     /// `kind`, or for [`PreconditionerKind::Auto`] its choice: two-level on a network of at least
-    /// [`TWO_LEVEL_FROM`] particles in 3D, Z ≥ 6, kt/kn ≥ [`TWO_LEVEL_KT`], with `K` in the contact form
+    /// [`TWO_LEVEL_FROM`] particles in 3D, Z ≥ [`TWO_LEVEL_Z`], kt/kn ≥ [`TWO_LEVEL_KT`], with `K` in the contact form
     /// and no zero modes dropped from the diagonal blocks (at kt = 0 the spins are zero modes, which the
     /// coarse rigid motions would stir), else block-Jacobi.
     fn preconditioner(
@@ -1103,7 +1111,7 @@ impl SymmetricSystem {
         }
         let two_level = self.b.len() >= TWO_LEVEL_FROM
             && network.dimension == crate::io::assembly::Dimension::Three
-            && network.coordination() >= 6.0
+            && network.coordination() >= TWO_LEVEL_Z
             && zero_block_modes == 0
             && stiffness_ratio(elements) >= TWO_LEVEL_KT
             && matches!(self.op, SymmetricOperator::Contacts(..));
@@ -1940,11 +1948,11 @@ mod tests {
 
     /// Auto's preconditioner: block-Jacobi on the fixtures (fewer than [`TWO_LEVEL_FROM`] particles),
     /// the same answer bit for bit as asking for it; two-level on a rigid (Z ≥ 6) network of more, a
-    /// replica of the Z = 6 fixture, whose answer equals block-Jacobi's to 1e-9 in fewer iterations;
-    /// block-Jacobi again on that replica at kt = 0 and 1e-6 (its spins zero or nearly zero modes) and
-    /// on a large network below Z = 6.
+    /// replica of the Z = 6 fixture, whose answer equals block-Jacobi's to 1e-9 in fewer iterations, and
+    /// on that replica thinned to Z = 5.5; block-Jacobi again on the replica at kt = 0 and 1e-6 (its
+    /// spins zero or nearly zero modes) and on a large network below [`TWO_LEVEL_Z`].
     #[test]
-    fn auto_takes_two_level_on_large_rigid_networks_only() {
+    fn auto_takes_two_level_on_large_networks_within_its_bounds_only() {
         let small = fixture("jammed-z6-2000");
         let elements = contact::elements(&small, &ContactLaw::with_ratio(0.8));
         let options = ExactOptions::default();
@@ -1998,6 +2006,28 @@ mod tests {
             let kind = system.preconditioner(PreconditionerKind::Auto, &large, &elements, jacobi);
             assert_eq!(kind, PreconditionerKind::BlockJacobi, "kt/kn {kt}");
         }
+
+        // The replica thinned to Z = 5.5 (a network below isostaticity): two-level, with its soft
+        // clusters, and block-Jacobi's answer to 1e-9.
+        let thinned = Network::from_assembly(&crate::model::synth::thin(&assembly, 5.5, 11));
+        assert!(thinned.len() >= TWO_LEVEL_FROM);
+        assert!((TWO_LEVEL_Z..6.0).contains(&thinned.coordination()));
+        let elements = contact::elements(&thinned, &ContactLaw::with_ratio(0.8));
+        let auto = solve(&thinned, &elements, &options).unwrap();
+        assert_eq!(auto.preconditioner, Some(PreconditionerKind::TwoLevel));
+        let jacobi = solve(
+            &thinned,
+            &elements,
+            &ExactOptions {
+                preconditioner: PreconditionerKind::BlockJacobi,
+                ..options
+            },
+        )
+        .unwrap();
+        let stress =
+            |s: &ExactSolution| field::evaluate(&elements, Some(&s.field), thinned.volume).stress;
+        let g = gap(&stress(&auto), &stress(&jacobi), &thinned, 0.8);
+        assert!(g < 1e-9, "{g:e}");
 
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/jammed-z4.5-500");
         let floppy = Network::from_assembly(&crate::model::transform::replicate(

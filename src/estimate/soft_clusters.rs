@@ -20,12 +20,13 @@ use rayon::prelude::*;
 use crate::estimate::lanes::Lanes;
 use crate::model::contact::ContactElement;
 
-/// Pairs softer than this under block-Jacobi (`s = 1 − σ_max(C)`) are joined. The bulk of the
-/// two-level spectrum starts at 4.5e-3–1.2e-2 of its top (at most 3: `ρ(D⁺K) ≤ 2` and the coarse
-/// projection's 1) on FIRE packings of 30k–1M particles, so at most ~0.03 in `s`, and a pair below it
-/// leaves an eigenvalue of about its `s` under the bulk. At 1M, 0.03 and 0.1 gave the same iterations
-/// (9 and 25 pairs).
-pub(super) const SOFT_PAIR: f64 = 0.03;
+/// Pairs softer than this under block-Jacobi (`s = 1 − σ_max(C)`) are joined. A pair leaves an
+/// eigenvalue of about its `s` in the preconditioned operator, whose top is at most 3 (`ρ(D⁺K) ≤ 2` and
+/// the coarse projection's 1); the bulk starts at 4.5e-3–1.2e-2 of the top on FIRE packings of 30k–1M
+/// (Z = 6.6), lower on networks below Z = 6. Measured (reports/bench/README.md): on FIRE 1M, 0.03 and 0.1
+/// give the same iterations (9 and 25 pairs); on the FIRE 30k and 300k networks thinned to Z = 5.5,
+/// 0.1 takes 266 and 473 iterations where 0.03 takes 353 and 595, with 0.5 % of the particles in clusters.
+pub(super) const SOFT_PAIR: f64 = 0.1;
 
 /// Largest cluster, in particles: its dense block (6 dofs a particle) is applied every CG step.
 pub(super) const MAX_CLUSTER: usize = 8;
