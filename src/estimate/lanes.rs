@@ -8,7 +8,8 @@
 //! again from `r`: no `z` vector is stored, and `p` is read once for both updates. With the two-level
 //! preconditioner (`estimate::coarse`) the particle pass also sums each chunk's share of the
 //! restriction `Pᵀ r`, one small coarse solve follows, and the last pass adds its prolongation:
-//! `p = z + P z_c + β p`.
+//! `p = z + P z_c + β p`; the few soft clusters of its smoother (`estimate::soft_clusters`) add their
+//! correction to `z` on their own particles after each pass that needs it.
 //!
 //! Every sum is taken in fixed chunks and added in chunk order: the result does not depend on the
 //! thread count or on scheduling.
@@ -638,7 +639,7 @@ fn block_jacobi_cg_on<M: Contact>(
         add_coarse(&mut rz, &dots);
         zc
     });
-    let w = soft_correction(coarse, &r, &mut rz);
+    let soft = soft_correction(coarse, &r, &mut rz);
     next_direction(
         &mut x,
         &mut p,
@@ -648,7 +649,7 @@ fn block_jacobi_cg_on<M: Contact>(
         coarse.zip(zc.as_deref()),
         kernels,
     );
-    add_soft(coarse, &w, &mut p);
+    add_soft(coarse, &soft, &mut p);
     let mut iterations = 0;
     let watched = active.iter().position(|&a| a);
     let (mut alphas, mut betas) = (Vec::new(), Vec::new());
@@ -671,7 +672,7 @@ fn block_jacobi_cg_on<M: Contact>(
             add_coarse(&mut rz_new, &dots);
             zc
         });
-        let w = soft_correction(coarse, &r, &mut rz_new);
+        let soft = soft_correction(coarse, &r, &mut rz_new);
         let beta = direction_ratio(&rz_new, &rz);
         if let Some(w) = watched.filter(|&w| alpha[w] > 0.0) {
             alphas.push(alpha[w]);
@@ -687,7 +688,7 @@ fn block_jacobi_cg_on<M: Contact>(
             coarse.zip(zc.as_deref()),
             kernels,
         );
-        add_soft(coarse, &w, &mut p);
+        add_soft(coarse, &soft, &mut p);
         rz = rz_new;
         rr = rr_new;
     };

@@ -4,10 +4,10 @@
 //! For a contact between `p` and `q`, the pair's block of `K` relative to block-Jacobi's is
 //! `[[I, C], [Cᵀ, I]]` with `C = L_p⁻¹ K_pq L_q⁻ᵀ` (`D = L Lᵀ`), so its softest motion has the Rayleigh
 //! quotient `s = 1 − σ_max(C)` in `D⁺ K`, and no other motion of the two is slower under block-Jacobi.
-//! In a jammed packing `s` is of order one, but a large sample holds a few pairs of particles that have
-//! three or four contacts each and lean on each other, with `s` down to ~1e-3: each is an eigenvalue of
-//! the preconditioned operator far below the rest, which a box's rigid motions do not hold (measured on
-//! a 1M FIRE packing, reports/bench/README.md). Since `K_pq = B_pᵀ S B_q` has rank 3,
+//! In a jammed packing `s` is of order one, but a large sample holds a few pairs of touching particles
+//! that lean on each other (the two deepest of a 1M FIRE packing: three contacts each, `s` ~1e-3), and a
+//! network below Z = 6 many: each is an eigenvalue of the preconditioned operator below the rest, which a
+//! box's rigid motions do not hold (reports/bench/README.md). Since `K_pq = B_pᵀ S B_q` has rank 3,
 //! `σ_max(C)² = λ_max(S F_p S F_q)` with the 3 × 3 `F = B D⁻¹ Bᵀ`: cheap enough to take for every
 //! contact. Contacts with `s` below [`SOFT_PAIR`] join their particles into clusters (softest first, up
 //! to [`MAX_CLUSTER`] particles), and the smoother takes each cluster's principal block `K_c` inverted
