@@ -1975,28 +1975,33 @@ mod tests {
             crate::model::transform::replicate(&Assembly::read(&dir).unwrap(), [3, 3, 2]);
         let large = Network::from_assembly(&assembly);
         assert!(large.len() >= TWO_LEVEL_FROM && large.coordination() >= 6.0);
-        let elements = contact::elements(&large, &ContactLaw::with_ratio(0.8));
-        let auto = solve(&large, &elements, &options).unwrap();
-        assert_eq!(auto.preconditioner, Some(PreconditionerKind::TwoLevel));
-        let jacobi = solve(
-            &large,
-            &elements,
-            &ExactOptions {
-                preconditioner: PreconditionerKind::BlockJacobi,
-                ..options
-            },
-        )
-        .unwrap();
-        let stress =
-            |s: &ExactSolution| field::evaluate(&elements, Some(&s.field), large.volume).stress;
-        let g = gap(&stress(&auto), &stress(&jacobi), &large, 0.8);
-        assert!(g < 1e-9, "{g:e}");
-        assert!(
-            auto.iterations < jacobi.iterations,
-            "{} {}",
-            auto.iterations,
-            jacobi.iterations
-        );
+        // Auto takes two-level on `net` at kt/kn = 0.8: block-Jacobi's answer to 1e-9, in fewer
+        // iterations.
+        let two_level_by_auto = |net: &Network| {
+            let elements = contact::elements(net, &ContactLaw::with_ratio(0.8));
+            let auto = solve(net, &elements, &options).unwrap();
+            assert_eq!(auto.preconditioner, Some(PreconditionerKind::TwoLevel));
+            let jacobi = solve(
+                net,
+                &elements,
+                &ExactOptions {
+                    preconditioner: PreconditionerKind::BlockJacobi,
+                    ..options
+                },
+            )
+            .unwrap();
+            let stress =
+                |s: &ExactSolution| field::evaluate(&elements, Some(&s.field), net.volume).stress;
+            let g = gap(&stress(&auto), &stress(&jacobi), net, 0.8);
+            assert!(g < 1e-9, "{g:e}");
+            assert!(
+                auto.iterations < jacobi.iterations,
+                "{} {}",
+                auto.iterations,
+                jacobi.iterations
+            );
+        };
+        two_level_by_auto(&large);
 
         // At kt = 0 (spins are zero modes) and at kt/kn = 1e-6 (spins nearly so), block-Jacobi.
         for kt in [0.0, 1e-6] {
@@ -2007,27 +2012,12 @@ mod tests {
             assert_eq!(kind, PreconditionerKind::BlockJacobi, "kt/kn {kt}");
         }
 
-        // The replica thinned to Z = 5.5 (a network below isostaticity): two-level, with its soft
-        // clusters, and block-Jacobi's answer to 1e-9.
+        // The replica thinned to Z = 5.5 (a network below isostaticity): two-level too, with its soft
+        // clusters.
         let thinned = Network::from_assembly(&crate::model::synth::thin(&assembly, 5.5, 11));
         assert!(thinned.len() >= TWO_LEVEL_FROM);
         assert!((TWO_LEVEL_Z..6.0).contains(&thinned.coordination()));
-        let elements = contact::elements(&thinned, &ContactLaw::with_ratio(0.8));
-        let auto = solve(&thinned, &elements, &options).unwrap();
-        assert_eq!(auto.preconditioner, Some(PreconditionerKind::TwoLevel));
-        let jacobi = solve(
-            &thinned,
-            &elements,
-            &ExactOptions {
-                preconditioner: PreconditionerKind::BlockJacobi,
-                ..options
-            },
-        )
-        .unwrap();
-        let stress =
-            |s: &ExactSolution| field::evaluate(&elements, Some(&s.field), thinned.volume).stress;
-        let g = gap(&stress(&auto), &stress(&jacobi), &thinned, 0.8);
-        assert!(g < 1e-9, "{g:e}");
+        two_level_by_auto(&thinned);
 
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/jammed-z4.5-500");
         let floppy = Network::from_assembly(&crate::model::transform::replicate(
