@@ -1763,6 +1763,27 @@ mod tests {
         (a - b).norm() / s
     }
 
+    /// `fewer` gives `more`'s answer (stress moduli within 1e-9 of the uniform scale, as [`gap`]) in fewer
+    /// CG iterations.
+    fn same_answer_in_fewer_iterations(
+        network: &Network,
+        elements: &[ContactElement],
+        kt_kn: f64,
+        fewer: &ExactSolution,
+        more: &ExactSolution,
+    ) {
+        let stress =
+            |s: &ExactSolution| field::evaluate(elements, Some(&s.field), network.volume).stress;
+        let g = gap(&stress(fewer), &stress(more), network, kt_kn);
+        assert!(g < 1e-9, "{g:e}");
+        assert!(
+            fewer.iterations < more.iterations,
+            "{} {}",
+            fewer.iterations,
+            more.iterations
+        );
+    }
+
     /// CG and the direct solve answer the same linear problem: at a residual of 1e-12 their moduli differ
     /// by ≲ κ · 1e-12 (stress) relative, far below the 1e-9 asked, on every kind of fixture (lattices with
     /// unloaded probes, frictionless jammed, thinned near-floppy, polydisperse, YADE frictional).
@@ -1934,16 +1955,8 @@ mod tests {
         let soft = solve(&net, &elements, &options(PreconditionerKind::TwoLevel));
         TEST_THRESHOLD.with(|t| t.set(SOFT_PAIR));
         let soft = soft.unwrap();
-        let stress =
-            |s: &ExactSolution| field::evaluate(&elements, Some(&s.field), net.volume).stress;
-        let g = gap(&stress(&soft), &stress(&jacobi), &net, 0.8);
-        assert!(g < 1e-9, "{g:e}");
-        assert!(
-            soft.iterations < plain.iterations,
-            "{} {}",
-            soft.iterations,
-            plain.iterations
-        );
+        same_answer_in_fewer_iterations(&net, &elements, 0.8, &soft, &plain);
+        same_answer_in_fewer_iterations(&net, &elements, 0.8, &soft, &jacobi);
     }
 
     /// Auto's preconditioner: block-Jacobi on the fixtures (fewer than [`TWO_LEVEL_FROM`] particles),
@@ -1990,16 +2003,7 @@ mod tests {
                 },
             )
             .unwrap();
-            let stress =
-                |s: &ExactSolution| field::evaluate(&elements, Some(&s.field), net.volume).stress;
-            let g = gap(&stress(&auto), &stress(&jacobi), net, 0.8);
-            assert!(g < 1e-9, "{g:e}");
-            assert!(
-                auto.iterations < jacobi.iterations,
-                "{} {}",
-                auto.iterations,
-                jacobi.iterations
-            );
+            same_answer_in_fewer_iterations(net, &elements, 0.8, &auto, &jacobi);
         };
         two_level_by_auto(&large);
 
