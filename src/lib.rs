@@ -12,3 +12,5 @@ pub mod model;
 pub mod progress;
 pub mod report;
 pub mod studies;
+#[cfg(test)]
+pub(crate) mod test_support;

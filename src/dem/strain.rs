@@ -351,7 +351,6 @@ mod tests {
     /// exactly; the ratio to rounding, since the two sum the branch vector in different orders).
     #[test]
     fn margins_on_the_fixtures_are_the_all_pairs_ones() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
         let mut checked = 0;
         for name in [
             "yade-p7e-3-500",
@@ -360,7 +359,7 @@ mod tests {
             "sc-3",
             "fcc-perturbed-3",
         ] {
-            let a = Assembly::read(&root.join(name)).unwrap();
+            let a = crate::test_support::fixture_assembly(name);
             let m = margins(&a);
             let want = all_pairs_min_gap(&a, m.search);
             match (m.gap, want) {

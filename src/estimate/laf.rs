@@ -516,11 +516,7 @@ mod tests {
     fn block_factor_matches_the_dense_solve() {
         // kt = 0 on a network above isostaticity (Z = 7.2 > 6), where its shells are regular.
         for (fixture, kt_kn) in [("yade-p7e-3-500", 0.8), ("jammed-poly10-600", 0.0)] {
-            let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-                .join("fixtures")
-                .join(fixture);
-            let network =
-                Network::from_assembly(&crate::io::assembly::Assembly::read(&dir).unwrap());
+            let network = crate::test_support::fixture(fixture);
             let law = ContactLaw::with_ratio(kt_kn);
             let dofs = law.active_dofs(network.dimension);
             let nd = dofs.len();

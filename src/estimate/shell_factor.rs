@@ -1126,20 +1126,10 @@ fn inverse_lower6(l: &Matrix6<f64>) -> Matrix6<f64> {
 
 #[cfg(test)]
 mod tests {
-    use std::path::PathBuf;
-
     use super::*;
     use crate::estimate::shell::{ShellBuilder, ShellGraph};
-    use crate::io::assembly::Assembly;
     use crate::model::contact::{ContactLaw, Convention, elements_with};
-    use crate::model::network::Network;
-
-    fn fixture(name: &str) -> Network {
-        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("fixtures")
-            .join(name);
-        Network::from_assembly(&Assembly::read(&dir).expect("fixture"))
-    }
+    use crate::test_support::fixture;
 
     fn relative_gap(a: &Matrix6<f64>, b: &Matrix6<f64>) -> f64 {
         (a - b).norm() / a.norm().max(b.norm()).max(f64::MIN_POSITIVE)

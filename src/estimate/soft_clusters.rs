@@ -137,10 +137,11 @@ impl SoftClusters {
         }
         let mut groups: Vec<Vec<usize>> = by_root.into_values().collect();
         groups.sort_by_key(|g| g[0]);
-        let mut slot = vec![usize::MAX; n];
+        // Each particle's cluster and its position there.
+        let mut slot: Vec<Option<(usize, usize)>> = vec![None; n];
         for (k, g) in groups.iter().enumerate() {
             for (j, &i) in g.iter().enumerate() {
-                slot[i] = (k << 8) | j;
+                slot[i] = Some((k, j));
             }
         }
         // Each cluster's principal block of K: its diagonal blocks, plus the couplings of the
@@ -157,10 +158,12 @@ impl SoftClusters {
             .collect();
         for e in elements {
             let (p, q) = (rank[e.p], rank[e.q]);
-            if p == q || slot[p] == usize::MAX || slot[p] >> 8 != slot[q] >> 8 {
+            let (Some((k, jp)), Some((kq, jq))) = (slot[p], slot[q]) else {
+                continue;
+            };
+            if p == q || k != kq {
                 continue;
             }
-            let (k, jp, jq) = (slot[p] >> 8, slot[p] & 0xff, slot[q] & 0xff);
             let kpq = e.bp().transpose() * e.s * e.bq();
             let mut view = blocks[k].fixed_view_mut::<6, 6>(6 * jp, 6 * jq);
             view += kpq;
@@ -268,13 +271,7 @@ mod tests {
     use super::*;
     use crate::model::contact::{self, ContactLaw};
     use crate::model::network::Network;
-
-    fn fixture(name: &str) -> Network {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("fixtures")
-            .join(name);
-        Network::from_assembly(&crate::io::assembly::Assembly::read(&dir).unwrap())
-    }
+    use crate::test_support::fixture;
 
     /// Diagonal blocks of `K` summed from the elements' blocks, and their inverses.
     fn blocks(
