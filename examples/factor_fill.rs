@@ -1,5 +1,5 @@
 //! The direct solve's factor size under both fill-reducing orders (issue 15, item 3): particles,
-//! stored values of `L` and peak bytes from the symbolic analysis alone, and its CPU time.
+//! stored values of `L`, peak bytes and flops from the symbolic analysis alone, and its CPU time.
 //! `cargo run --release --example factor_fill -- ASSEMBLY [a,b,c] [kt/kn]`
 
 use lafield::estimate::cholesky::{FillOrdering, factor_size};
@@ -29,11 +29,12 @@ fn main() -> anyhow::Result<()> {
         let start = std::time::Instant::now();
         let size = factor_size(net.len(), &elements, ordering)?;
         println!(
-            "{ordering:?}\tparticles {}\tZ {:.3}\tL values {}\tpeak MiB {:.0}\tanalysis s {:.2}",
+            "{ordering:?}\tparticles {}\tZ {:.3}\tL values {}\tpeak MiB {:.0}\tGFLOP {:.1}\tanalysis s {:.2}",
             size.particles,
             net.coordination(),
             size.entries,
             size.bytes as f64 / 1048576.0,
+            size.flops / 1e9,
             start.elapsed().as_secs_f64()
         );
     }

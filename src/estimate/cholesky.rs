@@ -142,6 +142,40 @@ impl Analysis {
         self.symbolic.len_val()
     }
 
+    /// Floating-point operations of the numeric factorisation, counted from the symbolic structure: a
+    /// column with `c` entries below its diagonal updates the `c(c + 1)/2` entries of the trailing lower
+    /// triangle it touches, one multiply-add each, two flops per multiply-add (divisions and square
+    /// roots, `O(n)`, left out). The stored zeros of relaxed supernodes are counted, as faer computes them.
+    pub(super) fn factor_flops(&self) -> f64 {
+        use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
+        // Multiply-adds of the columns with 0, 1, …, n − 1 entries below the diagonal.
+        let triangle = |n: f64| (n - 1.0) * n * (n + 1.0) / 6.0;
+        let fmas = match self.symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(s) => {
+                let rows = s.col_ptr_for_row_idx();
+                (0..s.n_supernodes())
+                    .map(|k| {
+                        // A supernode of `w` columns over `r` further rows: its columns have
+                        // r + w − 1, …, r entries below the diagonal.
+                        let w = (s.supernode_end()[k] - s.supernode_begin()[k]) as f64;
+                        let r = (rows[k + 1] - rows[k]) as f64;
+                        triangle(r + w) - triangle(r)
+                    })
+                    .sum::<f64>()
+            }
+            SymbolicCholeskyRaw::Simplicial(s) => {
+                let col = s.col_ptr();
+                (0..s.ncols())
+                    .map(|j| {
+                        let below = (col[j + 1] - col[j]).saturating_sub(1) as f64;
+                        below * (below + 1.0) / 2.0
+                    })
+                    .sum::<f64>()
+            }
+        };
+        2.0 * fmas
+    }
+
     /// The bytes the numeric factorisation holds at its peak: `L`'s values, faer's workspace (the
     /// largest supernode's update), and the permuted copy of `K` it factorises.
     pub(super) fn factor_bytes(&self) -> usize {
@@ -270,7 +304,7 @@ impl Screen {
 }
 
 /// The size of the direct solve's factor of `K` (the symbolic analysis only, no numeric work).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FactorSize {
     /// Particles (rows of 6 dofs).
     pub particles: usize,
@@ -278,6 +312,8 @@ pub struct FactorSize {
     pub entries: usize,
     /// Peak bytes of the numeric factorisation ([`Analysis::factor_bytes`]).
     pub bytes: usize,
+    /// Floating-point operations of the numeric factorisation ([`Analysis::factor_flops`]).
+    pub flops: f64,
 }
 
 /// The direct solve's factor size for a network's contact elements in the given order.
@@ -301,6 +337,7 @@ pub fn factor_size(
         particles: n,
         entries: analysis.factor_entries(),
         bytes: analysis.factor_bytes(),
+        flops: analysis.factor_flops(),
     })
 }
 
@@ -428,16 +465,35 @@ fn dof_permutation(order: &[usize], pinned: &[bool]) -> (Vec<usize>, Vec<usize>)
 mod tests {
     use super::*;
     use crate::estimate::exact::{self, Solver};
-    use crate::io::assembly::Assembly;
     use crate::model::contact::{self, ContactLaw};
     use crate::model::field;
-    use crate::model::network::Network;
+    use crate::test_support::fixture;
 
-    fn fixture(name: &str) -> Network {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("fixtures")
-            .join(name);
-        Network::from_assembly(&Assembly::read(&dir).expect("fixture"))
+    /// Two particles coupled by full blocks make a dense 12 × 12 matrix, whose Cholesky costs
+    /// Σ_{c < 12} c(c + 1)/2 = 286 multiply-adds whatever the order, one particle alone 35. In the chain
+    /// 0 – 1 – 2 no order but the middle first fills in, and minimum degree does not take it first: two
+    /// particles' six columns each over the six rows of one neighbour, Σ_{6 ≤ c < 12} c(c + 1)/2 = 251,
+    /// then the last particle's 35.
+    #[test]
+    fn the_flop_count_is_that_of_the_dense_cases() {
+        let full = Matrix6::from_fn(|r, c| if r == c { 10.0 } else { 0.5 });
+        let coupling = Matrix6::from_element(-0.25);
+        let flops = |n: usize, pairs: &[(usize, usize)], ordering| {
+            Analysis::new(
+                vec![full; n],
+                pairs.iter().map(|&(p, q)| (p, q, coupling, coupling)),
+                ordering,
+                &ExactOptions::default(),
+            )
+            .unwrap()
+            .factor_flops()
+        };
+        for ordering in [FillOrdering::Amd, FillOrdering::NestedDissection] {
+            assert_eq!(flops(2, &[(0, 1)], ordering), 2.0 * 286.0, "{ordering:?}");
+            assert_eq!(flops(1, &[], ordering), 2.0 * 35.0, "{ordering:?}");
+        }
+        let chain = flops(3, &[(0, 1), (1, 2)], FillOrdering::Amd);
+        assert_eq!(chain, 2.0 * (2.0 * 251.0 + 35.0));
     }
 
     #[test]
