@@ -68,10 +68,11 @@ impl std::fmt::Display for Solver {
     }
 }
 
-/// Under [`Solver::Auto`], CG gives way to the direct solve when the classical bound on its iterations,
-/// `½ √κ ln(2/tol)` with κ the Lanczos estimate at a checkpoint, exceeds this. The bound overestimates CG
-/// on these networks by 2–3× (see reports/bench/README.md), so well-conditioned solves (a few hundred
-/// iterations) stay on CG, and the direct solve costs less than this many iterations up to ~10⁵ particles.
+/// Under [`Solver::Auto`], CG gives way to the direct solve when the bound on its iterations from the
+/// Ritz values at a checkpoint ([`predicted_iterations`]: the classical `½ √κ ln(2/tol)`, or less when a
+/// few of them lie far below the rest) exceeds this. The bound overestimates CG on these networks by 2–3×
+/// (see reports/bench/README.md), so well-conditioned solves (a few hundred iterations) stay on CG, and
+/// the direct solve costs less than this many iterations up to ~10⁵ particles.
 pub const AUTO_PREDICTED_LIMIT: f64 = 5000.0;
 
 /// Under [`Solver::Auto`], CG gives way to the direct solve at this many iterations whatever the estimate.
@@ -169,9 +170,12 @@ pub struct ExactSolution {
     pub preconditioner: Option<PreconditionerKind>,
 }
 
-/// Extreme eigenvalues of the Lanczos tridiagonal built from CG's `α_j`, `β_j` (Saad, Iterative
-/// Methods, §6.7.3): `T_jj = 1/α_j + β_{j−1}/α_{j−1}`, `T_{j,j+1} = √β_j / α_j`. Returns λmax/λmin.
-fn lanczos_condition(alpha: &[f64], beta: &[f64]) -> Option<f64> {
+/// Ritz values of the Lanczos tridiagonal built from CG's `α_j`, `β_j` (Saad, Iterative Methods,
+/// §6.7.3: `T_jj = 1/α_j + β_{j−1}/α_{j−1}`, `T_{j,j+1} = √β_j / α_j`), from at most [`LANCZOS_MAX`]
+/// steps, ascending, each with its residual `|T_{k,k+1}| |y_k|` (`y` its eigenvector of `T`, `k` the
+/// last step): how far the Ritz pair is from an eigenpair of the preconditioned operator. None from
+/// fewer than two steps, or when rounding leaves a Ritz value not positive.
+fn ritz_values(alpha: &[f64], beta: &[f64]) -> Option<Vec<Ritz>> {
     let k = alpha.len().min(LANCZOS_MAX);
     if k < 2 {
         return None;
@@ -190,9 +194,28 @@ fn lanczos_condition(alpha: &[f64], beta: &[f64]) -> Option<f64> {
             t[(j + 1, j)] = off;
         }
     }
-    let eig = nalgebra::SymmetricEigen::new(t).eigenvalues;
-    let (lo, hi) = (eig.min(), eig.max());
-    (lo > 0.0).then(|| hi / lo)
+    let next = beta[k - 1].sqrt() / alpha[k - 1];
+    let eig = nalgebra::SymmetricEigen::new(t);
+    let mut ritz: Vec<Ritz> = (0..k)
+        .map(|i| Ritz {
+            value: eig.eigenvalues[i],
+            residual: next * eig.eigenvectors[(k - 1, i)].abs(),
+        })
+        .collect();
+    ritz.sort_by(|a, b| a.value.total_cmp(&b.value));
+    (ritz[0].value > 0.0).then_some(ritz)
+}
+
+/// A Ritz value of the Lanczos tridiagonal and its residual.
+#[derive(Clone, Copy, Debug)]
+struct Ritz {
+    value: f64,
+    residual: f64,
+}
+
+/// The Lanczos estimate of the condition number, `λmax/λmin` of [`ritz_values`].
+fn lanczos_condition(alpha: &[f64], beta: &[f64]) -> Option<f64> {
+    ritz_values(alpha, beta).map(|ritz| ritz[ritz.len() - 1].value / ritz[0].value)
 }
 
 /// One contact's share of Eq. 22 in general (possibly non-symmetric) form: the blocks
@@ -682,8 +705,8 @@ pub fn solve(
         options.max_iterations
     };
     let mut too_slow = |alphas: &[f64], betas: &[f64]| {
-        lanczos_condition(alphas, betas).is_some_and(|kappa| {
-            predicted_iterations(kappa, options.tolerance) > AUTO_PREDICTED_LIMIT
+        ritz_values(alphas, betas).is_some_and(|ritz| {
+            predicted_iterations(&ritz, options.tolerance) > AUTO_PREDICTED_LIMIT
         })
     };
     let monitor: Option<&mut CgMonitor> = if auto { Some(&mut too_slow) } else { None };
@@ -715,10 +738,9 @@ pub fn solve(
         Err(bytes) => {
             // Beyond the direct solve's size the slow CG run is an error at once (at the first checkpoint
             // that predicts it slow), never a fallback that outgrows memory or a run of hours.
-            let predicted = lanczos_condition(&run.alphas, &run.betas)
-                .map_or(f64::INFINITY, |kappa| {
-                    predicted_iterations(kappa, options.tolerance)
-                });
+            let predicted = ritz_values(&run.alphas, &run.betas).map_or(f64::INFINITY, |ritz| {
+                predicted_iterations(&ritz, options.tolerance)
+            });
             match system.finish(run, jacobi.1, Solver::Cg, options) {
                 Err(PredictError::IterationLimit {
                     residual,
@@ -800,11 +822,39 @@ fn stiffness_ratio(elements: &[ContactElement]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The classical bound on the CG iterations that reduce the error by `tolerance` at condition number
-/// `kappa`: `½ √κ ln(2/tol)` (Saad, Iterative Methods, §6.11.3).
-fn predicted_iterations(kappa: f64, tolerance: f64) -> f64 {
-    0.5 * kappa.sqrt() * (2.0 / tolerance).ln()
+/// The CG iterations that reduce the error by `tolerance`, bounded from the Ritz values `θ_1 ≤ … ≤ θ_n`
+/// of a checkpoint: the least, over `k`, of the bound with `θ_1 … θ_k` taken as isolated eigenvalues
+/// below a bulk `[θ_{k+1}, θ_n]`, `k + ½ √(θ_n/θ_{k+1}) (ln(2/tol) + Σ_{i ≤ k} ln(θ_n/θ_i))`: the
+/// polynomial that vanishes at the outliers amplifies the bulk's Chebyshev bound by at most
+/// `∏ θ_n/θ_i` (Axelsson & Lindskog, Numer. Math. 48, 1986). `k = 0` is the classical
+/// `½ √κ ln(2/tol)` (Saad, Iterative Methods, §6.11.3). Only Ritz values certified as eigenvalues count
+/// as outliers: from the bottom, each with a residual below [`RITZ_CERTIFIED`] of its value, at most
+/// [`OUTLIERS_MAX`]. So a soft mode far below the rest (a near-mechanism of a thinned network) costs
+/// the bound what it costs CG, a few iterations, once Lanczos has resolved it; the first Ritz values of
+/// a band of soft modes (small kt below Z = 6) are not yet resolved, and the bound stays the classical one.
+fn predicted_iterations(ritz: &[Ritz], tolerance: f64) -> f64 {
+    let top = ritz[ritz.len() - 1].value;
+    let base = (2.0 / tolerance).ln();
+    let mut outliers = 0.0;
+    let mut best = f64::INFINITY;
+    for (k, r) in ritz[..ritz.len() - 1].iter().enumerate() {
+        best = best.min(k as f64 + 0.5 * (top / r.value).sqrt() * (base + outliers));
+        if k == OUTLIERS_MAX || r.residual > RITZ_CERTIFIED * r.value {
+            break;
+        }
+        outliers += (top / r.value).ln();
+    }
+    best
 }
+
+/// The most Ritz values [`predicted_iterations`] takes as isolated outliers below the bulk.
+const OUTLIERS_MAX: usize = 16;
+
+/// A Ritz value whose residual is below this fraction of it lies within that fraction of an eigenvalue
+/// (`|λ − θ| ≤ ρ` for a symmetric operator): resolved, and [`predicted_iterations`] may discount it. On
+/// the thinned 30k network of reports/bench/README.md the isolated soft mode reaches 2e-5 by step 256,
+/// while the first Ritz values in a band stay above 1.
+const RITZ_CERTIFIED: f64 = 1e-2;
 
 /// Sparse LU of a general (non-symmetric) `K` over `n` particles, with particle 0's translation pinned
 /// (the periodic problem's only null space, left and right, once dofs without stiffness are pinned too).
@@ -1667,19 +1717,23 @@ pub(super) fn remove_mean_translation(x: &mut [Matrix6<f64>]) {
 
 #[cfg(test)]
 mod tests {
-    /// Plain CG on diag(1..=40) with b = 1: after 40 steps the Lanczos tridiagonal has exactly the
-    /// matrix's eigenvalues, so the estimate is the true condition number 40.
-    #[test]
-    fn lanczos_estimate_recovers_a_known_condition_number() {
-        let d: Vec<f64> = (1..=40).map(|k| k as f64).collect();
-        let (mut x, mut r) = (vec![0.0; 40], vec![1.0; 40]);
+    /// Plain CG on `diag(d)` with `b = 1` until the relative residual is below `tolerance` (or
+    /// `limit` steps): its coefficients `α_j`, `β_j`, the solution and the steps taken.
+    fn cg_on_diagonal(
+        d: &[f64],
+        tolerance: f64,
+        limit: usize,
+    ) -> (Vec<f64>, Vec<f64>, Vec<f64>, usize) {
+        let n = d.len();
+        let (mut x, mut r) = (vec![0.0; n], vec![1.0; n]);
         let mut p = r.clone();
         let mut rr: f64 = r.iter().map(|v| v * v).sum();
+        let rr0 = rr;
         let (mut alphas, mut betas) = (Vec::new(), Vec::new());
-        for _ in 0..40 {
-            let kp: Vec<f64> = p.iter().zip(&d).map(|(pi, di)| pi * di).collect();
+        while alphas.len() < limit && rr > tolerance * tolerance * rr0 {
+            let kp: Vec<f64> = p.iter().zip(d).map(|(pi, di)| pi * di).collect();
             let alpha = rr / p.iter().zip(&kp).map(|(a, b)| a * b).sum::<f64>();
-            for k in 0..40 {
+            for k in 0..n {
                 x[k] += alpha * p[k];
                 r[k] -= alpha * kp[k];
             }
@@ -1687,27 +1741,69 @@ mod tests {
             let beta = rr_new / rr;
             alphas.push(alpha);
             betas.push(beta);
-            for k in 0..40 {
+            for k in 0..n {
                 p[k] = r[k] + beta * p[k];
             }
             rr = rr_new;
         }
+        let steps = alphas.len();
+        (alphas, betas, x, steps)
+    }
+
+    /// Plain CG on diag(1..=40) with b = 1: after 40 steps the Lanczos tridiagonal has exactly the
+    /// matrix's eigenvalues, so the estimate is the true condition number 40.
+    #[test]
+    fn lanczos_estimate_recovers_a_known_condition_number() {
+        let d: Vec<f64> = (1..=40).map(|k| k as f64).collect();
+        let (alphas, betas, x, _) = cg_on_diagonal(&d, 0.0, 40);
         let kappa = lanczos_condition(&alphas, &betas).unwrap();
         assert!((kappa / 40.0 - 1.0).abs() < 1e-6, "{kappa}");
         assert!((x[9] - 0.1).abs() < 1e-9);
+    }
+
+    /// One eigenvalue 1e-5 below a bulk spread over [1, 1000] (κ = 1e8): CG needs about what the bulk
+    /// alone needs. Once the soft mode is resolved (256 steps), the bound says so, where the classical
+    /// `½ √κ ln(2/tol)` predicts ~10⁵ iterations and would send auto to the direct solve; at 128 steps,
+    /// before it is resolved, the bound is the classical one. A band of 400 soft eigenvalues over
+    /// [1e-5, 1e-2] keeps the bound above auto's limit at both checkpoints, and CG does take thousands
+    /// of steps there. With the isolated mode resolved the bound is not below the steps CG takes (in the
+    /// band, whose bottom Lanczos has not reached by step 256, neither bound is a bound yet).
+    #[test]
+    fn the_iteration_bound_discounts_a_resolved_soft_mode_but_not_a_band() {
+        let bulk = (0..1000).map(|k| 1.0 + 999.0 * k as f64 / 999.0);
+        let tolerance = 1e-10;
+        let isolated: Vec<f64> = std::iter::once(1e-5).chain(bulk.clone()).collect();
+        let band: Vec<f64> = (0..400)
+            .map(|k| 1e-5 + 1e-2 * k as f64 / 399.0)
+            .chain(bulk)
+            .collect();
+        let bound_at = |d: &[f64], steps: usize| {
+            let (alphas, betas, _, _) = cg_on_diagonal(d, tolerance, steps);
+            let ritz = ritz_values(&alphas, &betas).unwrap();
+            let classical =
+                0.5 * (ritz[ritz.len() - 1].value / ritz[0].value).sqrt() * (2.0 / tolerance).ln();
+            (predicted_iterations(&ritz, tolerance), classical)
+        };
+        let (_, _, _, taken) = cg_on_diagonal(&isolated, tolerance, 20_000);
+        let (bound, classical) = bound_at(&isolated, 256);
+        assert!(classical > 20.0 * AUTO_PREDICTED_LIMIT, "{classical}");
+        assert!(bound < AUTO_PREDICTED_LIMIT / 5.0, "{bound}");
+        assert!(bound >= taken as f64, "bound {bound} < {taken} steps taken");
+        let (bound, classical) = bound_at(&isolated, 128);
+        assert_eq!(bound, classical);
+        let (_, _, _, taken) = cg_on_diagonal(&band, tolerance, 20_000);
+        assert!(taken > 1000, "{taken}");
+        for steps in [128, 256] {
+            let (bound, _) = bound_at(&band, steps);
+            assert!(bound > AUTO_PREDICTED_LIMIT, "{steps}: {bound}");
+        }
     }
 
     use super::*;
     use crate::io::assembly::Assembly;
     use crate::model::contact::{self, ContactLaw};
     use crate::model::field;
-
-    fn fixture(name: &str) -> Network {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("fixtures")
-            .join(name);
-        Network::from_assembly(&Assembly::read(&dir).expect("fixture"))
-    }
+    use crate::test_support::fixture;
 
     /// CG under `preconditioner` to a residual of 1e-12 (checked on the final field): the stress- and
     /// energy-based stiffness and the solution; `case` names the run in a failure.
