@@ -37,8 +37,10 @@ use crate::model::network::{Network, incidence_lists};
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum Solver {
-    /// Block-Jacobi CG, abandoned for the direct solve when the Lanczos estimate from its first iterations
-    /// predicts more than [`AUTO_PREDICTED_LIMIT`] iterations (small kt on a network below Z = 6), or when
+    /// The direct solve at once on a network below Z = 6 at 0 < kt/kn < [`AUTO_DIRECT_KT`] when its
+    /// factorisation is cheap ([`AUTO_DIRECT_AT_ONCE_FLOPS`]) or kt/kn < [`AUTO_CG_FIRST_KT`]; otherwise CG
+    /// (preconditioned by [`PreconditionerKind::Auto`]), abandoned for the direct solve when the Lanczos
+    /// estimate from its first iterations predicts more than [`AUTO_PREDICTED_LIMIT`] iterations, or when
     /// it reaches [`AUTO_ITERATION_LIMIT`]; when the direct solve's factor would pass
     /// [`AUTO_DIRECT_BYTES`] (or the memory available) the abandoned run is an error naming `--solver`
     /// and `--max-iterations` instead.
@@ -99,6 +101,10 @@ pub struct ExactOptions {
     /// before any numeric work, takes at most this many bytes ([`AUTO_DIRECT_BYTES`]) and fits in the
     /// memory available; beyond, a CG run it predicts slow is an error.
     pub auto_direct_bytes: usize,
+    /// [`Solver::Auto`] factorises at once, without trying CG, a network it expects ill-conditioned
+    /// only when the factorisation takes at most this many flops ([`AUTO_DIRECT_AT_ONCE_FLOPS`]);
+    /// a larger factor waits for CG's checkpoints to call CG slow.
+    pub auto_direct_at_once_flops: f64,
 }
 
 impl Default for ExactOptions {
@@ -109,6 +115,7 @@ impl Default for ExactOptions {
             solver: Solver::Auto,
             preconditioner: PreconditionerKind::Auto,
             auto_direct_bytes: AUTO_DIRECT_BYTES,
+            auto_direct_at_once_flops: AUTO_DIRECT_AT_ONCE_FLOPS,
         }
     }
 }
@@ -646,11 +653,13 @@ pub fn solve(
     let mut direct_bound: Option<Result<Analysis, f64>> = None;
     if auto && ill_conditioned(network, elements) {
         match system.analyse_within(elements, options)? {
-            Ok(analysis) => {
+            Ok(analysis) if direct_at_once(&analysis, stiffness_ratio(elements), options) => {
                 let cholesky = ShiftedCholesky::from_analysis(analysis, options)?;
                 return system.direct(cholesky, &jacobi, options);
             }
-            Err(bytes) => direct_bound = Some(Err(bytes)),
+            // A factor too costly to take unseen: CG first, and the factorisation, if its checkpoints
+            // call CG slow, from this analysis.
+            known => direct_bound = Some(known),
         }
     }
     // The additive two-level preconditioner on the contact form runs in the lane CG; the others, and
@@ -775,6 +784,12 @@ fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
     network.coordination() < 6.0 && kt_kn > 1e-12 && kt_kn < AUTO_DIRECT_KT
 }
 
+/// Whether [`Solver::Auto`] factorises a network it expects ill-conditioned without trying CG: a factor
+/// of at most [`ExactOptions::auto_direct_at_once_flops`], or kt/kn below [`AUTO_CG_FIRST_KT`].
+fn direct_at_once(analysis: &Analysis, kt_kn: f64, options: &ExactOptions) -> bool {
+    kt_kn < AUTO_CG_FIRST_KT || analysis.factor_flops() <= options.auto_direct_at_once_flops
+}
+
 /// [`PreconditionerKind::Auto`] takes the two-level preconditioner from this many particles on (3D,
 /// Z ≥ [`TWO_LEVEL_Z`]): on the FIRE packings of Z = 6.6 it took 0.65–0.84× block-Jacobi's wall time at
 /// 30k, 0.65× at 300k and 0.50× at 1M (99 against 231, 168 against 428, 232 against 604 iterations; with
@@ -808,6 +823,20 @@ pub const AUTO_DIRECT_KT: f64 = 1e-2;
 /// and the loosest 30k YADE packing's factor (Z = 4.99: 1.98 GiB in the nested-dissection order, 53 CPU s
 /// at kt/kn = 1e-6, 6.5× its CG run at 0.8; reports/bench/README.md) fits it, with room for ~1.5× N.
 pub const AUTO_DIRECT_BYTES: usize = 4 << 30;
+
+/// [`Solver::Auto`] factorises an ill-conditioned network at once up to this many flops of the
+/// factorisation (about 2 s on one core of the benchmark machine, which factorises at 23–29 GFLOP/s);
+/// beyond, from kt/kn = [`AUTO_CG_FIRST_KT`], CG first. There CG takes a fraction of the factorisation:
+/// on the 30k FIRE packing thinned to Z = 5.5, 1,059 two-level iterations (10.0 s) at kt/kn = 1e-3
+/// against a factor of 1.29 TFLOP (55 s); thinned to Z = 5.0, 1,674 (17.0 s) against 0.85 TFLOP (≈ 36 s).
+/// Every bundled fixture factorises in less (≤ 5 GFLOP) and keeps the direct solve at once.
+pub const AUTO_DIRECT_AT_ONCE_FLOPS: f64 = 5e10;
+
+/// Below this kt/kn [`Solver::Auto`] factorises an ill-conditioned network at once whatever the factor's
+/// cost: CG's iterations grow past its checkpoints' sight there. On the thinned 30k network at kt/kn =
+/// 1e-4 and 1e-6, CG first ran to the 5,000-iteration limit before the factorisation (75–78 s in all,
+/// against 57 s at once): the Lanczos estimate from 256 steps had not reached the band of floppy modes.
+pub const AUTO_CG_FIRST_KT: f64 = 1e-3;
 
 /// The largest `kt/kn` over the contacts, read from `S = kn n nᵀ + kt (I − n nᵀ)`:
 /// `kn = nᵀ S n`, `kt = (tr S − kn) / 2`.
@@ -2232,6 +2261,39 @@ mod tests {
                 m.norm() / scale
             );
         }
+    }
+
+    /// A factor too costly to take unseen waits for CG from kt/kn = 1e-3 on: with the flop bound at zero,
+    /// auto on the Z = 4.95 YADE fixture at kt/kn = 3e-3 answers by CG, with the direct solve's stiffness
+    /// to 1e-9; at the default bound the fixture's small factor is taken at once, bit for bit the direct
+    /// solve. Below 1e-3 the factorisation comes at once whatever its cost.
+    #[test]
+    fn auto_tries_cg_before_a_costly_factor_from_moderate_kt_only() {
+        let net = fixture("yade-p0.9e-3-2000");
+        let run = |kt: f64, solver, flops| {
+            let elements = contact::elements(&net, &ContactLaw::with_ratio(kt));
+            let options = ExactOptions {
+                solver,
+                auto_direct_at_once_flops: flops,
+                ..ExactOptions::default()
+            };
+            let s = solve(&net, &elements, &options).expect("solved");
+            (
+                field::evaluate(&elements, Some(&s.field), net.volume).energy,
+                s,
+            )
+        };
+        let (direct, _) = run(3e-3, Solver::Direct, AUTO_DIRECT_AT_ONCE_FLOPS);
+        let (cg_first, s) = run(3e-3, Solver::Auto, 0.0);
+        assert_eq!(s.solver, Solver::Cg);
+        assert!(s.iterations > 10, "{}", s.iterations);
+        assert!(gap(&cg_first, &direct, &net, 3e-3) < 1e-9);
+        let (at_once, s) = run(3e-3, Solver::Auto, AUTO_DIRECT_AT_ONCE_FLOPS);
+        assert_eq!(s.solver, Solver::Direct);
+        assert_eq!(at_once, direct);
+        let (_, s) = run(1e-4, Solver::Auto, 0.0);
+        assert_eq!(s.solver, Solver::Direct);
+        assert!(s.iterations <= 10, "{}", s.iterations);
     }
 
     /// CG that runs out of iterations is an error naming the way out, never a result.
