@@ -177,12 +177,10 @@ pub struct ExactSolution {
     pub preconditioner: Option<PreconditionerKind>,
 }
 
-/// Ritz values of the Lanczos tridiagonal built from CG's `α_j`, `β_j` (Saad, Iterative Methods,
-/// §6.7.3: `T_jj = 1/α_j + β_{j−1}/α_{j−1}`, `T_{j,j+1} = √β_j / α_j`), from at most [`LANCZOS_MAX`]
-/// steps, ascending, each with its residual `|T_{k,k+1}| |y_k|` (`y` its eigenvector of `T`, `k` the
-/// last step): how far the Ritz pair is from an eigenpair of the preconditioned operator. None from
-/// fewer than two steps, or when rounding leaves a Ritz value not positive.
-fn ritz_values(alpha: &[f64], beta: &[f64]) -> Option<Vec<Ritz>> {
+/// The Lanczos tridiagonal built from CG's `α_j`, `β_j` (Saad, Iterative Methods, §6.7.3:
+/// `T_jj = 1/α_j + β_{j−1}/α_{j−1}`, `T_{j,j+1} = √β_j / α_j`), of at most [`LANCZOS_MAX`] steps;
+/// none from fewer than two.
+fn lanczos_tridiagonal(alpha: &[f64], beta: &[f64]) -> Option<nalgebra::DMatrix<f64>> {
     let k = alpha.len().min(LANCZOS_MAX);
     if k < 2 {
         return None;
@@ -201,6 +199,15 @@ fn ritz_values(alpha: &[f64], beta: &[f64]) -> Option<Vec<Ritz>> {
             t[(j + 1, j)] = off;
         }
     }
+    Some(t)
+}
+
+/// The Ritz values of [`lanczos_tridiagonal`], ascending, each with its residual `|T_{k,k+1}| |y_k|`
+/// (`y` its eigenvector of `T`, `k` the last step): how far the Ritz pair is from an eigenpair of the
+/// preconditioned operator. None when rounding leaves a Ritz value not positive.
+fn ritz_values(alpha: &[f64], beta: &[f64]) -> Option<Vec<Ritz>> {
+    let t = lanczos_tridiagonal(alpha, beta)?;
+    let k = t.nrows();
     let next = beta[k - 1].sqrt() / alpha[k - 1];
     let eig = nalgebra::SymmetricEigen::new(t);
     let mut ritz: Vec<Ritz> = (0..k)
@@ -220,9 +227,12 @@ struct Ritz {
     residual: f64,
 }
 
-/// The Lanczos estimate of the condition number, `λmax/λmin` of [`ritz_values`].
+/// The Lanczos estimate of the condition number, `λmax/λmin` of [`lanczos_tridiagonal`], from its
+/// eigenvalues alone (without the eigenvectors, a fraction of the cost at 1,000 steps).
 fn lanczos_condition(alpha: &[f64], beta: &[f64]) -> Option<f64> {
-    ritz_values(alpha, beta).map(|ritz| ritz[ritz.len() - 1].value / ritz[0].value)
+    let eig = lanczos_tridiagonal(alpha, beta)?.symmetric_eigenvalues();
+    let (lo, hi) = (eig.min(), eig.max());
+    (lo > 0.0).then(|| hi / lo)
 }
 
 /// One contact's share of Eq. 22 in general (possibly non-symmetric) form: the blocks
@@ -714,9 +724,14 @@ pub fn solve(
         options.max_iterations
     };
     let mut too_slow = |alphas: &[f64], betas: &[f64]| {
-        ritz_values(alphas, betas).is_some_and(|ritz| {
-            predicted_iterations(&ritz, options.tolerance) > AUTO_PREDICTED_LIMIT
-        })
+        // The classical bound first, from the eigenvalues alone; the Ritz residuals, which need the
+        // eigenvectors, only when it calls CG slow (the refined bound is never above it).
+        let classical = lanczos_condition(alphas, betas)
+            .map(|kappa| 0.5 * kappa.sqrt() * (2.0 / options.tolerance).ln());
+        classical.is_some_and(|c| c > AUTO_PREDICTED_LIMIT)
+            && ritz_values(alphas, betas).is_some_and(|ritz| {
+                predicted_iterations(&ritz, options.tolerance) > AUTO_PREDICTED_LIMIT
+            })
     };
     let monitor: Option<&mut CgMonitor> = if auto { Some(&mut too_slow) } else { None };
     let run = match &ssor {
