@@ -727,7 +727,7 @@ pub fn solve(
         // The classical bound first, from the eigenvalues alone; the Ritz residuals, which need the
         // eigenvectors, only when it calls CG slow (the refined bound is never above it).
         let classical = lanczos_condition(alphas, betas)
-            .map(|kappa| 0.5 * kappa.sqrt() * (2.0 / options.tolerance).ln());
+            .map(|kappa| classical_iterations(kappa, options.tolerance));
         classical.is_some_and(|c| c > AUTO_PREDICTED_LIMIT)
             && ritz_values(alphas, betas).is_some_and(|ritz| {
                 predicted_iterations(&ritz, options.tolerance) > AUTO_PREDICTED_LIMIT
@@ -864,6 +864,12 @@ fn stiffness_ratio(elements: &[ContactElement]) -> f64 {
             (e.s.trace() - kn) / (2.0 * kn)
         })
         .fold(0.0, f64::max)
+}
+
+/// The classical bound on the CG iterations that reduce the error by `tolerance` at condition number
+/// `kappa`, `½ √κ ln(2/tol)` (Saad, Iterative Methods, §6.11.3): [`predicted_iterations`] without outliers.
+fn classical_iterations(kappa: f64, tolerance: f64) -> f64 {
+    0.5 * kappa.sqrt() * (2.0 / tolerance).ln()
 }
 
 /// The CG iterations that reduce the error by `tolerance`, bounded from the Ritz values `θ_1 ≤ … ≤ θ_n`
@@ -1825,7 +1831,7 @@ mod tests {
             let (alphas, betas, _, _) = cg_on_diagonal(d, tolerance, steps);
             let ritz = ritz_values(&alphas, &betas).unwrap();
             let classical =
-                0.5 * (ritz[ritz.len() - 1].value / ritz[0].value).sqrt() * (2.0 / tolerance).ln();
+                classical_iterations(ritz[ritz.len() - 1].value / ritz[0].value, tolerance);
             (predicted_iterations(&ritz, tolerance), classical)
         };
         let (_, _, _, taken) = cg_on_diagonal(&isolated, tolerance, 20_000);
