@@ -193,8 +193,9 @@ struct PredictArgs {
     /// Relative residual of the exact solve.
     #[arg(long, default_value_t = 1e-10)]
     tolerance: f64,
-    /// Solver of the exact solution: auto (CG, giving way to direct when its Lanczos estimate predicts
-    /// it slow), cg (CG only) or direct (sparse Cholesky, any conditioning).
+    /// Solver of the exact solution: auto (direct at once below Z = 6 at 0 < kt/kn < 1e-2 when the
+    /// factorisation is cheap or kt/kn < 1e-3; else CG, giving way to direct when its Lanczos estimate
+    /// predicts it slow), cg (CG only) or direct (sparse Cholesky, any conditioning).
     #[arg(long, value_enum, default_value = "auto")]
     solver: Solver,
     /// CG's preconditioner: auto (two-level on 3D networks of at least 20,000 particles with Z ≥ 5 and
