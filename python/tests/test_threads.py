@@ -30,8 +30,11 @@ def test_gil_released_during_predict():
 
 
 def test_ctrl_c_between_shells():
+    # The child restores Python's own SIGINT handler: a shell starts background jobs with SIGINT
+    # ignored, and Python then keeps it ignored, so Ctrl-C would never reach the prediction.
     script = textwrap.dedent(f"""
         import os, signal, threading, time, lafield
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         a = lafield.Assembly.read({str(FIXTURES / "jammed-z6-2000")!r})
         threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
         t0 = time.perf_counter()
