@@ -661,9 +661,10 @@ pub fn solve(
     }
     // Auto sizes the factor only when it considers the direct solve, and keeps the answer.
     let mut direct_bound: Option<Result<Analysis, f64>> = None;
-    if auto && ill_conditioned(network, elements) {
+    let kt_kn = stiffness_ratio(elements);
+    if auto && ill_conditioned(network, kt_kn) {
         match system.analyse_within(elements, options)? {
-            Ok(analysis) if direct_at_once(&analysis, stiffness_ratio(elements), options) => {
+            Ok(analysis) if direct_at_once(&analysis, kt_kn, options) => {
                 let cholesky = ShiftedCholesky::from_analysis(analysis, options)?;
                 return system.direct(cholesky, &jacobi, options);
             }
@@ -785,15 +786,15 @@ pub fn solve(
     }
 }
 
-/// Whether [`Solver::Auto`] goes to the direct solve without trying CG: a network below the frictionless
+/// Whether [`Solver::Auto`] expects the network ill-conditioned at `kt_kn` (read back from the contacts by
+/// `stiffness_ratio`), and considers the direct solve before CG: a network below the frictionless
 /// isostatic Z = 6 has mechanisms that only the tangential springs resist, so κ ∝ kn/kt (measured on the
 /// Z = 4.95 YADE fixture: 215 CG iterations at kt/kn = 0.8, 1,133 at 1e-3, > 5,000 at 1e-6), while the
 /// direct solve's cost does not depend on kt. At kt = 0 exactly the mechanisms are zero modes, which CG
 /// on the consistent system never enters (136 iterations on the same fixture): CG stays. Taken only when
-/// the factor fits [`ExactOptions::auto_direct_bytes`]; beyond, CG and its Lanczos checkpoints decide,
-/// and a run they predict slow is an error.
-fn ill_conditioned(network: &Network, elements: &[ContactElement]) -> bool {
-    let kt_kn = stiffness_ratio(elements);
+/// the factor fits [`ExactOptions::auto_direct_bytes`] (and, at once, [`direct_at_once`]); beyond, CG and
+/// its Lanczos checkpoints decide, and a run they predict slow is an error.
+fn ill_conditioned(network: &Network, kt_kn: f64) -> bool {
     // kt/kn read back from S carries rounding of ~1e-16 (tr S at kt = 0); 1e-12 is far above it and far
     // below any kt a user sets.
     network.coordination() < 6.0 && kt_kn > 1e-12 && kt_kn < AUTO_DIRECT_KT
